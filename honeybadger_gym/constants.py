@@ -225,3 +225,41 @@ OBSERVATION_SCALES: Final = {
     "gravity": 1.0,  # unit vector, body frame
     "cpg_phase": 1.0,  # in [0, 1)
 }
+
+# --------------------------------------------------------------------------------------------
+# The real robot and its digital twin: rates, time-outs, topics (ROS 2)
+# --------------------------------------------------------------------------------------------
+#: The robot's sensor streams (``/joint_states`` and ``/imu``), Hz; the twin publishes at this rate.
+SENSOR_RATE: Final = 200.0
+#: The drives run their PD law at this rate (Hz); so does the twin's physics.
+DRIVE_RATE: Final = 1000.0
+#: A state older than this (nothing new on a sensor stream) is a safety trigger (s).
+STALE_STATE_TIMEOUT: Final = 0.100
+#: The robot side (the twin) goes to damping by itself when no command came for this long (s).
+COMMAND_TIMEOUT: Final = 0.100
+#: Damping mode: zero stiffness, this damping, no feed-forward (N m s / rad). Our choice: the
+#: drives' kd, enough to let a standing robot sink slowly instead of dropping.
+DAMPING_KD: Final = 3.0
+#: Roll or pitch beyond this on the robot is a safety trigger (rad); falls use FALL_TILT.
+SAFETY_TILT: Final = FALL_TILT
+#: A trunk angular speed beyond this on the robot is a safety trigger (rad/s).
+SAFETY_ANGULAR_SPEED: Final = FALL_ANGULAR_SPEED
+#: A measured joint torque beyond this is a safety trigger (N m): the motors' peak.
+SAFETY_TORQUE: Final = PEAK_TORQUE
+#: After a reset the robot stands up by interpolating its joint targets to the nominal pose over this (s).
+STAND_UP_DURATION: Final = 1.5
+#: Real-robot episodes: 20 s at 40 Hz.
+MAX_EPISODE_STEPS_ROBOT: Final = int(round(EPISODE_SECONDS_ROBOT * CONTROL_FREQUENCY))
+#: Default ROS 2 topics (each is a keyword of the real env and of the twin).
+TOPIC_JOINT_STATES: Final = "/joint_states"
+TOPIC_IMU: Final = "/imu"
+#: Position targets for the 12 joints, canonical order (std_msgs/msg/Float64MultiArray, the
+#: ros2_control forward command controller's convention).
+TOPIC_POSITION_COMMAND: Final = "/forward_position_controller/commands"
+#: Per-joint position, velocity, effort, kp, kd (honeybadger_msgs/msg/JointCommand, shipped as a
+#: .msg file); damping is sent on it as kp = 0, kd = DAMPING_KD.
+TOPIC_JOINT_COMMAND: Final = "/honeybadger/joint_command"
+#: Reset requests to the twin (std_msgs/msg/String: "crouch" or "stand").
+TOPIC_RESET: Final = "/honeybadger/reset"
+#: The twin's ground truth (nav_msgs/msg/Odometry: world pose, body-frame twist); not on the robot.
+TOPIC_TRUTH: Final = "/honeybadger/debug/odometry"

@@ -1,0 +1,207 @@
+"""The small interface between the real-robot env and the robot's ROS 2 graph.
+
+The env never touches DDS or rclpy: it drains the readings a :class:`Transport` collected since
+the last tick and hands it commands. Two backends implement it: ``"dds"``
+(:class:`honeybadger_gym.real.dds.DDSTransport`, Eclipse Cyclone DDS speaking ROS 2's wire
+protocol, no ROS install needed) and ``"ros2"`` (:class:`honeybadger_gym.real.ros2.ROS2Transport`,
+rclpy). Readings arrive on the backend's own threads; everything here is thread-safe.
+
+Joints are matched by name: a ``/joint_states`` message may list them in any order, and is put
+into the canonical order of :data:`honeybadger_gym.constants.JOINT_NAMES` before it is stored.
+Commands always go out in canonical order.
+"""
+
+from __future__ import annotations
+
+import abc
+import threading
+import time
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from honeybadger_gym import constants as C
+
+
+@dataclass(frozen=True)
+class JointReading:
+    """One ``/joint_states`` message, in canonical joint order.
+
+    :param received: when it arrived (``time.monotonic()``, s).
+    :param stamp: its header stamp (s, the robot's clock).
+    :param position: joint angles (rad).
+    :param velocity: joint velocities (rad/s).
+    :param effort: joint torques (N m).
+    """
+
+    received: float
+    stamp: float
+    position: np.ndarray
+    velocity: np.ndarray
+    effort: np.ndarray
+
+
+@dataclass(frozen=True)
+class ImuReading:
+    """One ``/imu`` message.
+
+    :param received: when it arrived (``time.monotonic()``, s).
+    :param stamp: its header stamp (s, the robot's clock).
+    :param orientation: the AHRS orientation in the world, (w, x, y, z).
+    :param angular_velocity: the gyro, body frame (rad/s).
+    :param linear_acceleration: the accelerometer's specific force, body frame (m/s^2; +9.81 z at rest).
+    """
+
+    received: float
+    stamp: float
+    orientation: np.ndarray
+    angular_velocity: np.ndarray
+    linear_acceleration: np.ndarray
+
+
+@dataclass(frozen=True)
+class TruthReading:
+    """The twin's ground truth (its debug topic); the real robot has none.
+
+    :param received: when it arrived (``time.monotonic()``, s).
+    :param stamp: its header stamp (s).
+    :param position: trunk position in the world (m).
+    :param orientation: trunk orientation in the world, (w, x, y, z).
+    :param linear_velocity: trunk velocity, body frame (m/s).
+    :param angular_velocity: trunk angular velocity, body frame (rad/s).
+    """
+
+    received: float
+    stamp: float
+    position: np.ndarray
+    orientation: np.ndarray
+    linear_velocity: np.ndarray
+    angular_velocity: np.ndarray
+
+
+def canonical_order(names: Sequence[str]) -> np.ndarray:
+    """Where each canonical joint lies in a message's name list.
+
+    :param names: the message's joint names.
+    :return: indices ``idx`` such that ``values[idx]`` is in canonical order.
+    :raises ValueError: naming the joints that are missing (extra joints are ignored).
+    """
+    where = {name: i for i, name in enumerate(names)}
+    missing = [name for name in C.JOINT_NAMES if name not in where]
+    if missing:
+        raise ValueError(f"joint_states lacks joint(s) {missing}; it has {list(names)}")
+    return np.array([where[name] for name in C.JOINT_NAMES])
+
+
+class ReadingQueue:
+    """Readings of one stream since the last drain, plus the newest one (thread-safe).
+
+    :param maxlen: the most readings kept between two drains (older ones are dropped and counted).
+    """
+
+    def __init__(self, maxlen: int = 256) -> None:
+        self._lock = threading.Lock()
+        self._items: deque = deque(maxlen=maxlen)
+        self._latest = None
+        self.count = 0
+        self.dropped = 0
+
+    def put(self, reading: object) -> None:
+        """Store a reading (called on the backend's thread)."""
+        with self._lock:
+            if len(self._items) == self._items.maxlen:
+                self.dropped += 1
+            self._items.append(reading)
+            self._latest = reading
+            self.count += 1
+
+    def drain(self) -> list:
+        """:return: the readings since the last drain, oldest first."""
+        with self._lock:
+            items = list(self._items)
+            self._items.clear()
+        return items
+
+    def latest(self) -> object | None:
+        """:return: the newest reading ever stored, or None."""
+        with self._lock:
+            return self._latest
+
+
+class Transport(abc.ABC):
+    """What the real env needs from the robot's ROS 2 graph.
+
+    Subclasses subscribe to the sensor topics and fill :attr:`joints`, :attr:`imu` and
+    :attr:`truth`; an error found on a receive thread (a ``/joint_states`` without our joints, say)
+    is stored in :attr:`error` and raised by :meth:`check`.
+    """
+
+    def __init__(self) -> None:
+        self.joints = ReadingQueue()
+        self.imu = ReadingQueue()
+        self.truth = ReadingQueue()
+        self.error: str | None = None
+        self.sent = 0
+
+    # ------------------------------------------------------------------ lifecycle
+    @abc.abstractmethod
+    def close(self) -> None:
+        """Leave the ROS 2 graph (idempotent)."""
+
+    def check(self) -> None:
+        """:raises RuntimeError: if a receive thread met an error (the message says which)."""
+        if self.error is not None:
+            raise RuntimeError(f"transport error: {self.error}")
+
+    def wait_for_state(self, timeout: float) -> bool:
+        """Wait until both sensor streams have delivered at least one reading.
+
+        :param timeout: how long to wait (s).
+        :return: whether both did.
+        """
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            self.check()
+            if self.joints.latest() is not None and self.imu.latest() is not None:
+                return True
+            time.sleep(0.005)
+        return False
+
+    # ------------------------------------------------------------------ commands
+    @abc.abstractmethod
+    def send_positions(self, targets: np.ndarray) -> None:
+        """Publish 12 position targets, canonical order, on the position-command topic.
+
+        :param targets: joint targets (rad); the caller has checked they are finite and in range.
+        """
+
+    @abc.abstractmethod
+    def send_joint_command(self, position: np.ndarray, velocity: np.ndarray, effort: np.ndarray,
+                           kp: np.ndarray, kd: np.ndarray) -> None:
+        """Publish a per-joint PD command (honeybadger_msgs/msg/JointCommand), canonical order.
+
+        :param position: position targets (rad).
+        :param velocity: velocity targets (rad/s).
+        :param effort: feed-forward torques (N m).
+        :param kp: stiffness per joint (N m / rad).
+        :param kd: damping per joint (N m s / rad).
+        """
+
+    def send_damping(self, kd: float = C.DAMPING_KD) -> None:
+        """Send the safe damping mode: kp = 0, the given kd, no feed-forward (on the joint-command topic).
+
+        :param kd: the damping gain (N m s / rad).
+        """
+        zeros = np.zeros(C.NUM_JOINTS)
+        latest = self.joints.latest()
+        position = latest.position if latest is not None else C.NOMINAL_JOINT_POS
+        self.send_joint_command(np.array(position, dtype=float), zeros, zeros, zeros, np.full(C.NUM_JOINTS, kd))
+
+    @abc.abstractmethod
+    def request_reset(self, pose: str = "crouch") -> None:
+        """Ask the twin to put the robot back on the ground (a real robot has no one listening).
+
+        :param pose: ``"crouch"`` (upright, legs folded, as an operator sets it down) or ``"stand"``.
+        """
