@@ -34,9 +34,13 @@ import numpy as np
 
 from honeybadger_gym import constants as C
 from honeybadger_gym import rewards
-from honeybadger_gym.control.cpg import CPGController
+from honeybadger_gym.control.cpg import CPGController, TrotCPG
+from honeybadger_gym.control.filters import make_filter
 from honeybadger_gym.control.jtp import JTPController
 from honeybadger_gym.tasks import Task
+
+#: The control architectures.
+CONTROLS: tuple[str, ...] = ("jtp", "cpg")
 
 #: The observation's blocks, in order, with their sizes (the CPG's phases are appended last).
 OBSERVATION_BLOCKS: tuple[tuple[str, int], ...] = (
@@ -137,6 +141,34 @@ def orientation(quat: np.ndarray) -> tuple[float, float, np.ndarray]:
     return roll, pitch, gravity
 
 
+def make_controller(control: str, control_dt: float, action_filter: str = "one_euro",
+                    action_filter_kwargs: Mapping[str, float] | None = None,
+                    jtp_action_scale: tuple[float, ...] = C.JTP_ACTION_SCALE,
+                    cpg_frequency: float = C.CPG_FREQUENCY, cpg_foot_height: float = C.CPG_FOOT_HEIGHT,
+                    cpg_offset_bound: tuple[float, ...] = C.CPG_OFFSET_BOUND) -> JTPController | CPGController:
+    """The control architecture both backends use, with its action filter.
+
+    :param control: ``"jtp"`` (joint target prediction) or ``"cpg"`` (central pattern generator).
+    :param control_dt: the policy period (s).
+    :param action_filter: ``"one_euro"``, ``"low_pass"`` or ``"none"``.
+    :param action_filter_kwargs: the filter's keywords.
+    :param jtp_action_scale: JTP's phi for (j0, j1, j2) (rad).
+    :param cpg_frequency: the trot's frequency (Hz).
+    :param cpg_foot_height: the trot's maximum foot height h (m).
+    :param cpg_offset_bound: the box of the CPG action's foot offsets (x, y, z) (m).
+    :return: the controller.
+    """
+    if control not in CONTROLS:
+        raise ValueError(f"unknown control {control!r}; choose one of {list(CONTROLS)}")
+    filt = make_filter(action_filter, control_dt, **(action_filter_kwargs or {}))
+    if control == "jtp":
+        return JTPController(filt, jtp_action_scale)
+    from honeybadger_gym.kinematics import HoneyBadgerKinematics
+
+    return CPGController(filt, TrotCPG(cpg_frequency, control_dt, cpg_foot_height), HoneyBadgerKinematics(),
+                         cpg_offset_bound)
+
+
 class LocomotionCore:
     """Turns actions into joint targets and robot states into observations, rewards and episode ends.
 
@@ -153,6 +185,10 @@ class LocomotionCore:
     :param terminate_on_trunk_contact: whether the trunk touching the ground is a fall.
     :param joint_limit_margin: a joint within this of its limit is a safety trigger (rad).
     :param terminate_on_safety: whether a safety trigger ends the episode.
+    :param safety_tilt: roll or pitch beyond this is a safety trigger (rad); None: not checked (the
+        simulation counts it as a fall only; the robot also stops its motors).
+    :param safety_angular_speed: a trunk angular speed beyond this is a safety trigger (rad/s); None: not checked.
+    :param safety_torque: a measured joint torque beyond this is a safety trigger (N m); None: not checked.
     """
 
     def __init__(self, task: Task, controller: JTPController | CPGController, control_dt: float,
@@ -160,8 +196,11 @@ class LocomotionCore:
                  upright_coefficient: float = C.REWARD_UPRIGHT, energy_coefficient: float = C.REWARD_ENERGY,
                  fall_tilt: float = C.FALL_TILT, fall_angular_speed: float = C.FALL_ANGULAR_SPEED,
                  terminate_on_trunk_contact: bool = True, joint_limit_margin: float = C.JOINT_LIMIT_MARGIN,
-                 terminate_on_safety: bool = True) -> None:
+                 terminate_on_safety: bool = True, safety_tilt: float | None = None,
+                 safety_angular_speed: float | None = None, safety_torque: float | None = None) -> None:
         self.task, self.controller, self.control_dt = task, controller, control_dt
+        self.safety_tilt, self.safety_angular_speed = safety_tilt, safety_angular_speed
+        self.safety_torque = safety_torque
         control = "cpg" if isinstance(controller, CPGController) else "jtp"
         self.slices = observation_slices(control)
         self.observation_size = max(s.stop for s in self.slices.values())
@@ -192,6 +231,10 @@ class LocomotionCore:
             and np.all(C.NOMINAL_JOINT_POS + controller.scale <= C.JOINT_UPPER)))
         self._zero3 = np.zeros(3)
         self._inv_dt = 1.0 / control_dt
+        # the curriculum's bookkeeping: the sum of the true (vx, vy) over the episode
+        self._track_velocity = task.curriculum is not None
+        self.velocity_sum = np.zeros(2)
+        self.episode_steps = 0
 
     # ---------------------------------------------------------------------------------- episode
     def reset(self, command: np.ndarray) -> None:
@@ -201,6 +244,42 @@ class LocomotionCore:
         self.action = np.zeros(C.NUM_JOINTS)
         self._prev_gyro = None
         self.controller.reset()
+
+    def start_episode(self, rng: np.random.Generator, command: object = None) -> np.ndarray:
+        """End the previous episode (the curriculum learns from it), draw a command and :meth:`reset`.
+
+        :param rng: the env's generator.
+        :param command: a fixed command (``reset(options={"command": ...})``), or None to draw one.
+        :return: the episode's command.
+        """
+        if self.episode_steps:
+            self.task.end_episode(self.command, self.velocity_sum, self.episode_steps)
+        command = self.task.sample_command(rng, command)
+        self.reset(command)
+        self.velocity_sum = np.zeros(2)
+        self.episode_steps = 0
+        return command
+
+    def finish_step(self, state: RobotState, observed: RobotState,
+                    true_velocity: np.ndarray) -> tuple[np.ndarray, float, bool, dict]:
+        """Everything after a policy period, for both backends: observation, reward, episode end.
+
+        :param state: the reading the reward and the episode end are computed on.
+        :param observed: the reading the policy sees (``state`` with sensor noise, or ``state`` itself).
+        :param true_velocity: the best known body-frame velocity (true in simulation), for the
+            curriculum and ``info["velocity"]``.
+        :return: observation, reward, terminated, and the info keys ``fell``, ``fall_cause``,
+            ``safety_trigger``, ``reward_terms``, ``velocity``.
+        """
+        obs = self.observe(observed)
+        reward, terms, fall, safety = self.evaluate(state)
+        terminated = fall is not None or (safety is not None and self.terminate_on_safety)
+        if self._track_velocity:
+            self.velocity_sum += true_velocity[:2]
+        self.episode_steps += 1
+        info = {"fell": fall is not None, "fall_cause": fall, "safety_trigger": safety, "reward_terms": terms,
+                "velocity": true_velocity}
+        return obs, reward, terminated, info
 
     # ---------------------------------------------------------------------------------- action
     @staticmethod
@@ -294,12 +373,29 @@ class LocomotionCore:
         return self.evaluate(state)[2]
 
     def safety_trigger(self, state: RobotState) -> str | None:
-        """:return: the first safety cause (``"nan"`` or ``"joint_limit:<joint>"``), or None."""
+        """The first safety cause of a reading, or None.
+
+        :param state: the reading.
+        :return: ``"nan"``, ``"joint_limit:<joint>"``, and where their limits are set ``"tilt"``,
+            ``"angular_speed"`` or ``"torque:<joint>"``.
+        """
         if not state.is_finite():
             return "nan"
         excess = np.maximum(self.safe_lower - state.joint_pos, state.joint_pos - self.safe_upper)
         if excess.max() > 0.0:
             return f"joint_limit:{C.JOINT_NAMES[int(excess.argmax())]}"
+        if self.safety_tilt is not None:
+            roll, pitch, _ = state.orientation()
+            if abs(roll) > self.safety_tilt or abs(pitch) > self.safety_tilt:
+                return "tilt"
+        if self.safety_angular_speed is not None:
+            gyro = state.angular_velocity
+            if math.sqrt(float(gyro @ gyro)) > self.safety_angular_speed:
+                return "angular_speed"
+        if self.safety_torque is not None:
+            torque = np.abs(state.joint_torque)
+            if torque.max() > self.safety_torque:
+                return f"torque:{C.JOINT_NAMES[int(torque.argmax())]}"
         return None
 
     def action_rate(self) -> float:

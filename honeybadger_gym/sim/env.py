@@ -20,13 +20,9 @@ from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
 from honeybadger_gym import constants as C
-from honeybadger_gym.control.cpg import CPGController, TrotCPG
-from honeybadger_gym.control.filters import make_filter
-from honeybadger_gym.control.jtp import JTPController
-from honeybadger_gym.locomotion import LocomotionCore, RobotState, rotate_to_body
+from honeybadger_gym.locomotion import CONTROLS, LocomotionCore, RobotState, make_controller, rotate_to_body
 from honeybadger_gym.tasks import Task
 
-CONTROLS = ("jtp", "cpg")
 OBSERVATION_NOISE = ("none", "robot")
 VELOCITY_SOURCES = ("true", "estimated")
 
@@ -223,14 +219,8 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         }
 
         # ---- shared locomotion code
-        action_filter = make_filter(action_filter, self.control_dt, **(action_filter_kwargs or {}))
-        if control == "jtp":
-            controller: JTPController | CPGController = JTPController(action_filter, jtp_action_scale)
-        else:
-            from honeybadger_gym.kinematics import HoneyBadgerKinematics
-
-            controller = CPGController(action_filter, TrotCPG(cpg_frequency, self.control_dt, cpg_foot_height),
-                                       HoneyBadgerKinematics(), cpg_offset_bound)
+        controller = make_controller(control, self.control_dt, action_filter, action_filter_kwargs,
+                                     jtp_action_scale, cpg_frequency, cpg_foot_height, cpg_offset_bound)
         self.core = LocomotionCore(
             Task(task, target_velocity, command_range, curriculum, curriculum_kwargs, yaw_coefficient),
             controller, self.control_dt, observation_scales, reward_scale, upright_coefficient,
@@ -254,10 +244,7 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         self._pending: deque[tuple[int, np.ndarray]] = deque()
         self._substep = 0
         self.action_delay_substeps = 0
-        self._velocity_sum = np.zeros(2)
-        self._track_velocity_sum = self.core.task.curriculum is not None  # only the curriculum needs it
         self._command = np.zeros(2)
-        self._episode_steps = 0
         self._needs_reset = True
         self._renderer: Any = None
 
@@ -354,10 +341,7 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         unknown = set(options) - {"command", "action_delay_substeps"}
         if unknown:
             raise ValueError(f"unknown reset option(s) {sorted(unknown)}; valid: ['action_delay_substeps', 'command']")
-        task = self.core.task
-        if self._episode_steps:
-            task.end_episode(self.core.command, self._velocity_sum, self._episode_steps)
-        command = task.sample_command(self.np_random, options.get("command"))
+        command = self.core.start_episode(self.np_random, options.get("command"))
         delay = options.get("action_delay_substeps")
         if delay is None:
             low, high = self.delay_range_substeps
@@ -374,10 +358,7 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         mujoco.mj_forward(m, d)
         self._pending.clear()
         self._substep = 0
-        self._velocity_sum = np.zeros(2)
-        self._episode_steps = 0
         self._needs_reset = False
-        self.core.reset(command)
         if self.estimator is not None:
             self.estimator.reset()
         self._command = command.copy()
@@ -415,15 +396,9 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         if self.estimator is not None:
             state.linear_velocity = self.estimator.v.copy()
             info["velocity_estimate"] = state.linear_velocity
-        obs = self.core.observe(self._noisy(state))
-        reward, terms, fall, safety = self.core.evaluate(state)
-        terminated = fall is not None or (safety is not None and self.core.terminate_on_safety)
+        obs, reward, terminated, step_info = self.core.finish_step(state, self._noisy(state), true_velocity)
         self._needs_reset = terminated
-        if self._track_velocity_sum:
-            self._velocity_sum += true_velocity[:2]
-        self._episode_steps += 1
-        info.update(physics_error=False, fell=fall is not None, fall_cause=fall, safety_trigger=safety,
-                    reward_terms=terms, velocity=true_velocity, foot_contact=state.foot_contact)
+        info.update(step_info, physics_error=False, foot_contact=state.foot_contact)
         if self.render_mode == "human":
             self.render()
         return obs, reward, terminated, False, info
