@@ -15,6 +15,11 @@ HoneyBadger-MaxX-CPG-v0        max_x       CPG foot offsets        55 / 12
 HoneyBadger-TrackXY-JTP-v0     track_xy    joint target offsets    53 / 12
 HoneyBadger-TrackXY-CPG-v0     track_xy    CPG foot offsets        55 / 12
 =============================  ==========  ======================  ===================
+
+and the real robot's (over ROS 2; :class:`honeybadger_gym.real.env.HoneyBadgerRealEnv`), with the same
+spaces and 20 s episodes: ``HoneyBadger-Real-{TrackX,MaxX,TrackXY}-{JTP,CPG}-v0``::
+
+    env = gym.make("HoneyBadger-Real-TrackX-CPG-v0", transport_kwargs={"domain_id": 0}, operator="console")
 """
 
 from gymnasium.envs.registration import register, registry
@@ -29,15 +34,18 @@ SIM_ENV_IDS: tuple[str, ...] = tuple(
     f"HoneyBadger-{task_id}-{control.upper()}-v0" for task_id in TASK_IDS.values() for control in ("jtp", "cpg")
 )
 
+#: The registered real-robot env ids.
+REAL_ENV_IDS: tuple[str, ...] = tuple(env_id.replace("HoneyBadger-", "HoneyBadger-Real-") for env_id in SIM_ENV_IDS)
+
 for _task, _task_id in TASK_IDS.items():
     for _control in ("jtp", "cpg"):
-        _env_id = f"HoneyBadger-{_task_id}-{_control.upper()}-v0"
-        if _env_id not in registry:
-            register(
-                id=_env_id,
-                entry_point="honeybadger_gym.sim:HoneyBadgerSimEnv",
-                max_episode_steps=constants.MAX_EPISODE_STEPS,
-                kwargs={"task": _task, "control": _control},
-            )
+        for _prefix, _entry, _steps in (
+            ("HoneyBadger", "honeybadger_gym.sim:HoneyBadgerSimEnv", constants.MAX_EPISODE_STEPS),
+            ("HoneyBadger-Real", "honeybadger_gym.real.env:HoneyBadgerRealEnv", constants.MAX_EPISODE_STEPS_ROBOT),
+        ):
+            _env_id = f"{_prefix}-{_task_id}-{_control.upper()}-v0"
+            if _env_id not in registry:
+                register(id=_env_id, entry_point=_entry, max_episode_steps=_steps,
+                         kwargs={"task": _task, "control": _control})
 
-__all__ = ["SIM_ENV_IDS", "constants"]
+__all__ = ["REAL_ENV_IDS", "SIM_ENV_IDS", "constants"]

@@ -1,0 +1,316 @@
+"""The real-robot env against an in-process fake robot: loop, clock, safety, reset, shared code.
+
+The fake (a :class:`Transport` publishing readings from a thread at 200 Hz) follows position
+commands exactly, so what the env sends and what it reads can be checked; the DDS path and the
+MuJoCo twin are tested in the twin's integration tests.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import honeybadger_gym  # noqa: F401 - registers the ids
+from honeybadger_gym import constants as C
+from honeybadger_gym.locomotion import RobotState
+from honeybadger_gym.real.clock import Ticker
+from honeybadger_gym.real.env import HoneyBadgerRealEnv, make_transport
+from honeybadger_gym.real.transport import ImuReading, JointReading, Transport, canonical_order
+
+CROUCH = np.array([q for leg in C.LEG_NAMES for q in (0.0, 1.3 * np.sign(C.NOMINAL_LEG_POSE[leg][1]),
+                                                      2.4 * np.sign(C.NOMINAL_LEG_POSE[leg][2]))])
+
+
+class FakeRobot(Transport):
+    """A robot that is wherever its last position command put it, read at ``rate`` Hz."""
+
+    def __init__(self, rate: float = C.SENSOR_RATE, start: np.ndarray = C.NOMINAL_JOINT_POS) -> None:
+        super().__init__()
+        self.q = np.array(start, dtype=float)
+        self.effort = np.zeros(C.NUM_JOINTS)
+        self.quat = np.array([1.0, 0.0, 0.0, 0.0])
+        self.gyro = np.zeros(3)
+        self.acc = np.array([0.0, 0.0, 9.81])
+        self.commands: list[tuple[str, object]] = []
+        self.publishing = threading.Event()
+        self.publishing.set()
+        self.follow = True
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, args=(1.0 / rate,), daemon=True)
+        self._thread.start()
+
+    def _run(self, period: float) -> None:
+        t0 = time.monotonic()
+        k = 0
+        while not self._stop.is_set():
+            k += 1
+            time.sleep(max(0.0, t0 + k * period - time.monotonic()))
+            if not self.publishing.is_set():
+                continue
+            now = time.monotonic()
+            self.joints.put(JointReading(now, now, self.q.copy(), np.zeros(C.NUM_JOINTS), self.effort.copy()))
+            self.imu.put(ImuReading(now, now, self.quat.copy(), self.gyro.copy(), self.acc.copy()))
+
+    def send_positions(self, targets: np.ndarray) -> None:
+        self.sent += 1
+        self.commands.append(("position", np.array(targets)))
+        if self.follow:
+            self.q = np.array(targets, dtype=float)
+
+    def send_joint_command(self, position: np.ndarray, velocity: np.ndarray, effort: np.ndarray,
+                           kp: np.ndarray, kd: np.ndarray) -> None:
+        self.sent += 1
+        self.commands.append(("pd", {"position": np.array(position), "kp": np.array(kp), "kd": np.array(kd)}))
+        if self.follow and np.any(kp > 0):
+            self.q = np.array(position, dtype=float)
+
+    def request_reset(self, pose: str = "crouch") -> None:
+        self.commands.append(("reset", pose))
+        self.q = CROUCH.copy() if pose == "crouch" else C.NOMINAL_JOINT_POS.copy()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def last_is_damping(self) -> bool:
+        kind, payload = self.commands[-1]
+        return kind == "pd" and not payload["kp"].any() and np.allclose(payload["kd"], C.DAMPING_KD)
+
+
+def make_env(robot: FakeRobot | None = None, **kwargs: object) -> tuple[HoneyBadgerRealEnv, FakeRobot, list]:
+    robot = robot or FakeRobot()
+    calls: list[str] = []
+    kwargs.setdefault("stand_up_duration", 0.1)
+    kwargs.setdefault("settle_duration", 0.0)
+    env = HoneyBadgerRealEnv(transport=robot, operator=lambda env, reason: calls.append(reason), **kwargs)
+    return env, robot, calls
+
+
+@pytest.fixture
+def env_robot():
+    env, robot, calls = make_env()
+    yield env, robot, calls
+    env.close()
+
+
+def test_registered_real_ids_share_the_sim_spaces():
+    for real_id, sim_id in zip(honeybadger_gym.REAL_ENV_IDS, honeybadger_gym.SIM_ENV_IDS, strict=True):
+        assert real_id == sim_id.replace("HoneyBadger-", "HoneyBadger-Real-")
+        assert gym.spec(real_id).max_episode_steps == 800  # 20 s at 40 Hz
+    robot = FakeRobot()
+    env = gym.make("HoneyBadger-Real-TrackX-CPG-v0", transport=robot, operator=lambda env, reason: None)
+    sim = gym.make("HoneyBadger-TrackX-CPG-v0")
+    assert env.observation_space == sim.observation_space and env.action_space == sim.action_space
+    env.close()
+    sim.close()
+
+
+def test_observation_and_reward_are_the_sim_envs_code():
+    """The same reading gives the same observation and reward in both backends' cores."""
+    env, robot, _ = make_env(control="cpg", cpg_frequency=C.CPG_FREQUENCY)
+    sim = gym.make("HoneyBadger-TrackX-CPG-v0").unwrapped
+    rng = np.random.default_rng(0)
+    state = RobotState(joint_pos=C.NOMINAL_JOINT_POS + rng.normal(0, 0.05, 12), joint_vel=rng.normal(0, 1, 12),
+                       joint_torque=rng.normal(0, 2, 12), quat=np.array([0.99, 0.05, -0.03, 0.1]) / 1.0065,
+                       angular_velocity=rng.normal(0, 0.3, 3), linear_acceleration=np.array([0.3, -0.1, 9.7]),
+                       linear_velocity=np.array([0.4, 0.05, 0.0]))
+    for core in (env.core, sim.core):
+        core.reset(np.array([0.5, 0.0]))
+    np.testing.assert_array_equal(env.core.observe(state), sim.core.observe(state))
+    assert env.core.reward(state) == sim.core.reward(state)
+    env.close()
+    robot.close()
+
+
+def test_nan_action_is_never_sent(env_robot):
+    env, robot, _ = env_robot
+    env.reset(seed=0)
+    sent = len(robot.commands)
+    for bad in (np.full(12, np.nan), np.r_[np.zeros(11), np.inf], np.zeros(5)):
+        with pytest.raises(ValueError):
+            env.step(bad)
+    assert len(robot.commands) == sent
+    env.step(np.zeros(12))
+    assert len(robot.commands) == sent + 1
+
+
+def test_targets_are_the_controllers_clipped_to_the_joint_ranges(env_robot):
+    env, robot, _ = env_robot
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.ones(12) * 5.0)  # clipped to 1 first
+    kind, sent = robot.commands[-1]
+    assert kind == "position"
+    np.testing.assert_array_equal(sent, info["targets"])
+    assert np.all(sent >= C.JOINT_LOWER) and np.all(sent <= C.JOINT_UPPER)
+    assert np.all(np.abs(sent - C.NOMINAL_JOINT_POS) <= np.tile(C.JTP_ACTION_SCALE, 4) + 1e-12)
+
+
+def test_pd_mode_sends_gains():
+    env, robot, _ = make_env(command_mode="pd", kp=40.0, kd=2.0)
+    env.reset(seed=0)
+    env.step(np.zeros(12))
+    kind, payload = robot.commands[-1]
+    assert kind == "pd"
+    np.testing.assert_array_equal(payload["kp"], np.full(12, 40.0))
+    np.testing.assert_array_equal(payload["kd"], np.full(12, 2.0))
+    env.close()
+
+
+def test_the_loop_holds_40_hz_and_counts_overruns(env_robot):
+    env, robot, _ = env_robot
+    env.reset(seed=0)
+    periods = []
+    for _ in range(40):
+        _, _, terminated, _, info = env.step(np.zeros(12))
+        assert not terminated
+        periods.append(info["timing"]["period"])
+    assert abs(np.mean(periods) - 0.025) < 1e-3
+    assert info["timing"]["overruns"] == 0
+    time.sleep(0.035)  # the agent took too long: this tick is late
+    _, _, _, _, info = env.step(np.zeros(12))
+    assert info["timing"]["overrun"] and info["timing"]["overruns"] == 1
+    assert info["timing"]["busy"] >= 0.035
+
+
+@pytest.mark.parametrize("cause, spoil", [
+    ("joint_limit:fr_j2", lambda r: r.q.__setitem__(2, C.JOINT_UPPER[2] - 0.01)),
+    ("tilt", lambda r: setattr(r, "quat", np.array([np.cos(0.3), np.sin(0.3), 0.0, 0.0]))),  # 34 deg roll
+    ("angular_speed", lambda r: setattr(r, "gyro", np.array([0.0, 0.0, 4.5]))),
+    ("torque:rl_j1", lambda r: r.effort.__setitem__(7, 18.5)),
+    ("nan", lambda r: setattr(r, "acc", np.array([0.0, np.nan, 9.81]))),
+    ("stale_state:joint_states", lambda r: r.publishing.clear()),
+])
+def test_each_safety_trigger_damps_and_ends_the_episode(cause, spoil):
+    env, robot, calls = make_env()
+    env.reset(seed=0)
+    env.step(np.zeros(12))
+    robot.follow = False
+    spoil(robot)
+    time.sleep(0.12 if cause.startswith("stale") else 0.02)
+    _, _, terminated, _, info = env.step(np.zeros(12))
+    assert terminated and info["safety_trigger"] == cause
+    assert robot.last_is_damping()
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(12))
+    env.close()
+
+
+def test_stale_state_is_seen_within_the_timeout():
+    env, robot, _ = make_env()
+    env.reset(seed=0)
+    robot.publishing.clear()
+    start = time.monotonic()
+    for _ in range(20):
+        _, _, terminated, _, info = env.step(np.zeros(12))
+        if terminated:
+            break
+    assert info["safety_trigger"] == "stale_state:joint_states"
+    assert time.monotonic() - start <= C.STALE_STATE_TIMEOUT + 2 * env.control_dt + 0.01
+    env.close()
+
+
+def test_reset_calls_the_operator_after_falls_but_not_after_timeouts(env_robot):
+    env, robot, calls = env_robot
+    _, info = env.reset(seed=0)
+    assert calls == ["start"] and info["operator_intervention"]
+    env.step(np.zeros(12))
+    _, info = env.reset()  # the time limit ended the episode: the robot still stands
+    assert calls == ["start"] and not info["operator_intervention"]
+    robot.gyro = np.array([0.0, 0.0, 5.0])
+    time.sleep(0.02)
+    _, _, terminated, _, info = env.step(np.zeros(12))
+    assert terminated and info["fell"] and info["fall_cause"] == "angular_speed"
+    robot.gyro = np.zeros(3)
+    env.reset()
+    assert calls == ["start", "safety:angular_speed"]
+    assert env.operator_interventions == 2
+
+
+def test_stand_up_interpolates_smoothly_to_the_nominal_pose():
+    robot = FakeRobot(start=CROUCH)
+    env, robot, _ = make_env(robot, stand_up_duration=0.5, settle_duration=0.1)
+    env.reset(seed=0)
+    targets = np.array([c[1] for c in robot.commands if c[0] == "position"])
+    assert len(targets) == 20 + 4  # 0.5 s and 0.1 s at 40 Hz
+    np.testing.assert_allclose(targets[-1], C.NOMINAL_JOINT_POS)
+    np.testing.assert_allclose(targets[0], CROUCH + (C.NOMINAL_JOINT_POS - CROUCH) * (3 / 400 - 2 / 8000), atol=1e-12)
+    progress = (targets - CROUCH) / (C.NOMINAL_JOINT_POS - CROUCH)
+    assert np.all(np.diff(progress, axis=0) >= -1e-12)  # monotone, every joint alike
+    assert np.ptp(progress, axis=1).max() < 1e-9
+    env.close()
+
+
+def test_a_robot_that_will_not_stand_gives_up_and_damps():
+    env, robot, calls = make_env(stand_up_attempts=2)
+    robot.quat = np.array([np.cos(0.4), np.sin(0.4), 0.0, 0.0])  # lying on its side
+    with pytest.raises(RuntimeError, match="did not stand up in 2 attempts"):
+        env.reset(seed=0)
+    assert calls == ["start", "safety:tilt"]
+    assert robot.last_is_damping()
+    env.close()
+
+
+def test_no_robot_gives_a_clear_error_quickly():
+    robot = FakeRobot()
+    robot.publishing.clear()
+    time.sleep(0.01)
+    robot.joints.drain()
+    env, robot, _ = make_env(robot, state_timeout=0.3)
+    start = time.monotonic()
+    with pytest.raises(RuntimeError, match="no fresh /joint_states and /imu within 0.3 s"):
+        env.reset(seed=0)
+    assert time.monotonic() - start < 1.0
+    env.close()
+
+
+def test_estimator_integrates_each_imu_sample():
+    """A constant forward acceleration, legs still: the estimate follows IMU, pulled back by odometry."""
+    env, robot, _ = make_env(estimator_kwargs={"use_odometry": False})
+    env.reset(seed=0)
+    robot.acc = np.array([1.0, 0.0, 9.81])  # 1 m/s^2 forward
+    t0 = time.monotonic()
+    for _ in range(20):
+        _, _, _, _, info = env.step(np.zeros(12))
+    elapsed = time.monotonic() - t0
+    assert info["velocity"][0] == pytest.approx(elapsed, abs=0.06)
+    env.close()
+
+
+def test_bad_keywords_are_named():
+    with pytest.raises(TypeError, match="unknown keyword"):
+        HoneyBadgerRealEnv(transport=FakeRobot(), kpp=3)
+    with pytest.raises(ValueError, match="command_mode"):
+        HoneyBadgerRealEnv(transport=FakeRobot(), command_mode="torque")
+    with pytest.raises(ValueError, match="operator"):
+        HoneyBadgerRealEnv(transport=FakeRobot(), operator="robot")
+    with pytest.raises(ValueError, match="transport"):
+        make_transport("zenoh")
+
+
+def test_joint_names_are_matched_in_any_order():
+    names = list(reversed(C.JOINT_NAMES)) + ["extra_joint"]
+    values = np.arange(13.0)
+    np.testing.assert_array_equal(values[canonical_order(names)], 11.0 - np.arange(12.0))
+    with pytest.raises(ValueError, match=r"lacks joint\(s\) \['fr_j0'\]"):
+        canonical_order(names[:-2])
+
+
+def test_ticker_has_no_drift_and_skips_after_a_long_stall():
+    now = [0.0]
+    ticker = Ticker(0.025, clock=lambda: now[0], sleep=lambda s: now.__setitem__(0, now[0] + s + 0.0004))
+    for _ in range(100):
+        now[0] += 0.010  # work
+        timing = ticker.wait()
+    assert now[0] == pytest.approx(100 * 0.025 + 0.0004, abs=1e-9)  # sleep overshoot does not add up
+    assert timing["overruns"] == 0
+    now[0] += 0.080  # a stall of three periods
+    timing = ticker.wait()
+    assert timing["overrun"] and timing["skipped"] == 2
+    now[0] += 0.001
+    timing = ticker.wait()
+    assert not timing["overrun"]
+    assert now[0] % 0.025 == pytest.approx(0.0004, abs=1e-6)  # back on the grid
