@@ -62,6 +62,7 @@ class WallClockCallback(BaseCallback):
 
     def _on_training_start(self) -> None:
         self.start = time.perf_counter()
+        self.cpu_start = time.process_time()
         self.learning_start: float | None = None
         self.learning_start_step = 0
 
@@ -70,6 +71,8 @@ class WallClockCallback(BaseCallback):
         if self.learning_start is None and self.num_timesteps >= getattr(self.model, "learning_starts", 0):
             self.learning_start, self.learning_start_step = now, self.num_timesteps
         self.logger.record("time/wall_clock_s", now - self.start)
+        # the process's CPU time: on a shared machine, what the run would take on a core of its own
+        self.logger.record("time/cpu_s", time.process_time() - self.cpu_start)
         return True
 
 
@@ -145,9 +148,10 @@ def read_progress(path: Path) -> dict[str, np.ndarray]:
     """The columns of an SB3 ``progress.csv`` that the panels need, rows without a return left out.
 
     :param path: The CSV file
-    :return: ``steps``, ``wall``, ``ret``, ``falls``, ``action_rate`` arrays (NaN where not logged)
+    :return: ``steps``, ``wall``, ``cpu``, ``ret``, ``falls``, ``action_rate`` arrays (NaN where not logged)
     """
-    columns = {"steps": "time/total_timesteps", "wall": "time/wall_clock_s", "ret": "rollout/ep_rew_mean",
+    columns = {"steps": "time/total_timesteps", "wall": "time/wall_clock_s", "cpu": "time/cpu_s",
+               "ret": "rollout/ep_rew_mean",
                "falls": "locomotion/falls", "action_rate": "locomotion/action_rate"}
     with open(path, newline="") as f:
         rows = [r for r in csv.DictReader(f) if r.get("rollout/ep_rew_mean")]
@@ -163,13 +167,15 @@ def _on_grid(runs: list[dict[str, np.ndarray]], key: str, grid: np.ndarray) -> n
     return np.array(rows)
 
 
-def plot(curves: dict[str, list[dict[str, np.ndarray]]], steps: int, env_id: str, path: Path) -> None:
+def plot(curves: dict[str, list[dict[str, np.ndarray]]], steps: int, env_id: str, path: Path,
+         clock: str = "wall") -> None:
     """Draw the four panels (mean over seeds, band from min to max) to ``path``.
 
     :param curves: For each algorithm, its runs' progress columns
     :param steps: Training length (env steps)
     :param env_id: The env id, for the title
     :param path: The PNG file
+    :param clock: ``"wall"`` (wall-clock seconds) or ``"cpu"`` (the process's CPU seconds) for panel 2
     """
     import matplotlib
 
@@ -183,7 +189,7 @@ def plot(curves: dict[str, list[dict[str, np.ndarray]]], steps: int, env_id: str
             continue
         # up to the last log dump that every seed reached (no flat extension past the data)
         grid = np.linspace(max(r["steps"][0] for r in runs), min(r["steps"][-1] for r in runs), 100)
-        wall = np.nanmean(_on_grid(runs, "wall", grid), axis=0)
+        wall = np.nanmean(_on_grid(runs, clock, grid), axis=0)
         for ax, key, x in ((axes[0], "ret", grid), (axes[1], "ret", wall), (axes[2], "falls", grid),
                            (axes[3], "action_rate", grid)):
             values = _on_grid(runs, key, grid)
@@ -191,7 +197,8 @@ def plot(curves: dict[str, list[dict[str, np.ndarray]]], steps: int, env_id: str
             if len(runs) > 1:
                 ax.fill_between(x, np.nanmin(values, axis=0), np.nanmax(values, axis=0), alpha=0.2,
                                 color=line.get_color())
-    for ax, xlabel, ylabel in zip(axes, ("env steps", "wall-clock time (s)", "env steps", "env steps"),
+    time_label = "wall-clock time (s)" if clock == "wall" else "CPU time (s, one thread)"
+    for ax, xlabel, ylabel in zip(axes, ("env steps", time_label, "env steps", "env steps"),
                                   ("return (mean of 5 episodes)", "return", "falls during training",
                                    "squared action-rate norm")):
         ax.set_xlabel(xlabel)
@@ -200,7 +207,7 @@ def plot(curves: dict[str, list[dict[str, np.ndarray]]], steps: int, env_id: str
     if axes[0].lines:
         axes[0].legend()
     seeds = max(len(r) for r in curves.values())
-    fig.suptitle(f"{env_id}: {steps} env steps, {seeds} seed(s)")
+    fig.suptitle(f"{env_id}: up to {steps} env steps, {seeds} seed(s)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -230,6 +237,23 @@ def table(results: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def time_to_reach(curves: dict[str, list[dict[str, np.ndarray]]], threshold: float,
+                  clock: str = "wall") -> dict[str, list[float]]:
+    """When each run's return first reached ``threshold``.
+
+    :param curves: For each algorithm, its runs' progress columns
+    :param threshold: The return to reach
+    :param clock: ``"wall"`` or ``"cpu"`` seconds
+    :return: For each algorithm, each run's seconds to the threshold (NaN if it never got there)
+    """
+    out: dict[str, list[float]] = {}
+    for algo, runs in curves.items():
+        for run in runs:
+            hit = np.flatnonzero(run["ret"] >= threshold)
+            out.setdefault(algo, []).append(float(run[clock][hit[0]]) if len(hit) else float("nan"))
+    return out
+
+
 def main() -> None:
     """Parse the arguments and run."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -240,8 +264,18 @@ def main() -> None:
     parser.add_argument("--learning-starts", type=int, default=None, help="random steps first (default: config's)")
     parser.add_argument("--episode-steps", type=int, default=None, help="episode length (default: the env's 400)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (the wall-clock figures depend on it)")
+    parser.add_argument("--algo-steps", nargs="*", default=[], metavar="ALGO=STEPS",
+                        help="per-algorithm training length, e.g. droq=8000 (the costly ones in a budget)")
+    parser.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                        help="time axis of panel 2: wall-clock, or the process's CPU time (fair on a shared machine)")
     parser.add_argument("--out", type=Path, default=Path("logs/compare"))
     args = parser.parse_args()
+    algo_steps = {}
+    for item in args.algo_steps:
+        name, _, value = item.partition("=")
+        if name not in ALGORITHMS or not value.isdigit():
+            parser.error(f"--algo-steps takes ALGO=STEPS with ALGO one of {list(ALGORITHMS)}, got {item!r}")
+        algo_steps[name] = int(value)
 
     th.set_num_threads(args.threads)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -249,14 +283,26 @@ def main() -> None:
     for algo in args.algos:
         for seed in args.seeds:
             run_dir = args.out / f"{algo}_s{seed}"
-            result = train_one(algo, args.env, seed, args.steps, run_dir, args.learning_starts, args.episode_steps)
+            result = train_one(algo, args.env, seed, algo_steps.get(algo, args.steps), run_dir,
+                               args.learning_starts, args.episode_steps)
             print(f"{algo} seed {seed}: {result['seconds']:.0f} s ({result['ms_per_step']:.1f} ms per env step), "
                   f"return {result['final_return']:.1f}, {result['falls']} falls", flush=True)
             results.append(result)
             curves.setdefault(algo, []).append(read_progress(run_dir / "progress.csv"))
-    plot(curves, args.steps, args.env, args.out / "comparison.png")
-    text = (f"{args.env}, {args.steps} env steps per run, seeds {args.seeds}, {args.threads} torch thread(s)\n\n"
-            + table(results) + "\n")
+    plot(curves, max([args.steps, *algo_steps.values()]), args.env, args.out / "comparison.png", args.clock)
+    text = (f"{args.env}, {args.steps} env steps per run ({algo_steps or 'all alike'}), seeds {args.seeds}, "
+            f"{args.threads} torch thread(s)\n\n" + table(results) + "\n")
+    if "crossq" in curves:
+        # the paper's claim is about the time to reach CrossQ's performance: take 90 % of its final return
+        finals = [r["final_return"] for r in results if r["algo"] == "crossq"]
+        threshold = 0.9 * float(np.mean(finals))
+        reach = time_to_reach(curves, threshold, args.clock)
+        base = np.nanmean(reach["crossq"])
+        text += f"\nTime ({args.clock}) to a return of {threshold:.1f} (90 % of CrossQ's final):\n\n"
+        for algo, seconds in reach.items():
+            got = [s for s in seconds if np.isfinite(s)]
+            text += (f"- {LABELS[algo]}: " + (f"{np.mean(got):.0f} s ({np.mean(got) / base:.1f}x CrossQ)"
+                     if got else "not reached") + f" in {len(got)} of {len(seconds)} run(s)\n")
     (args.out / "comparison.md").write_text(text)
     print(text)
     print(f"wrote {args.out / 'comparison.png'} and {args.out / 'comparison.md'}")
