@@ -295,3 +295,24 @@ def test_gsde_runs():
     model = CrossQ("MlpPolicy", "Pendulum-v1", use_sde=True, **FAST)
     model.learn(150)
     assert model._n_updates == 50
+
+
+def test_moving_the_policy_keeps_the_flat_buffers_and_the_optimizer_state():
+    """``policy.to(...)`` converts parameters one by one; the optimizers must still step the module's weights."""
+    model = CrossQ("MlpPolicy", "Pendulum-v1", learning_starts=50, seed=0, device="cpu")
+    model.learn(80)
+    policy = model.policy
+    moments = policy.critic.optimizer.state_dict()["state"][0]["exp_avg"].clone()
+    policy.double()
+    assert policy.critic.optimizer.state_dict()["state"][0]["exp_avg"].dtype == th.float64
+    policy.float()
+    for net in (policy.actor, policy.critic):
+        flat = net.flat_params
+        start, end = flat.data_ptr(), flat.data_ptr() + flat.numel() * flat.element_size()
+        assert all(start <= p.data_ptr() < end for p in net.parameters() if p.requires_grad
+                   and not (net is policy.critic and policy.share_features_extractor))
+        assert net.optimizer.param_groups[0]["params"][0] is flat
+    th.testing.assert_close(policy.critic.optimizer.state_dict()["state"][0]["exp_avg"], moments)
+    before = [p.detach().clone() for p in policy.critic.parameters()]
+    model.learn(20, reset_num_timesteps=False)
+    assert any(not th.equal(b, p) for b, p in zip(before, policy.critic.parameters(), strict=True))

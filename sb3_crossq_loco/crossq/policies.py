@@ -836,6 +836,29 @@ class CrossQPolicy(BasePolicy):
             object.__setattr__(net, "flat_grad", flat.grad)
             net.optimizer = self._make_optimizer([flat], net.optimizer.param_groups[0]["lr"])
 
+    def _apply(self, fn: Any, recurse: bool = True) -> "CrossQPolicy":
+        """Keep the flat buffers of :meth:`flatten_parameters` through ``.to()``, ``.double()`` and the like.
+
+        Converting the module converts each parameter on its own, which would cut them loose from the flat
+        buffer the optimizer steps. So the buffers are undone first and rebuilt after, and the optimizers'
+        state (Adam's moments, the learning rate) is carried over, converted like the parameters.
+        """
+        flat_nets = [net for net in (self.actor, self.critic) if getattr(net, "flat_params", None) is not None]
+        states = {}
+        for net in flat_nets:
+            states[id(net)] = net.optimizer.state_dict()
+            object.__setattr__(net, "flat_params", None)
+            object.__setattr__(net, "flat_grad", None)
+        super()._apply(fn, recurse)
+        if flat_nets:
+            for net in flat_nets:  # fresh, separate gradients: flatten_parameters makes views of a new buffer
+                for param in net.parameters():
+                    param.grad = None
+            self.flatten_parameters()
+            for net in flat_nets:
+                net.optimizer.load_state_dict(states[id(net)])  # casts the moments to the new device and dtype
+        return self
+
     def _critic_parameters(self) -> list[nn.Parameter]:
         if self.share_features_extractor:
             return [p for name, p in self.critic.named_parameters() if "features_extractor" not in name]
