@@ -246,6 +246,19 @@ SAFETY_TILT: Final = FALL_TILT
 SAFETY_ANGULAR_SPEED: Final = FALL_ANGULAR_SPEED
 #: A measured joint torque beyond this is a safety trigger (N m): the motors' peak.
 SAFETY_TORQUE: Final = PEAK_TORQUE
+#: The twin's "crouch" reset: the legs folded flat under the trunk, per leg (j0, j1, j2), mirrored as
+#: NOMINAL_LEG_POSE. Our choice: the twin places the robot there and lets it settle in damping for
+#: CROUCH_SETTLE_TIME, so it rests as a robot set down with its drives damping: trunk upright at about
+#: 0.055 m on its folded legs, knees on their j2 = 0 stops (inside JOINT_LIMIT_MARGIN).
+CROUCH_LEG_POSE: Final = {
+    "fr": (0.05, 0.0, -0.2),
+    "fl": (-0.05, 0.0, 0.2),
+    "rl": (0.05, 0.0, 0.2),
+    "rr": (-0.05, 0.0, -0.2),
+}
+CROUCH_JOINT_POS: Final = np.array([q for leg in LEG_NAMES for q in CROUCH_LEG_POSE[leg]])
+#: Physics time the twin lets a crouch settle in damping, fast-forwarded (s).
+CROUCH_SETTLE_TIME: Final = 2.0
 #: After a reset the robot stands up by interpolating its joint targets to the nominal pose over this (s).
 STAND_UP_DURATION: Final = 1.5
 #: Real-robot episodes: 20 s at 40 Hz.
@@ -259,7 +272,15 @@ TOPIC_POSITION_COMMAND: Final = "/forward_position_controller/commands"
 #: Per-joint position, velocity, effort, kp, kd (honeybadger_msgs/msg/JointCommand, shipped as a
 #: .msg file); damping is sent on it as kp = 0, kd = DAMPING_KD.
 TOPIC_JOINT_COMMAND: Final = "/honeybadger/joint_command"
-#: Reset requests to the twin (std_msgs/msg/String: "crouch" or "stand").
+#: Reset requests to the twin (std_msgs/msg/String, one of RESET_POSES).
 TOPIC_RESET: Final = "/honeybadger/reset"
+#: The poses a reset request may ask for: "crouch" (trunk on the ground, legs folded, as an operator
+#: sets the robot down) or "stand" (the home keyframe).
+RESET_POSES: Final = ("crouch", "stand")
 #: The twin's ground truth (nav_msgs/msg/Odometry: world pose, body-frame twist); not on the robot.
 TOPIC_TRUTH: Final = "/honeybadger/debug/odometry"
+#: The twin's drive mode (std_msgs/msg/String: "damping", "position" or "joint_command"), sent on change
+#: and kept for late readers; not on the robot.
+TOPIC_MODE: Final = "/honeybadger/debug/mode"
+#: The twin's counters (std_msgs/msg/String holding JSON: mode, rejected commands, lag, ...); not on the robot.
+TOPIC_STATUS: Final = "/honeybadger/debug/status"

@@ -1,0 +1,361 @@
+"""The ``"dds"`` transport: Eclipse Cyclone DDS speaking ROS 2's wire protocol, no ROS install needed.
+
+A ROS 2 node on the robot (``rmw_cyclonedds``) and this transport meet on the same DDS topics: ROS
+topic ``/joint_states`` is DDS topic ``rt/joint_states`` with type
+``sensor_msgs::msg::dds_::JointState_`` (see :mod:`honeybadger_gym.real.messages`), plain CDR.
+
+Quality of service, and why (ROS 2's rules: a reliable writer serves both best-effort and
+reliable readers; a best-effort writer serves only best-effort readers):
+
+- Sensor readers (``/joint_states``, ``/imu``, the twin's truth): keep the last
+  :data:`SENSOR_DEPTH` samples, best effort by default (ROS 2's sensor-data profile: a late sample
+  is worth less than the next one), so they match whatever the robot's broadcasters publish with.
+  ``sensor_reliability="reliable"`` asks for reliable delivery; it then only matches reliable writers
+  (ros2_control's broadcasters and the twin are).
+- Command writers (position targets, joint commands, resets): reliable, keep last 1. ros2_control's
+  forward command controller subscribes with ROS 2's default QoS (reliable), which a best-effort
+  writer would not match; keep-last 1 means a new command replaces an undelivered old one instead of
+  queueing behind it.
+
+Readings are taken on one receive thread that blocks in a DDS wait-set (no polling, no GIL held
+while waiting) and put into the :class:`~honeybadger_gym.real.transport.Transport` queues.
+
+Cyclone DDS reads its configuration from ``CYCLONEDDS_URI`` when the first participant of the
+process is created: tests and the twin pin it to the loopback interface with the repository's
+``cyclonedds-loopback.xml`` (see :func:`honeybadger_gym.twin.loopback_config_uri`).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+from cyclonedds.core import (
+    Entity,
+    GuardCondition,
+    InstanceState,
+    Policy,
+    Qos,
+    ReadCondition,
+    SampleState,
+    ViewState,
+    WaitSet,
+)
+from cyclonedds.domain import DomainParticipant
+from cyclonedds.pub import DataWriter
+from cyclonedds.sub import DataReader
+from cyclonedds.topic import Topic
+from cyclonedds.util import duration
+
+from honeybadger_gym import constants as C
+from honeybadger_gym.real import messages as M
+from honeybadger_gym.real.transport import ImuReading, JointReading, Transport, TruthReading, canonical_order
+
+#: Values of the ``sensor_reliability`` keyword.
+SENSOR_RELIABILITY = ("best_effort", "reliable")
+#: Samples a sensor reader keeps between two takes (ROS 2's sensor-data profile keeps 5).
+SENSOR_DEPTH = 5
+#: Samples a sensor writer keeps for reliable readers (ROS 2's default profile keeps 10).
+SENSOR_WRITER_DEPTH = 10
+#: The largest DDS domain id Cyclone's default port mapping allows.
+MAX_DOMAIN_ID = 232
+#: What the receive thread takes from a reader at once.
+_TAKE_BATCH = 64
+#: ROS 2 serialises with plain CDR (XCDR1); say so rather than rely on the binding's default.
+_CDR = Policy.DataRepresentation(use_cdrv0_representation=True)
+
+
+def ros_topic_name(name: str) -> str:
+    """The DDS topic a ROS 2 topic travels on: ``"/joint_states"`` -> ``"rt/joint_states"``.
+
+    :param name: a ROS 2 topic name, absolute (``/a/b``) or relative to the root namespace (``a/b``).
+    :return: the DDS topic name.
+    :raises ValueError: if the name is empty or holds characters ROS 2 does not allow.
+    """
+    if not isinstance(name, str):
+        raise ValueError(f"a topic name must be a string, got {name!r}")
+    bare = name[1:] if name.startswith("/") else name
+    parts = bare.split("/")
+    if not bare or any(not part or not all(c.isalnum() or c == "_" for c in part) or part[0].isdigit()
+                       for part in parts):
+        raise ValueError(f"{name!r} is not a valid ROS 2 topic name (need /word/word..., letters, digits, _)")
+    return "rt/" + bare
+
+
+def sensor_reader_qos(reliability: str = "best_effort") -> Qos:
+    """:param reliability: ``"best_effort"`` or ``"reliable"``.
+    :return: the QoS of a sensor reader (keep last :data:`SENSOR_DEPTH`).
+    """
+    if reliability not in SENSOR_RELIABILITY:
+        raise ValueError(f"unknown sensor_reliability {reliability!r}; choose one of {list(SENSOR_RELIABILITY)}")
+    policy = Policy.Reliability.BestEffort if reliability == "best_effort" else Policy.Reliability.Reliable(0)
+    return Qos(policy, Policy.History.KeepLast(SENSOR_DEPTH), _CDR)
+
+
+def sensor_writer_qos() -> Qos:
+    """:return: the QoS of a sensor writer (the twin's): reliable, so both kinds of reader match it."""
+    return Qos(Policy.Reliability.Reliable(duration(milliseconds=10)), Policy.History.KeepLast(SENSOR_WRITER_DEPTH),
+               _CDR)
+
+
+def command_qos() -> Qos:
+    """:return: the QoS of command writers and readers: reliable, keep last 1."""
+    return Qos(Policy.Reliability.Reliable(duration(milliseconds=10)), Policy.History.KeepLast(1), _CDR)
+
+
+def latched_qos() -> Qos:
+    """:return: the QoS of a status a late reader still gets: reliable, transient local, keep last 1."""
+    return Qos(Policy.Reliability.Reliable(duration(milliseconds=10)), Policy.History.KeepLast(1),
+               Policy.Durability.TransientLocal, _CDR)
+
+
+def quaternion_from_ros(q: M.Quaternion) -> np.ndarray:
+    """:param q: a ROS quaternion, (x, y, z, w).
+    :return: ours, (w, x, y, z).
+    """
+    return np.array([q.w, q.x, q.y, q.z])
+
+
+def quaternion_to_ros(wxyz: np.ndarray) -> M.Quaternion:
+    """:param wxyz: our quaternion, (w, x, y, z).
+    :return: the ROS quaternion, (x, y, z, w).
+    """
+    w, x, y, z = (float(v) for v in wxyz)
+    return M.Quaternion(x=x, y=y, z=z, w=w)
+
+
+def vector3(v: M.Vector3 | M.Point) -> np.ndarray:
+    """:param v: a ROS vector or point.
+    :return: it as an array (x, y, z).
+    """
+    return np.array([v.x, v.y, v.z])
+
+
+def delete_entities(*entities: Entity | None) -> None:
+    """Delete DDS entities now, in the order given (children before their participant), not at garbage collection.
+
+    :param entities: the entities (None is skipped).
+    """
+    for entity in entities:
+        if entity is not None:
+            Entity.__del__(entity)  # the binding's own deletion; a second call (at GC) is a no-op
+
+
+class DDSTransport(Transport):
+    """The real env's transport over Cyclone DDS, interoperable with ROS 2 nodes using ``rmw_cyclonedds``.
+
+    Subscribes to the joint states, the IMU and (the twin's) ground truth and publishes position
+    targets (std_msgs/Float64MultiArray, 12 values in canonical order, the ros2_control forward
+    controller's convention), per-joint PD commands (honeybadger_msgs/JointCommand) and reset requests
+    (std_msgs/String). See the module docstring for the QoS.
+
+    :param domain_id: the DDS domain (ROS 2's ``ROS_DOMAIN_ID``), 0 .. 232.
+    :param joint_states_topic: sensor_msgs/JointState, any joint order (matched by name).
+    :param imu_topic: sensor_msgs/Imu, orientation (x, y, z, w) as ROS sends it.
+    :param position_command_topic: std_msgs/Float64MultiArray position targets.
+    :param joint_command_topic: honeybadger_msgs/JointCommand.
+    :param reset_topic: std_msgs/String reset requests (``"crouch"`` or ``"stand"``).
+    :param truth_topic: nav_msgs/Odometry ground truth (only the twin publishes it).
+    :param sensor_reliability: ``"best_effort"`` (matches any writer) or ``"reliable"``.
+    :param match_timeout: how long :meth:`request_reset` waits for a listener it has not yet
+        discovered (s); a real robot has none, so it gives up after this.
+    :raises ValueError: on a bad domain id, topic name or reliability.
+    """
+
+    def __init__(
+        self,
+        domain_id: int = 0,
+        *,
+        joint_states_topic: str = C.TOPIC_JOINT_STATES,
+        imu_topic: str = C.TOPIC_IMU,
+        position_command_topic: str = C.TOPIC_POSITION_COMMAND,
+        joint_command_topic: str = C.TOPIC_JOINT_COMMAND,
+        reset_topic: str = C.TOPIC_RESET,
+        truth_topic: str = C.TOPIC_TRUTH,
+        sensor_reliability: str = "best_effort",
+        match_timeout: float = 1.0,
+    ) -> None:
+        super().__init__()
+        if isinstance(domain_id, bool) or not isinstance(domain_id, int) or not 0 <= domain_id <= MAX_DOMAIN_ID:
+            raise ValueError(f"domain_id must be a whole number in 0..{MAX_DOMAIN_ID}, got {domain_id!r}")
+        if match_timeout < 0:
+            raise ValueError(f"match_timeout must be >= 0, got {match_timeout}")
+        reader_qos = sensor_reader_qos(sensor_reliability)
+        names = {key: ros_topic_name(topic) for key, topic in (
+            ("joint_states", joint_states_topic), ("imu", imu_topic), ("truth", truth_topic),
+            ("position", position_command_topic), ("joint_command", joint_command_topic), ("reset", reset_topic))}
+        self.domain_id = domain_id
+        self.topics = names
+        self.match_timeout = float(match_timeout)
+
+        self.participant = DomainParticipant(domain_id)
+        p = self.participant
+        self._topics = [Topic(p, names["joint_states"], M.JointState), Topic(p, names["imu"], M.Imu),
+                        Topic(p, names["truth"], M.Odometry), Topic(p, names["position"], M.Float64MultiArray),
+                        Topic(p, names["joint_command"], M.JointCommand), Topic(p, names["reset"], M.String)]
+        joint_topic, imu_topic_, truth_topic_, position_topic, command_topic, reset_topic_ = self._topics
+        self._readers = [DataReader(p, joint_topic, reader_qos), DataReader(p, imu_topic_, reader_qos),
+                         DataReader(p, truth_topic_, reader_qos)]
+        qos = command_qos()
+        self._position_writer = DataWriter(p, position_topic, qos)
+        self._command_writer = DataWriter(p, command_topic, qos)
+        self._reset_writer = DataWriter(p, reset_topic_, qos)
+
+        self._handlers = (self._on_joint_state, self._on_imu, self._on_truth)
+        self._order: np.ndarray | None = None
+        self._order_names: tuple[str, ...] | None = None
+        self._waitset = WaitSet(p)
+        any_state = SampleState.Any | ViewState.Any | InstanceState.Any
+        self._conditions = [ReadCondition(reader, any_state) for reader in self._readers]
+        for condition in self._conditions:
+            self._waitset.attach(condition)
+        self._wake = GuardCondition(p)
+        self._waitset.attach(self._wake)
+        self._closed = False
+        self._thread = threading.Thread(target=self._receive, name="dds-transport-receive", daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------------ receiving (on the receive thread)
+    def _receive(self) -> None:
+        readers, handlers = self._readers, self._handlers
+        while not self._closed:
+            self._waitset.wait(duration(milliseconds=200))
+            if self._closed:
+                break
+            for reader, handle in zip(readers, handlers):
+                samples = reader.take(N=_TAKE_BATCH)
+                if not samples:
+                    continue
+                received = time.monotonic()
+                for sample in samples:
+                    if not sample.sample_info.valid_data:
+                        continue
+                    try:
+                        handle(sample, received)
+                    except Exception as exc:  # noqa: BLE001 - a receive thread must not die; check() raises it
+                        self._fail(f"{type(exc).__name__} handling a {type(sample).__name__}: {exc}")
+
+    def _fail(self, message: str) -> None:
+        if self.error is None:  # keep the first: later ones are usually its consequences
+            self.error = message
+
+    def _on_joint_state(self, msg: M.JointState, received: float) -> None:
+        names = tuple(msg.name)
+        if names != self._order_names:
+            try:
+                self._order = canonical_order(names)
+            except ValueError as exc:
+                self._fail(str(exc))
+                return
+            self._order_names = names
+        n = len(names)
+        for field, values in (("position", msg.position), ("velocity", msg.velocity), ("effort", msg.effort)):
+            if len(values) != n:
+                self._fail(f"joint_states has {len(values)} {field} values for {n} joint names")
+                return
+        order = self._order
+        self.joints.put(JointReading(
+            received=received, stamp=M.seconds(msg.header.stamp),
+            position=np.asarray(msg.position)[order], velocity=np.asarray(msg.velocity)[order],
+            effort=np.asarray(msg.effort)[order]))
+
+    def _on_imu(self, msg: M.Imu, received: float) -> None:
+        self.imu.put(ImuReading(
+            received=received, stamp=M.seconds(msg.header.stamp), orientation=quaternion_from_ros(msg.orientation),
+            angular_velocity=vector3(msg.angular_velocity), linear_acceleration=vector3(msg.linear_acceleration)))
+
+    def _on_truth(self, msg: M.Odometry, received: float) -> None:
+        self.truth.put(TruthReading(
+            received=received, stamp=M.seconds(msg.header.stamp), position=vector3(msg.pose.pose.position),
+            orientation=quaternion_from_ros(msg.pose.pose.orientation),
+            linear_velocity=vector3(msg.twist.twist.linear), angular_velocity=vector3(msg.twist.twist.angular)))
+
+    # ------------------------------------------------------------------ commands
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError("the DDS transport is closed")
+
+    def send_positions(self, targets: np.ndarray) -> None:
+        """Publish 12 position targets, canonical order (std_msgs/Float64MultiArray, flat layout).
+
+        :param targets: joint targets (rad).
+        :raises ValueError: if there are not 12 of them.
+        """
+        self._check_open()
+        values = np.asarray(targets, dtype=float).ravel()
+        if values.shape != (C.NUM_JOINTS,):
+            raise ValueError(f"send_positions needs {C.NUM_JOINTS} targets, got {values.size}")
+        self._position_writer.write(M.Float64MultiArray(data=values.tolist()))
+        self.sent += 1
+
+    def send_joint_command(self, position: np.ndarray, velocity: np.ndarray, effort: np.ndarray,
+                           kp: np.ndarray, kd: np.ndarray) -> None:
+        """Publish a per-joint PD command (honeybadger_msgs/JointCommand), canonical order, with the joint names.
+
+        :param position: position targets (rad).
+        :param velocity: velocity targets (rad/s).
+        :param effort: feed-forward torques (N m).
+        :param kp: stiffness per joint (N m / rad).
+        :param kd: damping per joint (N m s / rad).
+        :raises ValueError: if an array does not hold 12 values.
+        """
+        self._check_open()
+        arrays = {}
+        for field, values in (("position", position), ("velocity", velocity), ("effort", effort), ("kp", kp),
+                              ("kd", kd)):
+            values = np.asarray(values, dtype=float).ravel()
+            if values.shape != (C.NUM_JOINTS,):
+                raise ValueError(f"send_joint_command needs {C.NUM_JOINTS} {field} values, got {values.size}")
+            arrays[field] = values.tolist()
+        self._command_writer.write(M.JointCommand(header=M.Header(stamp=M.time_now()), name=list(C.JOINT_NAMES),
+                                                  **arrays))
+        self.sent += 1
+
+    def request_reset(self, pose: str = "crouch") -> None:
+        """Ask the twin to put the robot back on the ground (std_msgs/String on the reset topic).
+
+        If no reset listener has been discovered yet (a twin just started), waits up to
+        ``match_timeout`` for one first, so the request is not lost to discovery.
+
+        :param pose: ``"crouch"`` or ``"stand"``.
+        :raises ValueError: on another pose.
+        """
+        self._check_open()
+        if pose not in C.RESET_POSES:
+            raise ValueError(f"unknown reset pose {pose!r}; choose one of {list(C.RESET_POSES)}")
+        self.wait_for_subscribers(self.match_timeout, writers=(self._reset_writer,))
+        self._reset_writer.write(M.String(data=pose))
+
+    def wait_for_subscribers(self, timeout: float, writers: tuple[DataWriter, ...] | None = None) -> bool:
+        """Wait until the command topics have a reader (DDS discovery takes a few ms to a few 100 ms).
+
+        :param timeout: how long to wait (s).
+        :param writers: the writers to wait for (default: the position, joint-command and reset writers).
+        :return: whether each has at least one matched reader.
+        """
+        writers = writers or (self._position_writer, self._command_writer, self._reset_writer)
+        deadline = time.monotonic() + timeout
+        while True:
+            if all(writer.get_matched_subscriptions() for writer in writers):
+                return True
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.005)
+
+    # ------------------------------------------------------------------ lifecycle
+    def close(self) -> None:
+        """Stop the receive thread and delete the participant with all its readers and writers (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        self._wake.set(True)
+        self._thread.join(timeout=2.0)
+        delete_entities(self._waitset, *self._conditions, self._wake, *self._readers, self._position_writer,
+                        self._command_writer, self._reset_writer, *self._topics, self.participant)
+
+    def __enter__(self) -> DDSTransport:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
