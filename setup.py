@@ -18,7 +18,8 @@ setup(
               "sb3_crossq_loco.zoo_configs"],
     # the rl_zoo3 configs live at the top of the repo and install inside the package
     package_dir={"sb3_crossq_loco.zoo_configs": "zoo_configs"},
-    package_data={"honeybadger_gym": ["assets/*.xml"], "sb3_crossq_loco.zoo_configs": ["*.yml"]},
+    package_data={"honeybadger_gym": ["assets/*.xml", "real/msg/*.msg", "real/msg/*.md"],
+                  "sb3_crossq_loco.zoo_configs": ["*.yml"]},
     entry_points={"console_scripts": ["sb3-crossq-zoo = sb3_crossq_loco.zoo:main"]},
     python_requires=">=3.10",
     install_requires=[
@@ -39,6 +40,8 @@ setup(
         "optuna>=3.4",
         "pandas>=1.5",  # rl_zoo3 writes the -optimize report with it
         "pyyaml>=6",
+        # the real robot's "dds" transport and the digital twin (ROS 2's wire protocol, no ROS install)
+        "cyclonedds>=11,<12",  # tested with 11.0.1
     ],
     extras_require={
         "tests": ["pytest>=7", "ruff>=0.4"],

@@ -50,7 +50,8 @@ from cyclonedds.util import duration
 
 from honeybadger_gym import constants as C
 from honeybadger_gym.real import messages as M
-from honeybadger_gym.real.transport import ImuReading, JointReading, Transport, TruthReading, canonical_order
+from honeybadger_gym.real.readings import JointStateDecoder, imu_reading, truth_reading
+from honeybadger_gym.real.transport import Transport
 
 #: Values of the ``sensor_reliability`` keyword.
 SENSOR_RELIABILITY = ("best_effort", "reliable")
@@ -108,28 +109,6 @@ def latched_qos() -> Qos:
     """:return: the QoS of a status a late reader still gets: reliable, transient local, keep last 1."""
     return Qos(Policy.Reliability.Reliable(duration(milliseconds=10)), Policy.History.KeepLast(1),
                Policy.Durability.TransientLocal, _CDR)
-
-
-def quaternion_from_ros(q: M.Quaternion) -> np.ndarray:
-    """:param q: a ROS quaternion, (x, y, z, w).
-    :return: ours, (w, x, y, z).
-    """
-    return np.array([q.w, q.x, q.y, q.z])
-
-
-def quaternion_to_ros(wxyz: np.ndarray) -> M.Quaternion:
-    """:param wxyz: our quaternion, (w, x, y, z).
-    :return: the ROS quaternion, (x, y, z, w).
-    """
-    w, x, y, z = (float(v) for v in wxyz)
-    return M.Quaternion(x=x, y=y, z=z, w=w)
-
-
-def vector3(v: M.Vector3 | M.Point) -> np.ndarray:
-    """:param v: a ROS vector or point.
-    :return: it as an array (x, y, z).
-    """
-    return np.array([v.x, v.y, v.z])
 
 
 def delete_entities(*entities: Entity | None) -> None:
@@ -202,9 +181,7 @@ class DDSTransport(Transport):
         self._command_writer = DataWriter(p, command_topic, qos)
         self._reset_writer = DataWriter(p, reset_topic_, qos)
 
-        self._handlers = (self._on_joint_state, self._on_imu, self._on_truth)
-        self._order: np.ndarray | None = None
-        self._order_names: tuple[str, ...] | None = None
+        self._decoders = ((JointStateDecoder(), self.joints), (imu_reading, self.imu), (truth_reading, self.truth))
         self._waitset = WaitSet(p)
         any_state = SampleState.Any | ViewState.Any | InstanceState.Any
         self._conditions = [ReadCondition(reader, any_state) for reader in self._readers]
@@ -218,12 +195,11 @@ class DDSTransport(Transport):
 
     # ------------------------------------------------------------------ receiving (on the receive thread)
     def _receive(self) -> None:
-        readers, handlers = self._readers, self._handlers
         while not self._closed:
             self._waitset.wait(duration(milliseconds=200))
             if self._closed:
                 break
-            for reader, handle in zip(readers, handlers):
+            for reader, (decode, queue) in zip(self._readers, self._decoders):
                 samples = reader.take(N=_TAKE_BATCH)
                 if not samples:
                     continue
@@ -232,44 +208,15 @@ class DDSTransport(Transport):
                     if not sample.sample_info.valid_data:
                         continue
                     try:
-                        handle(sample, received)
-                    except Exception as exc:  # noqa: BLE001 - a receive thread must not die; check() raises it
-                        self._fail(f"{type(exc).__name__} handling a {type(sample).__name__}: {exc}")
+                        queue.put(decode(sample, received))
+                    except ValueError as exc:  # a message we cannot use: check() raises it on the env's thread
+                        self._fail(str(exc))
+                    except Exception as exc:  # noqa: BLE001 - the receive thread must not die
+                        self._fail(f"{type(exc).__name__} decoding a {type(sample).__name__}: {exc}")
 
     def _fail(self, message: str) -> None:
         if self.error is None:  # keep the first: later ones are usually its consequences
             self.error = message
-
-    def _on_joint_state(self, msg: M.JointState, received: float) -> None:
-        names = tuple(msg.name)
-        if names != self._order_names:
-            try:
-                self._order = canonical_order(names)
-            except ValueError as exc:
-                self._fail(str(exc))
-                return
-            self._order_names = names
-        n = len(names)
-        for field, values in (("position", msg.position), ("velocity", msg.velocity), ("effort", msg.effort)):
-            if len(values) != n:
-                self._fail(f"joint_states has {len(values)} {field} values for {n} joint names")
-                return
-        order = self._order
-        self.joints.put(JointReading(
-            received=received, stamp=M.seconds(msg.header.stamp),
-            position=np.asarray(msg.position)[order], velocity=np.asarray(msg.velocity)[order],
-            effort=np.asarray(msg.effort)[order]))
-
-    def _on_imu(self, msg: M.Imu, received: float) -> None:
-        self.imu.put(ImuReading(
-            received=received, stamp=M.seconds(msg.header.stamp), orientation=quaternion_from_ros(msg.orientation),
-            angular_velocity=vector3(msg.angular_velocity), linear_acceleration=vector3(msg.linear_acceleration)))
-
-    def _on_truth(self, msg: M.Odometry, received: float) -> None:
-        self.truth.put(TruthReading(
-            received=received, stamp=M.seconds(msg.header.stamp), position=vector3(msg.pose.pose.position),
-            orientation=quaternion_from_ros(msg.pose.pose.orientation),
-            linear_velocity=vector3(msg.twist.twist.linear), angular_velocity=vector3(msg.twist.twist.angular)))
 
     # ------------------------------------------------------------------ commands
     def _check_open(self) -> None:

@@ -54,13 +54,6 @@ def time_now() -> Time:
     return Time(sec=nanoseconds // NANOSECONDS, nanosec=nanoseconds % NANOSECONDS)
 
 
-def seconds(stamp: Time) -> float:
-    """:param stamp: a ROS 2 Time.
-    :return: it in seconds.
-    """
-    return stamp.sec + stamp.nanosec * 1e-9
-
-
 # ------------------------------------------------------------------------------- std_msgs
 @dataclass
 class Header(IdlStruct, typename="std_msgs.msg.dds_.Header_"):
