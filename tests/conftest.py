@@ -1,7 +1,13 @@
+import itertools
 import os
+import random
+from pathlib import Path
 
 # Offscreen rendering for the rendering tests: MuJoCo reads MUJOCO_GL once, when it is imported.
 os.environ.setdefault("MUJOCO_GL", "egl")
+# Cyclone DDS must never leave the loopback interface: it reads this when the first participant of a
+# process is created, and the twins the tests start inherit it.
+os.environ["CYCLONEDDS_URI"] = (Path(__file__).resolve().parent.parent / "cyclonedds-loopback.xml").as_uri()
 
 import gymnasium as gym  # noqa: E402
 import numpy as np
@@ -9,6 +15,16 @@ import pytest
 
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from honeybadger_gym import constants as C
+
+
+# A fresh DDS domain per test, from a random start per session, so parallel sessions rarely meet.
+_DOMAIN_IDS = itertools.count(random.SystemRandom().randrange(100, 200))
+
+
+@pytest.fixture
+def dds_domain():
+    """A DDS domain id no other test of this session uses (100 .. 230)."""
+    return 100 + (next(_DOMAIN_IDS) - 100) % 131
 
 
 @pytest.fixture
