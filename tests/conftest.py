@@ -16,7 +16,6 @@ import pytest
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from honeybadger_gym import constants as C
 
-
 # A fresh DDS domain per test, from a random start per session, so parallel sessions rarely meet.
 _DOMAIN_IDS = itertools.count(random.SystemRandom().randrange(100, 200))
 
