@@ -579,4 +579,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    code = main()
+    # Everything is closed and flushed: skip the interpreter's teardown of mujoco, gymnasium and
+    # cyclonedds (about 0.3 s), so a SIGTERM ends the twin within the 0.2 s a runner waits.
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)

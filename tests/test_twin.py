@@ -67,6 +67,7 @@ class Client:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             self.transport.send_positions(targets)
+            self.last_sent = time.monotonic()
             if between is not None:
                 between()
             time.sleep(1.0 / rate)
@@ -134,9 +135,8 @@ def test_no_command_means_damping_within_the_timeout(twin):
     client.hold(C.NOMINAL_JOINT_POS, 0.8)
     assert client.mode() == "position"
     standing = client.height()
-    last_sent = time.monotonic()
     assert client.wait(lambda: client.mode() == "damping", 1.0)
-    switched = client.modes[-1][0] - last_sent
+    switched = client.modes[-1][0] - client.last_sent
     assert C.COMMAND_TIMEOUT - 0.02 < switched < 0.15, switched
     assert client.wait(lambda: client.height() < standing - 0.03, 1.5), "the robot does not sink in damping"
     assert client.status()["timeouts"] == 1
@@ -201,13 +201,13 @@ def test_stand_reset_from_crouch(twin):
 
 def test_sigterm_exits_quickly_with_a_summary(twin):
     process, client = twin()
-    client.hold(C.NOMINAL_JOINT_POS, 0.3)
+    client.hold(C.NOMINAL_JOINT_POS, 0.6)
     asked = time.monotonic()
     process.send_signal(signal.SIGTERM)
     assert process.wait(timeout=1.0) == 0
-    assert time.monotonic() - asked < 1.0
+    assert time.monotonic() - asked < 0.5
     summary = json.loads(twin_stderr(process).strip().splitlines()[-1])
-    assert summary["sensor_rate_hz"] > 190
+    assert summary["sensor_rate_hz"] > 170  # over a short run, from its start (the rate test counts messages)
     assert 0 < summary["cpu_fraction"] < 0.6
     print("twin summary:", summary)
 
