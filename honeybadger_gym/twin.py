@@ -320,7 +320,11 @@ class Twin:
 
     # ------------------------------------------------------------------ publishing
     def publish(self) -> None:
-        """Publish one JointState, Imu and Odometry from the current state (brought up to date first)."""
+        """Publish one JointState, Imu and Odometry from the current state (brought up to date first).
+
+        They are encoded by :class:`~honeybadger_gym.real.messages.CdrWriter` (the same bytes as the
+        message types' ``serialize()``, about 8 times faster: the twin's largest cost otherwise).
+        """
         m, d = self.model, self.data
         mujoco.mj_forward(m, d)  # mj_step leaves the sensors one step behind qpos
         n = C.NUM_JOINTS
@@ -331,23 +335,16 @@ class Twin:
             q, dq, tau = q + noise[:n], dq + noise[n:2 * n], tau + noise[2 * n:3 * n]
             gyro, acc = gyro + noise[3 * n:3 * n + 3], acc + noise[3 * n + 3:]
         order = self._published_order
-        w, x, y, z = d.qpos[3:7].tolist()
-        orientation = M.Quaternion(x=x, y=y, z=z, w=w)
-        header = M.Header(stamp=M.time_now())
+        quat = d.qpos[3:7]
+        orientation = quat[[1, 2, 3, 0]]  # ROS's (x, y, z, w)
+        velocity = rotate_to_body(*quat.tolist(), *d.qvel[:3].tolist())
+        stamp = M.time_now()
         writers = self._writers
-        writers["joint_states"].write(M.JointState(
-            header=header, name=self._published_names, position=q[order].tolist(), velocity=dq[order].tolist(),
-            effort=tau[order].tolist()))
-        writers["imu"].write(M.Imu(
-            header=M.Header(stamp=header.stamp, frame_id=C.IMU_SITE), orientation=orientation,
-            angular_velocity=M.Vector3(*gyro.tolist()), linear_acceleration=M.Vector3(*acc.tolist())))
-        px, py, pz = d.qpos[:3].tolist()
-        vx, vy, vz = rotate_to_body(w, x, y, z, *d.qvel[:3].tolist()).tolist()
-        writers["truth"].write(M.Odometry(
-            header=M.Header(stamp=header.stamp, frame_id="world"), child_frame_id=C.TRUNK_BODY,
-            pose=M.PoseWithCovariance(pose=M.Pose(position=M.Point(px, py, pz), orientation=orientation)),
-            twist=M.TwistWithCovariance(twist=M.Twist(linear=M.Vector3(vx, vy, vz),
-                                                      angular=M.Vector3(*d.qvel[3:6].tolist())))))
+        M.write_encoded(writers["joint_states"], M.encode_joint_state(
+            stamp, self._published_names, q[order], dq[order], tau[order]))
+        M.write_encoded(writers["imu"], M.encode_imu(stamp, C.IMU_SITE, orientation, gyro, acc))
+        M.write_encoded(writers["truth"], M.encode_odometry(
+            stamp, "world", C.TRUNK_BODY, d.qpos[:3], orientation, velocity, d.qvel[3:6]))
         self.counts["published"] += 1
 
     def status(self) -> dict:

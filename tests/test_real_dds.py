@@ -301,3 +301,25 @@ def test_request_reset(transport, peer):
     assert take_one(reader).data == "stand"
     with pytest.raises(ValueError, match="crouch"):
         transport.request_reset("sit")
+
+
+def test_fast_encoders_match_serialize():
+    """The twin's CDR encoders write exactly the bytes of the binding's serialiser."""
+    rng = np.random.default_rng(3)
+    stamp, names = M.Time(sec=1_700_000_000, nanosec=123_456_789), list(C.JOINT_NAMES[::-1])
+    q, dq, tau = rng.normal(size=(3, 12))
+    xyzw, gyro, acc, p, v, w = rng.normal(size=4), *rng.normal(size=(5, 3))
+    quaternion = M.Quaternion(*xyzw.tolist())
+    assert M.encode_joint_state(stamp, names, q, dq, tau) == M.JointState(
+        header=M.Header(stamp=stamp), name=names, position=q.tolist(), velocity=dq.tolist(),
+        effort=tau.tolist()).serialize()
+    assert M.encode_joint_state(stamp, [], np.zeros(0), np.zeros(0), np.zeros(0), "x") == M.JointState(
+        header=M.Header(stamp=stamp, frame_id="x")).serialize()
+    assert M.encode_imu(stamp, "imu", xyzw, gyro, acc) == M.Imu(
+        header=M.Header(stamp=stamp, frame_id="imu"), orientation=quaternion,
+        angular_velocity=M.Vector3(*gyro.tolist()), linear_acceleration=M.Vector3(*acc.tolist())).serialize()
+    assert M.encode_odometry(stamp, "world", "trunk", p, xyzw, v, w) == M.Odometry(
+        header=M.Header(stamp=stamp, frame_id="world"), child_frame_id="trunk",
+        pose=M.PoseWithCovariance(pose=M.Pose(position=M.Point(*p.tolist()), orientation=quaternion)),
+        twist=M.TwistWithCovariance(twist=M.Twist(linear=M.Vector3(*v.tolist()),
+                                                  angular=M.Vector3(*w.tolist())))).serialize()

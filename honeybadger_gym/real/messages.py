@@ -13,9 +13,14 @@ messages the real robot, its transports and the twin use are here.
 
 # No ``from __future__ import annotations``: cyclonedds reads these field types at class creation.
 
+import struct
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
+import numpy as np
+from cyclonedds._clayer import ddspy_write
+from cyclonedds.core import DDSException
 from cyclonedds.idl import IdlStruct
 from cyclonedds.idl import types as t
 
@@ -275,3 +280,101 @@ class JointCommand(IdlStruct, typename="honeybadger_msgs.msg.dds_.JointCommand_"
     kp: t.sequence[t.float64] = field(default_factory=list)
     kd: t.sequence[t.float64] = field(default_factory=list)
 
+
+
+# ------------------------------------------------------------------------------- fast encoding
+class CdrWriter:
+    """Plain little-endian CDR (XCDR1), byte for byte what :meth:`IdlStruct.serialize` writes for the
+    messages above, at a fraction of the cost: the twin encodes its three 200 Hz messages with it.
+
+    Measured in one run on the 2-core machine with a trainer beside (JointState + Imu + Odometry, one
+    of each, built from numpy arrays): ``serialize()`` 750-770 us, this writer 77-127 us.
+
+    """
+
+    _HEADER = b"\x00\x01\x00\x00"  # CDR_LE encapsulation, no options
+
+    def __init__(self) -> None:
+        self._parts: list[bytes] = [self._HEADER]
+        self._size = 0  # offset after the encapsulation header: alignment counts from there
+
+    def _align(self, n: int) -> None:
+        pad = -self._size % n
+        if pad:
+            self._parts.append(b"\x00" * pad)
+            self._size += pad
+
+    def raw(self, data: bytes, alignment: int = 1) -> "CdrWriter":
+        """Append bytes already encoded (they must need no more than ``alignment``)."""
+        self._align(alignment)
+        self._parts.append(data)
+        self._size += len(data)
+        return self
+
+    def time(self, stamp: Time) -> "CdrWriter":
+        """Append a builtin_interfaces/Time."""
+        return self.raw(struct.pack("<iI", stamp.sec, stamp.nanosec), 4)
+
+    def string(self, text: str) -> "CdrWriter":
+        """Append a string (uint32 length with the NUL, the UTF-8 bytes, NUL)."""
+        data = text.encode() + b"\x00"
+        return self.raw(struct.pack("<I", len(data)) + data, 4)
+
+    def strings(self, texts: list[str]) -> "CdrWriter":
+        """Append a sequence of strings."""
+        self.raw(struct.pack("<I", len(texts)), 4)
+        for text in texts:
+            self.string(text)
+        return self
+
+    def doubles(self, values: np.ndarray) -> "CdrWriter":
+        """Append a fixed array of float64 (aligned to 8)."""
+        return self.raw(np.ascontiguousarray(values, dtype="<f8").tobytes(), 8)
+
+    def double_sequence(self, values: np.ndarray) -> "CdrWriter":
+        """Append a sequence of float64 (uint32 length, then the values aligned to 8)."""
+        self.raw(struct.pack("<I", len(values)), 4)
+        return self.doubles(values) if len(values) else self
+
+    def getvalue(self) -> bytes:
+        """:return: the encoded message."""
+        return b"".join(self._parts)
+
+
+_ZEROS_9 = np.zeros(9)
+_ZEROS_36 = np.zeros(36)
+
+
+def encode_joint_state(stamp: Time, names: list[str], position: np.ndarray, velocity: np.ndarray,
+                       effort: np.ndarray, frame_id: str = "") -> bytes:
+    """:return: a sensor_msgs/JointState, CDR-encoded (as ``JointState(...).serialize()``)."""
+    return (CdrWriter().time(stamp).string(frame_id).strings(names).double_sequence(position)
+            .double_sequence(velocity).double_sequence(effort).getvalue())
+
+
+def encode_imu(stamp: Time, frame_id: str, orientation_xyzw: np.ndarray, angular_velocity: np.ndarray,
+               linear_acceleration: np.ndarray) -> bytes:
+    """:return: a sensor_msgs/Imu with zero covariances, CDR-encoded (as ``Imu(...).serialize()``)."""
+    return (CdrWriter().time(stamp).string(frame_id).doubles(orientation_xyzw).doubles(_ZEROS_9)
+            .doubles(angular_velocity).doubles(_ZEROS_9).doubles(linear_acceleration).doubles(_ZEROS_9).getvalue())
+
+
+def encode_odometry(stamp: Time, frame_id: str, child_frame_id: str, position: np.ndarray,
+                    orientation_xyzw: np.ndarray, linear: np.ndarray, angular: np.ndarray) -> bytes:
+    """:return: a nav_msgs/Odometry with zero covariances, CDR-encoded (as ``Odometry(...).serialize()``)."""
+    return (CdrWriter().time(stamp).string(frame_id).string(child_frame_id).doubles(position)
+            .doubles(orientation_xyzw).doubles(_ZEROS_36).doubles(linear).doubles(angular).doubles(_ZEROS_36)
+            .getvalue())
+
+
+def write_encoded(writer: Any, data: bytes) -> None:
+    """Publish bytes from an ``encode_*`` function on a DataWriter of that type (what ``DataWriter.write``
+    does after serialising: pad to 4 bytes, hand to the C layer).
+
+    :param writer: a ``cyclonedds.pub.DataWriter``.
+    :param data: the encoded message.
+    """
+    data += b"\x00" * (-len(data) % 4)
+    code = ddspy_write(writer._ref, data)
+    if code < 0:
+        raise DDSException(code, f"while writing on {writer!r}")
