@@ -49,6 +49,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -473,23 +474,30 @@ def start_twin_process(
     command = [sys.executable, "-m", "honeybadger_gym.twin", "--domain-id", str(domain_id), "--noise", noise,
                "--pose", pose, "--joint-order", joint_order, "--seed", str(seed), *extra_args]
     log = tempfile.TemporaryFile()
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=log, env=twin_environment(), bufsize=0)
+    # The twin stops when its stdin closes: when this process ends, however it ends, no twin is orphaned.
+    process = subprocess.Popen([*command, "--exit-on-stdin-eof"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                               stderr=log, env=twin_environment(), bufsize=0)
     process.twin_stderr = log
     ready = READY_LINE.format(domain_id=domain_id).encode()
     received = b""
     deadline = time.monotonic() + timeout
-    while ready not in received:
-        left = deadline - time.monotonic()
-        if left <= 0 or process.poll() is not None:
-            stop_twin(process, timeout=1.0)
-            why = f"exited with code {process.returncode}" if left > 0 else f"was not ready after {timeout:g} s"
-            raise RuntimeError(f"the twin {why}; stderr:\n{twin_stderr(process)}")
-        readable, _, _ = select.select([process.stdout], [], [], min(left, 0.1))
-        if readable:
-            chunk = os.read(process.stdout.fileno(), 4096)
-            if not chunk:  # stdout closed: it is exiting
-                process.wait(timeout=max(0.1, deadline - time.monotonic()))
-            received += chunk
+    try:
+        while ready not in received:
+            left = deadline - time.monotonic()
+            if left <= 0 or process.poll() is not None:
+                why = f"exited with code {process.returncode}" if left > 0 else f"was not ready after {timeout:g} s"
+                raise RuntimeError(f"the twin {why}")
+            readable, _, _ = select.select([process.stdout], [], [], min(left, 0.1))
+            if readable:
+                chunk = os.read(process.stdout.fileno(), 4096)
+                if not chunk:  # stdout closed: it is exiting
+                    process.wait(timeout=max(0.1, deadline - time.monotonic()))
+                received += chunk
+    except BaseException as exc:  # never leave a twin behind, whatever interrupted the wait
+        stop_twin(process, timeout=1.0)
+        if isinstance(exc, RuntimeError):
+            raise RuntimeError(f"{exc}; stderr:\n{twin_stderr(process)}") from None
+        raise
     return process
 
 
@@ -507,8 +515,9 @@ def stop_twin(process: subprocess.Popen, timeout: float = 2.0) -> int | None:
         except subprocess.TimeoutExpired:
             process.kill()
             process.wait()
-    if process.stdout is not None:
-        process.stdout.close()
+    for pipe in (process.stdin, process.stdout):
+        if pipe is not None:
+            pipe.close()
     return process.returncode
 
 
@@ -542,6 +551,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--joint-order", choices=JOINT_ORDERS, default="canonical",
                         help="joint order of the published JointState")
     parser.add_argument("--duration", type=float, default=None, help="stop after this long (s)")
+    parser.add_argument("--exit-on-stdin-eof", action="store_true",
+                        help="stop when stdin closes (start_twin_process uses it: the twin ends with its parent)")
     defaults = {"joint_states": C.TOPIC_JOINT_STATES, "imu": C.TOPIC_IMU, "truth": C.TOPIC_TRUTH,
                 "position_command": C.TOPIC_POSITION_COMMAND, "joint_command": C.TOPIC_JOINT_COMMAND,
                 "reset": C.TOPIC_RESET, "mode": C.TOPIC_MODE, "status": C.TOPIC_STATUS}
@@ -563,6 +574,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                 joint_order=args.joint_order, topics=topics)
     for signum in (signal.SIGTERM, signal.SIGINT):
         signal.signal(signum, lambda *_: twin.stop())
+    if args.exit_on_stdin_eof:
+        def watch_stdin() -> None:
+            sys.stdin.buffer.read()  # returns at end of file: the parent closed the pipe or died
+            twin.stop()
+
+        threading.Thread(target=watch_stdin, name="twin-stdin-watch", daemon=True).start()
 
     def ready() -> None:
         print(READY_LINE.format(domain_id=args.domain_id), flush=True)

@@ -89,22 +89,26 @@ class Client:
 @pytest.fixture
 def twin(dds_domain):
     """Start a twin (keywords of start_twin_process) and a client on its domain; both stopped after the test."""
-    started = []
+    processes, clients = [], []
 
     def start(**kwargs):
         process = start_twin_process(dds_domain, **kwargs)
+        processes.append(process)
         client = Client(dds_domain)
-        started.append((process, client))
+        clients.append(client)
         assert client.transport.wait_for_state(5.0), "no state from the twin"
         assert client.transport.wait_for_subscribers(5.0)
         assert client.wait(lambda: client.transport.truth.latest() is not None, 2.0)
         assert client.wait(lambda: client.mode() is not None, 2.0), "no mode from the twin"
         return process, client
 
-    yield start
-    for process, client in started:
-        client.close()
-        stop_twin(process)
+    try:
+        yield start
+    finally:
+        for process in processes:
+            stop_twin(process)
+        for client in clients:
+            client.close()
 
 
 def test_publishes_at_the_sensor_rate_and_stands_on_position_commands(twin):
