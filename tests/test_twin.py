@@ -15,7 +15,7 @@ from honeybadger_gym import constants as C
 from honeybadger_gym.locomotion import orientation
 from honeybadger_gym.real import messages as M
 from honeybadger_gym.real.dds import DDSTransport, delete_entities, latched_qos, ros_topic_name
-from honeybadger_gym.twin import Twin, start_twin_process, stop_twin, twin_stderr
+from honeybadger_gym.twin import Twin, running_twin, start_twin_process, stop_twin, twin_stderr
 
 #: Standing under kp 60 / kd 3 (the PD sags a little below the home keyframe's 0.3139 m).
 STANDING_HEIGHT = 0.30
@@ -226,3 +226,22 @@ def test_twin_keywords():
                           ({"sensor_rate": 300.0}, "sensor_rate"), ({"topics": {"odom": "/x"}}, "topic key")):
         with pytest.raises(ValueError, match=match):
             Twin(0, **kwargs)
+
+
+def test_real_env_over_dds_against_the_twin(dds_domain):
+    """The real env, unchanged, over the DDS transport: the auto operator's crouch, the stand-up, 40 Hz steps."""
+    import gymnasium as gym
+
+    with running_twin(dds_domain, pose="crouch"):
+        env = gym.make("HoneyBadger-Real-TrackX-JTP-v0", transport_kwargs={"domain_id": dds_domain}, operator="auto")
+        try:
+            _, info = env.reset(seed=0)
+            assert info["operator_intervention"] and info["stand_up_attempts"] == 1
+            truth = env.unwrapped.transport.truth
+            assert truth.latest().position[2] == pytest.approx(STANDING_HEIGHT, abs=0.015)
+            for _ in range(40):
+                _, _, terminated, _, info = env.step(np.zeros(C.NUM_JOINTS))
+                assert not terminated, info
+            assert truth.latest().position[2] == pytest.approx(STANDING_HEIGHT, abs=0.015)
+        finally:
+            env.close()
