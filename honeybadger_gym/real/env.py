@@ -31,36 +31,13 @@ from honeybadger_gym import constants as C
 from honeybadger_gym.estimation import VelocityEstimator
 from honeybadger_gym.kinematics import HoneyBadgerKinematics
 from honeybadger_gym.locomotion import LocomotionCore, RobotState, make_controller
+from honeybadger_gym.real import TRANSPORTS, make_transport  # noqa: F401  (one factory; both re-exported here)
 from honeybadger_gym.real.clock import Ticker
 from honeybadger_gym.real.operator import Operator, make_operator
 from honeybadger_gym.real.transport import ImuReading, JointReading, Transport
 from honeybadger_gym.tasks import Task
 
 COMMAND_MODES = ("position", "pd")
-TRANSPORTS = ("dds", "ros2")
-
-
-def make_transport(transport: str | Transport, **kwargs: Any) -> Transport:
-    """The backend for ``transport``.
-
-    :param transport: ``"dds"`` (Cyclone DDS, no ROS install needed), ``"ros2"`` (rclpy) or a ready
-        :class:`~honeybadger_gym.real.transport.Transport`.
-    :param kwargs: the backend's keywords (``domain_id``, topic names, QoS).
-    :return: the transport, subscribed.
-    """
-    if isinstance(transport, Transport):
-        if kwargs:
-            raise ValueError("transport_kwargs apply only when transport is 'dds' or 'ros2'")
-        return transport
-    if transport == "dds":
-        from honeybadger_gym.real.dds import DDSTransport
-
-        return DDSTransport(**kwargs)
-    if transport == "ros2":
-        from honeybadger_gym.real.ros2 import ROS2Transport
-
-        return ROS2Transport(**kwargs)
-    raise ValueError(f"unknown transport {transport!r}; choose one of {list(TRANSPORTS)} or pass a Transport")
 
 
 class HoneyBadgerRealEnv(gym.Env):
