@@ -271,7 +271,7 @@ def test_send_positions_reaches_a_ros2_control_style_reader(transport, peer):
                                                                             Policy.History.KeepLast(10)))
     assert reader.topic.name == "rt/forward_position_controller/commands"
     assert reader.topic.typename == "std_msgs::msg::dds_::Float64MultiArray_"
-    assert transport.wait_for_subscribers(2.0, writers=(transport._position_writer,))
+    assert transport.wait_for_subscribers(2.0, topics=("position",))
     transport.send_positions(C.NOMINAL_JOINT_POS)
     msg = take_one(reader)
     np.testing.assert_array_equal(msg.data, C.NOMINAL_JOINT_POS)
@@ -283,7 +283,7 @@ def test_send_positions_reaches_a_ros2_control_style_reader(transport, peer):
 
 def test_send_joint_command_and_damping(transport, peer):
     reader = peer.reader(C.TOPIC_JOINT_COMMAND, M.JointCommand)
-    assert transport.wait_for_subscribers(2.0, writers=(transport._command_writer,))
+    assert transport.wait_for_subscribers(2.0, topics=("joint_command",))
     transport.send_damping()
     msg = take_one(reader)
     assert list(msg.name) == list(C.JOINT_NAMES)
@@ -301,6 +301,8 @@ def test_request_reset(transport, peer):
     assert take_one(reader).data == "stand"
     with pytest.raises(ValueError, match="crouch"):
         transport.request_reset("sit")
+    with pytest.raises(ValueError, match="command topic"):
+        transport.wait_for_subscribers(0.1, topics=("imu",))
 
 
 def test_fast_encoders_match_serialize():

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Sequence
 
 import numpy as np
 from cyclonedds.core import (
@@ -271,20 +272,26 @@ class DDSTransport(Transport):
         self._check_open()
         if pose not in C.RESET_POSES:
             raise ValueError(f"unknown reset pose {pose!r}; choose one of {list(C.RESET_POSES)}")
-        self.wait_for_subscribers(self.match_timeout, writers=(self._reset_writer,))
+        self.wait_for_subscribers(self.match_timeout, topics=("reset",))
         self._reset_writer.write(M.String(data=pose))
 
-    def wait_for_subscribers(self, timeout: float, writers: tuple[DataWriter, ...] | None = None) -> bool:
-        """Wait until the command topics have a reader (DDS discovery takes a few ms to a few 100 ms).
+    def wait_for_subscribers(self, timeout: float,
+                             topics: Sequence[str] = ("position", "joint_command", "reset")) -> bool:
+        """Wait until command topics have a reader (DDS discovery takes a few ms to a few 100 ms).
 
         :param timeout: how long to wait (s).
-        :param writers: the writers to wait for (default: the position, joint-command and reset writers).
+        :param topics: which of ``"position"``, ``"joint_command"``, ``"reset"`` (a real robot has no
+            reset listener, and may have no JointCommand one).
         :return: whether each has at least one matched reader.
         """
-        writers = writers or (self._position_writer, self._command_writer, self._reset_writer)
+        writers = {"position": self._position_writer, "joint_command": self._command_writer,
+                   "reset": self._reset_writer}
+        unknown = set(topics) - set(writers)
+        if unknown:
+            raise ValueError(f"unknown command topic(s) {sorted(unknown)}; choose from {list(writers)}")
         deadline = time.monotonic() + timeout
         while True:
-            if all(writer.get_matched_subscriptions() for writer in writers):
+            if all(writers[topic].get_matched_subscriptions() for topic in topics):
                 return True
             if time.monotonic() >= deadline:
                 return False
