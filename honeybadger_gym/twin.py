@@ -3,7 +3,7 @@
 It stands where the robot stands in the ROS 2 graph, so the real-robot env, its transports and the
 on-robot runner can be exercised without the robot::
 
-    CYCLONEDDS_URI=file://$PWD/cyclonedds-loopback.xml python -m honeybadger_gym.twin --domain-id 42
+    python -m honeybadger_gym.twin --domain-id 42   # DDS on loopback unless CYCLONEDDS_URI says otherwise
 
 What it does, and what the robot does the same way:
 
@@ -31,8 +31,8 @@ What it does, and what the robot does the same way:
   without sleeping and counts the lag (re-anchoring after a stall of more than a second).
 
 Cyclone DDS must be pinned to the loopback interface for tests and local runs: the twin is started
-with the repository's ``cyclonedds-loopback.xml`` by :func:`start_twin_process`; a ``CYCLONEDDS_URI``
-already in the environment is kept.
+with the package's ``assets/cyclonedds-loopback.xml`` (by :func:`main` and :func:`start_twin_process`);
+a ``CYCLONEDDS_URI`` already in the environment is kept.
 
 Measured (2-core machine, a trainer on the other core): see the README's real-robot section.
 """
@@ -79,8 +79,8 @@ READY_LINE = "twin ready domain={domain_id}"
 STATUS_RATE = 10.0
 #: Late by more than this, the clock re-anchors instead of catching up (s).
 MAX_CATCH_UP = 1.0
-#: The repository's Cyclone DDS configuration that keeps all traffic on the loopback interface.
-LOOPBACK_CONFIG = Path(__file__).resolve().parent.parent / "cyclonedds-loopback.xml"
+#: The package's Cyclone DDS configuration that keeps all traffic on the loopback interface.
+LOOPBACK_CONFIG = Path(__file__).resolve().parent / "assets" / "cyclonedds-loopback.xml"
 
 
 class Twin:
@@ -408,11 +408,11 @@ class Twin:
 
 # ---------------------------------------------------------------------- starting it from Python
 def loopback_config_uri() -> str:
-    """:return: ``file://`` URI of the repository's loopback-only Cyclone DDS configuration.
-    :raises FileNotFoundError: when not run from a checkout of the repository (then set ``CYCLONEDDS_URI``).
+    """:return: ``file://`` URI of the package's loopback-only Cyclone DDS configuration.
+    :raises FileNotFoundError: if the package's copy is missing (then set ``CYCLONEDDS_URI``).
     """
     if not LOOPBACK_CONFIG.is_file():
-        raise FileNotFoundError(f"{LOOPBACK_CONFIG} is missing (not a checkout of the repository?): set "
+        raise FileNotFoundError(f"{LOOPBACK_CONFIG} is missing (a broken install?): set "
                                 "CYCLONEDDS_URI to a Cyclone DDS configuration that stays on the loopback interface")
     return LOOPBACK_CONFIG.as_uri()
 
@@ -569,6 +569,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     :return: the exit code.
     """
     args = parse_args(argv)
+    # A rehearsal tool: unless told otherwise, DDS stays on the loopback interface (never multicasts on
+    # the network). Cyclone DDS reads the variable when the first participant is created, below.
+    os.environ.setdefault("CYCLONEDDS_URI", loopback_config_uri())
     topics = {key[len("topic_"):]: value for key, value in vars(args).items() if key.startswith("topic_")}
     twin = Twin(args.domain_id, noise=args.noise, seed=args.seed, sensor_rate=args.sensor_rate, pose=args.pose,
                 joint_order=args.joint_order, topics=topics)

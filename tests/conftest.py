@@ -7,7 +7,9 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 # Cyclone DDS must never leave the loopback interface: it reads this when the first participant of a
 # process is created, and the twins the tests start inherit it.
-os.environ["CYCLONEDDS_URI"] = (Path(__file__).resolve().parent.parent / "cyclonedds-loopback.xml").as_uri()
+# (The checkout's copy, so it is found without importing the package first.)
+os.environ["CYCLONEDDS_URI"] = (
+    Path(__file__).resolve().parent.parent / "honeybadger_gym" / "assets" / "cyclonedds-loopback.xml").as_uri()
 
 import gymnasium as gym  # noqa: E402
 import numpy as np

@@ -22,7 +22,7 @@ while waiting) and put into the :class:`~honeybadger_gym.real.transport.Transpor
 
 Cyclone DDS reads its configuration from ``CYCLONEDDS_URI`` when the first participant of the
 process is created: tests and the twin pin it to the loopback interface with the repository's
-``cyclonedds-loopback.xml`` (see :func:`honeybadger_gym.twin.loopback_config_uri`).
+``assets/cyclonedds-loopback.xml`` (see :func:`honeybadger_gym.twin.loopback_config_uri`).
 """
 
 from __future__ import annotations
