@@ -2,9 +2,11 @@
 
 import json
 import math
+import os
 import signal
 import time
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from cyclonedds.domain import DomainParticipant
@@ -12,6 +14,7 @@ from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
 
 from honeybadger_gym import constants as C
+from honeybadger_gym.estimation import scripted_trot_action
 from honeybadger_gym.locomotion import orientation
 from honeybadger_gym.real import messages as M
 from honeybadger_gym.real.dds import DDSTransport, delete_entities, latched_qos, ros_topic_name
@@ -245,3 +248,83 @@ def test_real_env_over_dds_against_the_twin(dds_domain):
             assert truth.latest().position[2] == pytest.approx(STANDING_HEIGHT, abs=0.015)
         finally:
             env.close()
+
+
+# ---- the real env over DDS against the twin: the issue's integration figures
+def make_real(domain: int, env_id: str = "HoneyBadger-Real-TrackX-CPG-v0", **kwargs: object) -> gym.Env:
+    return gym.make(env_id, transport_kwargs={"domain_id": domain}, operator="auto", **kwargs)
+
+
+def test_200_steps_at_40_hz_and_the_estimate_tracks_the_twins_truth(dds_domain):
+    """An open-loop trot for 200 steps: the tick period, the estimate against the truth, no fall."""
+    with running_twin(dds_domain, pose="stand", noise="robot"):
+        env = make_real(dds_domain)
+        try:
+            _, info = env.reset(seed=0)
+            assert info["operator_intervention"]
+            core = env.unwrapped.core
+            periods, estimate, truth = [], [], []
+            for _ in range(200):
+                _, _, terminated, _, info = env.step(scripted_trot_action(core.controller.cpg.leg_phases))
+                assert not terminated, info
+                periods.append(info["timing"]["period"])
+                estimate.append(info["velocity"])
+                truth.append(info["true_velocity"])
+            assert abs(np.mean(periods) - 0.025) < 1e-3, np.mean(periods)
+            assert info["timing"]["overruns"] <= 10, info["timing"]  # reported: at most 5 % here, on a shared machine
+            estimate, truth = np.array(estimate)[40:], np.array(truth)[40:]  # after the first second of walking
+            assert np.mean(truth[:, 0]) > 0.05  # it does walk forward
+            rms = np.sqrt(np.mean((estimate[:, :2] - truth[:, :2]) ** 2, axis=0))
+            assert rms[0] < 0.15 and rms[1] < 0.15, rms
+        finally:
+            env.close()
+
+
+def test_killing_the_twin_mid_episode_is_a_clear_error_within_half_a_second(dds_domain):
+    with running_twin(dds_domain, pose="stand") as process:
+        env = make_real(dds_domain, "HoneyBadger-Real-TrackX-JTP-v0", state_timeout=0.5)
+        try:
+            env.reset(seed=0)
+            for _ in range(10):
+                env.step(np.zeros(C.NUM_JOINTS))
+            os.kill(process.pid, signal.SIGKILL)
+            killed = time.monotonic()
+            for _ in range(40):  # 1 s at most: never a hang
+                _, _, terminated, _, info = env.step(np.zeros(C.NUM_JOINTS))
+                if terminated:
+                    break
+            noticed = time.monotonic() - killed
+            assert terminated and info["safety_trigger"].startswith("stale_state:"), info
+            assert noticed < 0.5, noticed
+            assert env.unwrapped.damped
+            start = time.monotonic()
+            with pytest.raises(RuntimeError, match="no fresh"):
+                env.reset()
+            assert time.monotonic() - start < 1.5
+        finally:
+            env.close()
+
+
+@pytest.mark.parametrize("command_mode, mode", [("position", "position"), ("pd", "joint_command")])
+def test_a_nan_action_never_reaches_the_twin(dds_domain, command_mode, mode):
+    with running_twin(dds_domain, pose="stand") as _:
+        client = Client(dds_domain)
+        env = make_real(dds_domain, "HoneyBadger-Real-TrackX-JTP-v0", command_mode=command_mode)
+        try:
+            env.reset(seed=0)
+            for i in range(40):
+                action = np.zeros(C.NUM_JOINTS)
+                if i % 4 == 1:
+                    action[i % C.NUM_JOINTS] = np.nan if i % 8 == 1 else np.inf
+                    with pytest.raises(ValueError, match="NaN or infinite"):
+                        env.step(action)
+                else:
+                    _, _, terminated, _, info = env.step(action)
+                    assert not terminated, info
+            status = client.status()
+            assert status["rejected_commands"] == 0, status
+            assert status["mode"] == mode
+            assert client.height() == pytest.approx(STANDING_HEIGHT, abs=0.015)
+        finally:
+            env.close()
+            client.close()
