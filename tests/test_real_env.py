@@ -314,3 +314,22 @@ def test_ticker_has_no_drift_and_skips_after_a_long_stall():
     timing = ticker.wait()
     assert not timing["overrun"]
     assert now[0] % 0.025 == pytest.approx(0.0004, abs=1e-6)  # back on the grid
+
+
+def test_console_operator_says_why_and_waits_for_enter():
+    import io
+
+    from honeybadger_gym.real.operator import console_operator, make_operator
+
+    out, asked = io.StringIO(), []
+    console_operator(None, "fall:tilt", stream=out, read=lambda prompt: asked.append(prompt) or "")
+    assert "The episode ended: fall:tilt." in out.getvalue() and "press Enter" in out.getvalue()
+    assert asked == [""]
+    assert make_operator("console") is console_operator
+    env, robot, _ = make_env()
+    robot.commands.clear()
+    with env._keep_damping(rate=100.0):  # the motors stay damped while the person works
+        time.sleep(0.1)
+    assert len(robot.commands) >= 5 and all(kind == "pd" for kind, _ in robot.commands)
+    assert robot.last_is_damping()
+    env.close()
