@@ -120,9 +120,9 @@ def train_one(
     model = cls("MlpPolicy", env, seed=seed, device="cpu", stats_window_size=5, **kwargs)
     model.set_logger(configure(str(out), ["csv"]))
     metrics, clock = LocomotionMetricsCallback(), WallClockCallback()
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     model.learn(steps, callback=[metrics, clock], log_interval=1)
-    end = time.perf_counter()
+    end, cpu_seconds = time.perf_counter(), time.process_time() - cpu_start
     seconds = end - start
     learning_steps = steps - clock.learning_start_step
     if clock.learning_start is not None and learning_steps > 0:
@@ -136,6 +136,8 @@ def train_one(
         "seed": seed,
         "seconds": seconds,
         "ms_per_step": 1e3 * seconds / steps,
+        "cpu_ms_per_step": 1e3 * cpu_seconds / steps,
+        "steps": steps,
         "ms_per_learning_step": ms_learning,
         "falls": metrics.falls,
         "episodes": len(returns),
@@ -219,9 +221,9 @@ def table(results: list[dict]) -> str:
     :param results: The runs' summaries
     :return: The table
     """
-    lines = ["| algorithm | UTD | seeds | ms per env step | ms per env step after warm-up | training time (s) "
-             "| final return (last 5 ep.) | falls |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines = ["| algorithm | UTD | seeds | env steps | CPU ms per env step | ms per env step | ms per env step after "
+             "warm-up | training time (s) | final return (last 5 ep.) | falls |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
 
     def cell(values: list[float], fmt: str) -> str:
         text = format(float(np.mean(values)), fmt)
@@ -230,11 +232,41 @@ def table(results: list[dict]) -> str:
     for algo in dict.fromkeys(r["algo"] for r in results):
         runs = [r for r in results if r["algo"] == algo]
         lines.append(f"| {LABELS[algo]} | {runs[0]['gradient_steps']} | {len(runs)} | "
+                     f"{cell([r['steps'] for r in runs], '.0f')} | "
+                     f"{cell([r['cpu_ms_per_step'] for r in runs], '.1f')} | "
                      f"{cell([r['ms_per_step'] for r in runs], '.1f')} | "
                      f"{cell([r['ms_per_learning_step'] for r in runs], '.1f')} | "
                      f"{cell([r['seconds'] for r in runs], '.0f')} | "
                      f"{cell([r['final_return'] for r in runs], '.1f')} | {cell([r['falls'] for r in runs], '.1f')} |")
     return "\n".join(lines)
+
+
+def summary_from_progress(algo: str, env_id: str, seed: int, progress: dict[str, np.ndarray],
+                          monitor: Path | None = None) -> dict:
+    """A run's summary read back from its logs (for ``--report-only``: runs stopped early count too).
+
+    :param algo: A key of :data:`ALGORITHMS`
+    :param env_id: The env id (for the algorithm's update-to-data ratio)
+    :param seed: The seed
+    :param progress: The run's :func:`read_progress` columns
+    :param monitor: The run's ``train.monitor.csv`` (its last 5 episodes give the final return), if any
+    :return: The run's summary, as :func:`train_one` gives it
+    """
+    steps = float(progress["steps"][-1]) if len(progress["steps"]) else float("nan")
+    seconds = float(progress["wall"][-1]) if len(progress["wall"]) else float("nan")
+    final = float(progress["ret"][-1]) if len(progress["ret"]) else float("nan")
+    if monitor is not None and monitor.is_file():
+        with open(monitor, newline="") as f:
+            rewards = [float(r["r"]) for r in csv.DictReader(line for line in f if not line.startswith("#"))]
+        if rewards:
+            final = float(np.mean(rewards[-5:]))
+    falls = progress["falls"][~np.isnan(progress["falls"])]
+    cpu = progress["cpu"][~np.isnan(progress["cpu"])]
+    return {"algo": algo, "seed": seed, "seconds": seconds, "ms_per_step": 1e3 * seconds / steps,
+            "ms_per_learning_step": float("nan"), "falls": float(falls[-1]) if len(falls) else float("nan"),
+            "episodes": 0, "final_return": final, "steps": steps,
+            "cpu_ms_per_step": 1e3 * float(cpu[-1]) / steps if len(cpu) else float("nan"),
+            "gradient_steps": hyperparameters(algo, env_id)[0].get("gradient_steps", 1)}
 
 
 def time_to_reach(curves: dict[str, list[dict[str, np.ndarray]]], threshold: float,
@@ -269,6 +301,8 @@ def main() -> None:
     parser.add_argument("--clock", choices=("wall", "cpu"), default="wall",
                         help="time axis of panel 2: wall-clock, or the process's CPU time (fair on a shared machine)")
     parser.add_argument("--out", type=Path, default=Path("logs/compare"))
+    parser.add_argument("--report-only", action="store_true",
+                        help="train nothing: redraw the panels and the tables from the runs already in --out")
     args = parser.parse_args()
     algo_steps = {}
     for item in args.algo_steps:
@@ -283,6 +317,17 @@ def main() -> None:
     for algo in args.algos:
         for seed in args.seeds:
             run_dir = args.out / f"{algo}_s{seed}"
+            if args.report_only:
+                if not (run_dir / "progress.csv").is_file():
+                    print(f"{algo} seed {seed}: no run in {run_dir}, left out")
+                    continue
+                progress = read_progress(run_dir / "progress.csv")
+                if not len(progress["steps"]):
+                    print(f"{algo} seed {seed}: no finished episode logged yet, left out")
+                    continue
+                results.append(summary_from_progress(algo, args.env, seed, progress, run_dir / "train.monitor.csv"))
+                curves.setdefault(algo, []).append(progress)
+                continue
             result = train_one(algo, args.env, seed, algo_steps.get(algo, args.steps), run_dir,
                                args.learning_starts, args.episode_steps)
             print(f"{algo} seed {seed}: {result['seconds']:.0f} s ({result['ms_per_step']:.1f} ms per env step), "

@@ -36,3 +36,17 @@ def test_compare_smoke_run(tmp_path):
     with open(out / "droq_s0" / "progress.csv", newline="") as f:
         last = list(csv.DictReader(f))[-1]
     assert int(float(last["train/n_updates"])) == 19 * 20
+    for r in rows:
+        assert 0 < float(r["time/cpu_s"]) <= float(r["time/wall_clock_s"]) * 2 + 0.5  # one thread, and the env's
+    # --report-only redraws from the logs (a run stopped early counts too), with per-algorithm lengths
+    (out / "comparison.md").unlink()
+    report = subprocess.run(
+        [sys.executable, str(EXAMPLE), "--report-only", "--algos", "crossq", "droq", "sac", "--seeds", "0",
+         "--clock", "cpu", "--out", str(out)],
+        capture_output=True, text=True, timeout=200, check=False, env={"OMP_NUM_THREADS": "1", "PATH": ""},
+    )
+    assert report.returncode == 0, report.stderr[-3000:]
+    assert "sac seed 0: no run" in report.stdout
+    table = (out / "comparison.md").read_text()
+    assert "| CrossQ | 1 | 1 | 300 |" in table and "| DroQ | 20 | 1 | 300 |" in table
+    assert "Time (cpu) to a return of" in table
