@@ -284,3 +284,10 @@ TOPIC_TRUTH: Final = "/honeybadger/debug/odometry"
 TOPIC_MODE: Final = "/honeybadger/debug/mode"
 #: The twin's counters (std_msgs/msg/String holding JSON: mode, rejected commands, lag, ...); not on the robot.
 TOPIC_STATUS: Final = "/honeybadger/debug/status"
+#: The session's learner thread runs this much nicer than the control loop (Linux niceness), so that the
+#: OS gives the loop (and the robot's other processes) a CPU first whenever both want one.
+ONROBOT_LEARNER_NICE: Final = 5
+#: On-robot sessions: env steps between two checkpoints (25 s at 40 Hz; a crash loses at most this), and
+#: how many checkpoints a session keeps.
+ONROBOT_CHECKPOINT_EVERY: Final = 1000
+ONROBOT_KEEP_CHECKPOINTS: Final = 3

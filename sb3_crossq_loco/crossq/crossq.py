@@ -286,7 +286,7 @@ class CrossQ(OffPolicyAlgorithm):
             ``(B, 1)`` tensor (n-step returns)
         """
         buffer = self.replay_buffer
-        if type(buffer) is TensorReplayBuffer and self._vec_normalize_env is None:
+        if isinstance(buffer, TensorReplayBuffer) and self._vec_normalize_env is None:
             return (*buffer.sample_tensors(batch_size), self.gamma)
         data = buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
         discounts = data.discounts if data.discounts is not None else self.gamma

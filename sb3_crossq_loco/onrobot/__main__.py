@@ -1,0 +1,3 @@
+from sb3_crossq_loco.onrobot.cli import main
+
+main()

@@ -1,0 +1,254 @@
+"""Learning beside the control loop: a thread-safe replay buffer, an acting copy of the actor, the learner thread."""
+
+from __future__ import annotations
+
+import copy
+import os
+import threading
+import time
+from typing import Any
+
+import numpy as np
+import torch as th
+
+from sb3_crossq_loco.crossq import CrossQ, TensorReplayBuffer
+from sb3_crossq_loco.crossq.policies import Actor
+
+__all__ = ["ActingActor", "Learner", "ThreadSafeReplayBuffer"]
+
+
+class ThreadSafeReplayBuffer(TensorReplayBuffer):
+    """:class:`~sb3_crossq_loco.crossq.TensorReplayBuffer` whose :meth:`add` and :meth:`sample_tensors` hold one
+    lock, so the control loop can insert while the learner thread samples (an insert writes a row, then moves
+    ``pos``; a sample reads ``pos``, then rows: unlocked, a sample could see a half-written row). Both hold the
+    lock for microseconds. Same arguments as :class:`~sb3_crossq_loco.crossq.TensorReplayBuffer`.
+
+    :param args: positional arguments of :class:`~sb3_crossq_loco.crossq.TensorReplayBuffer`
+    :param kwargs: keyword arguments of :class:`~sb3_crossq_loco.crossq.TensorReplayBuffer`
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.lock = threading.Lock()
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = super().__getstate__()
+        state.pop("lock", None)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        super().__setstate__(state)
+        self.lock = threading.Lock()
+
+    def add(self, *args: Any, **kwargs: Any) -> None:
+        """:meth:`TensorReplayBuffer.add` under the buffer's lock.
+
+        :param args: positional arguments of :meth:`TensorReplayBuffer.add`
+        :param kwargs: keyword arguments of :meth:`TensorReplayBuffer.add`
+        """
+        with self.lock:
+            super().add(*args, **kwargs)
+
+    def sample_tensors(self, batch_size: int) -> tuple[th.Tensor, ...]:
+        """:meth:`TensorReplayBuffer.sample_tensors` under the buffer's lock.
+
+        :param batch_size: number of transitions
+        :return: see :meth:`TensorReplayBuffer.sample_tensors`
+        """
+        with self.lock:
+            return super().sample_tensors(batch_size)
+
+    def rows(self, start: int, stop: int) -> np.ndarray:
+        """Copies of the stored rows of transitions ``start`` to ``stop`` (global transition indices, counted from
+        the first insert; the ring position of transition ``g`` is ``g % buffer_size``).
+
+        :param start: first transition
+        :param stop: one past the last transition
+        :return: float32 array ``(stop - start, row_dim)``
+        """
+        with self.lock:
+            index = np.arange(start, stop) % self.buffer_size
+            return self._storage[index, 0].copy()
+
+    def restore(self, start: int, rows: np.ndarray) -> None:
+        """Write rows of transitions ``start`` .. ``start + len(rows)`` back (the inverse of :meth:`rows`).
+
+        :param start: global index of the first transition
+        :param rows: float32 array ``(n, row_dim)``
+        """
+        if rows.ndim != 2 or rows.shape[1] != self._row_dim:
+            raise ValueError(f"rows of shape {rows.shape} do not fit this buffer's rows of {self._row_dim} values")
+        with self.lock:
+            self._storage[np.arange(start, start + len(rows)) % self.buffer_size, 0] = rows
+
+    def set_size(self, transitions: int) -> None:
+        """Set ``pos`` and ``full`` as after ``transitions`` inserts.
+
+        :param transitions: number of transitions inserted so far
+        """
+        with self.lock:
+            self.pos = transitions % self.buffer_size
+            self.full = transitions >= self.buffer_size
+
+
+class ActingActor:
+    """A copy of the actor that only the control loop runs (running normalisation statistics, sampled actions),
+    refreshed from the learner's actor after its updates, so a forward pass never sees weights mid-update.
+
+    :param actor: the learning actor (``model.actor``)
+    """
+
+    def __init__(self, actor: Actor) -> None:
+        self.source = actor
+        params = actor._get_constructor_parameters()
+        params["features_extractor"] = copy.deepcopy(params["features_extractor"])
+        self.actor = Actor(**params).to(next(actor.parameters()).device)
+        self.actor.load_state_dict(actor.state_dict())
+        self.actor.set_training_mode(False)
+        for param in self.actor.parameters():
+            param.requires_grad_(False)
+        self._dst = [*self.actor.parameters(), *self.actor.buffers()]
+        self._src = [*actor.parameters(), *actor.buffers()]
+        self.lock = threading.Lock()
+        self.syncs = 0
+
+    def sync(self) -> None:
+        """Copy the learning actor's weights and normalisation statistics (one ``_foreach_copy_``, ~50 us)."""
+        with self.lock, th.no_grad():
+            th._foreach_copy_(self._dst, self._src)
+            self.syncs += 1
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """A sampled action for one observation.
+
+        :param obs: one observation
+        :return: the action in [-1, 1] (the policy's scaled space), shape ``(action_dim,)``
+        """
+        with self.lock, th.inference_mode():
+            return self.actor(th.as_tensor(obs, dtype=th.float32).reshape(1, -1)).numpy()[0]
+
+
+class Learner(threading.Thread):
+    """The learner thread: one CrossQ update (``model.train(1, batch_size)``) whenever the updates so far are
+    below ``utd * (steps - learning_starts)``, else it waits for the control loop to count a step.
+
+    The loop calls :meth:`step_done` after each insert. :attr:`model_lock` is held during each update: whoever
+    reads or writes the model (logging, checkpoints) takes it, which pauses the learner between two updates.
+    Updates are counted by the model (``model._n_updates``, saved with it), so the ratio survives a resume.
+
+    :param model: the CrossQ model (its replay buffer is filled by the control loop)
+    :param acting: the acting copy, refreshed after every update
+    :param utd: update-to-data ratio: gradient updates per env step once learning has started
+    :param learning_starts: env steps before the first update (at least one batch must be stored)
+    :param batch_size: minibatch size of an update
+    :param steps: env steps already collected (when resuming)
+    :param nice: niceness added to the learner thread (Linux; ``0`` leaves it): a positive value makes the OS
+        prefer the control loop (and the robot's other processes) whenever both want a CPU
+    """
+
+    def __init__(self, model: CrossQ, acting: ActingActor, utd: float, learning_starts: int, batch_size: int,
+                 steps: int = 0, nice: int = 0) -> None:
+        super().__init__(name="crossq-learner", daemon=True)
+        if utd <= 0:
+            raise ValueError(f"the update-to-data ratio must be positive, got {utd}")
+        self.model = model
+        self.acting = acting
+        self.utd = float(utd)
+        self.learning_starts = max(int(learning_starts), 1)  # a sample needs one stored transition
+        self.batch_size = int(batch_size)
+        self.steps = int(steps)
+        self.nice = int(nice)
+        self.model_lock = threading.Lock()
+        self._cond = threading.Condition()
+        self._stopping = False
+        self.error: BaseException | None = None
+        self.update_time = 0.0  # s spent in updates
+        self._updates_at_start = int(model._n_updates)
+
+    @property
+    def updates(self) -> int:
+        """Gradient updates so far (the model's counter)."""
+        return int(self.model._n_updates)
+
+    def updates_this_segment(self) -> int:
+        """Gradient updates done by this thread (since the session started or resumed)."""
+        return self.updates - self._updates_at_start
+
+    def target(self, steps: int | None = None) -> int:
+        """Updates owed after ``steps`` env steps: ``floor(utd * (steps - learning_starts))``, at least 0.
+
+        :param steps: env steps (default: those counted so far)
+        :return: the number of updates
+        """
+        steps = self.steps if steps is None else steps
+        return max(0, int(self.utd * (steps - self.learning_starts) + 1e-9))
+
+    def achieved_utd(self) -> float:
+        """Achieved update-to-data ratio: ``updates / (steps - learning_starts)`` (0 before learning starts)."""
+        learning_steps = self.steps - self.learning_starts
+        return self.updates / learning_steps if learning_steps > 0 else 0.0
+
+    def step_done(self, steps: int) -> None:
+        """Count the env steps collected so far (called by the control loop after each insert).
+
+        :param steps: env steps collected so far
+        """
+        self.steps = steps
+        if self.target(steps) > self.updates:
+            with self._cond:
+                self._cond.notify_all()
+
+    def wait_caught_up(self, timeout: float | None = None) -> bool:
+        """Block until the updates owed so far are done (the unpaced, lock-step mode of a sim rehearsal).
+
+        :param timeout: longest wait (s); ``None`` waits as long as it takes
+        :return: whether the learner caught up
+        """
+        deadline = None if timeout is None else time.monotonic() + timeout
+        with self._cond:
+            while self.updates < self.target() and not self._stopping and self.error is None:
+                remaining = None if deadline is None else deadline - time.monotonic()
+                if remaining is not None and remaining <= 0:
+                    return False
+                self._cond.wait(remaining if remaining is not None else 0.1)
+        return self.updates >= self.target()
+
+    def stop(self, timeout: float = 10.0) -> None:
+        """Stop after the current update and wait for the thread.
+
+        :param timeout: longest wait for the thread (s)
+        """
+        with self._cond:
+            self._stopping = True
+            self._cond.notify_all()
+        if self.is_alive():
+            self.join(timeout)
+
+    def run(self) -> None:
+        """The thread's loop (do not call: use :meth:`start`)."""
+        th.set_num_threads(1)
+        if self.nice and hasattr(os, "setpriority"):
+            try:  # per thread on Linux: the thread id is a "process" to setpriority
+                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(),
+                               os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) + self.nice)
+            except OSError:
+                pass
+        model = self.model
+        try:
+            while True:
+                with self._cond:
+                    while not self._stopping and self.updates >= self.target():
+                        self._cond.wait(0.1)
+                    if self._stopping:
+                        return
+                start = time.perf_counter()
+                with self.model_lock:
+                    model.train(gradient_steps=1, batch_size=self.batch_size)
+                self.update_time += time.perf_counter() - start
+                self.acting.sync()
+                with self._cond:
+                    self._cond.notify_all()
+        except BaseException as error:  # reported to the control loop, which stops the session safely
+            self.error = error
+            with self._cond:
+                self._cond.notify_all()

@@ -1,0 +1,698 @@
+"""An on-robot training session: CrossQ learning beside a 40 Hz control loop, with crash-safe checkpoints."""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import sys
+import threading
+import time
+from collections import deque
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.logger import Logger, make_output_format
+from stable_baselines3.common.save_util import load_from_zip_file
+
+import honeybadger_gym  # noqa: F401  (registers the envs)
+from honeybadger_gym import constants as C
+from sb3_crossq_loco.crossq import CrossQ
+from sb3_crossq_loco.onrobot.checkpoint import Checkpoint, CheckpointError, CheckpointManager, atomic_write
+from sb3_crossq_loco.onrobot.config import load_hyperparams
+from sb3_crossq_loco.onrobot.learner import ActingActor, Learner, ThreadSafeReplayBuffer
+from sb3_crossq_loco.onrobot.pacing import RealtimePacer
+
+__all__ = ["COUNTERS", "OnRobotSession", "make_session_env"]
+
+#: The session's counters: saved in every checkpoint, restored on resume, logged as ``onrobot/<name>``.
+COUNTERS = ("steps", "episodes", "falls", "safety_triggers", "interventions", "overruns", "timed_ticks")
+
+#: Seconds the loop's switch interval of the GIL is lowered to (Python's default is 5 ms): a thread that wants
+#: the GIL waits at most this long for the learner's Python code to hand it over.
+_SWITCH_INTERVAL = 0.0005
+
+
+class _SpacesEnv(gym.Env):
+    """An env with the session env's spaces only: the model is built on it, so SB3 never steps the robot."""
+
+    def __init__(self, observation_space: spaces.Space, action_space: spaces.Space) -> None:
+        self.observation_space = observation_space
+        self.action_space = action_space
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
+        raise RuntimeError("the session steps the env itself; SB3 never resets it")
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        raise RuntimeError("the session steps the env itself; SB3 never steps it")
+
+
+def make_session_env(env_id: str, env_kwargs: dict[str, Any] | None = None, realtime: bool = False) -> gym.Env:
+    """Make the env of a session.
+
+    :param env_id: a registered env id (``HoneyBadger-Real-...`` for the robot, a sim id for a rehearsal)
+    :param env_kwargs: keywords of the env
+    :param realtime: pace the env at the robot's 40 Hz wall-clock (:class:`RealtimePacer`; for sim envs)
+    :return: the env
+    :raises ValueError: for an unknown env id (listing the HoneyBadger ids)
+    """
+    if env_id not in gym.registry:
+        known = sorted(name for name in gym.registry if name.startswith("HoneyBadger"))
+        raise ValueError(f"unknown env id {env_id!r}; the HoneyBadger ids are: {', '.join(known)}")
+    env = gym.make(env_id, **(env_kwargs or {}))
+    return RealtimePacer(env) if realtime else env
+
+
+def _next_run_dir(root: Path, env_id: str) -> Path:
+    numbers = [int(p.name.rsplit("_", 1)[1]) for p in root.glob(f"{env_id}_*") if p.name.rsplit("_", 1)[1].isdigit()]
+    return root / f"{env_id}_{max(numbers, default=0) + 1}"
+
+
+class OnRobotSession:
+    """Train CrossQ on a robot (or a rehearsal on the simulator) in one session of tens of minutes.
+
+    The main thread runs the control loop: it acts (a sample of an acting copy of the actor, or a uniform action
+    for the first ``learning_starts`` steps), steps the env (the real env paces itself to its 40 Hz clock, a sim
+    env too with ``realtime=True``), inserts the transition and counts. A learner thread does CrossQ's gradient
+    updates beside it, one per env step on average (``utd``), and refreshes the acting copy after each one; the
+    loop never waits for it, except in an unpaced simulation, where the loop steps in lock-step with the updates
+    (so a rehearsal without ``realtime`` equals ordinary training). Torch runs one thread in each.
+
+    Every ``checkpoint_every`` steps a writer thread checkpoints the model with its optimisers, the replay buffer
+    and the counters (:class:`~sb3_crossq_loco.onrobot.checkpoint.CheckpointManager`: atomic, fsynced, the last
+    ``keep_checkpoints`` kept); :meth:`resume` continues from the newest complete one. SIGINT and SIGTERM (and
+    the end of the session, or an error) send the robot to damping (``env.unwrapped.damp()``), stop the learner,
+    write a last checkpoint and close the env.
+
+    Logged through SB3's logger at each episode end (``progress.csv`` in the run directory, and stdout):
+    ``onrobot/steps``, ``onrobot/episodes``, ``onrobot/falls``, ``onrobot/safety_triggers``,
+    ``onrobot/interventions`` (resets where the operator put the robot back), ``onrobot/overruns`` (ticks that
+    missed their deadline), ``onrobot/overrun_fraction``, ``onrobot/utd`` (achieved: updates /
+    (steps - learning_starts)), ``onrobot/updates``, ``onrobot/tick_period_mean`` and ``onrobot/tick_period_max``
+    (s, since the last dump), ``onrobot/loop_work_max`` (s, the loop's own work in a tick: acting, inserting,
+    counting), ``onrobot/forward_velocity`` (m/s, the episode's mean), ``onrobot/elapsed`` (s), ``rollout/...``
+    and CrossQ's ``train/...``. ``summary.json`` holds the session's figures at the end.
+
+    :param env_id: env id (``HoneyBadger-Real-TrackX-CPG-v0`` on the robot; a sim id for a rehearsal)
+    :param total_steps: session length in env steps (default: the config's ``n_timesteps``)
+    :param log_dir: run directory (default: ``logs/onrobot/<env_id>_<n>``, the next free ``n``)
+    :param hyperparams: CrossQ keywords replacing the config's (rl_zoo3 names)
+    :param env_kwargs: env keywords added to the config's
+    :param config_file: rl_zoo3 config (default: the project's ``zoo_configs/crossq.yml``)
+    :param realtime: pace a sim env at 40 Hz wall-clock (a rehearsal of the robot's timing)
+    :param utd: update-to-data ratio (default: the config's ``gradient_steps / train_freq``)
+    :param checkpoint_every: env steps between checkpoints
+    :param keep_checkpoints: how many checkpoints to keep
+    :param init_from: an SB3 CrossQ zip (e.g. trained in simulation with ``velocity_source="estimated"``) whose
+        actor, critics, optimisers and entropy coefficient start the session (fine-tuning); the session then acts
+        with that policy from its first step (no uniform warm-up), and learns after ``learning_starts`` steps
+    :param seed: seed of the model and of the warm-up actions
+    :param console: ``"rich"`` (a live panel), ``"plain"`` (a status line every ``status_every`` s), ``"none"``
+        or ``"auto"`` (rich on a terminal, plain otherwise)
+    :param log_formats: SB3 logger formats (``"csv"``, ``"stdout"``, ``"tensorboard"``, ``"json"``, ``"log"``)
+    :param status_every: seconds between two plain status lines
+    :param env: an env to use instead of making ``env_id`` (tests, custom set-ups); the session closes it
+    """
+
+    def __init__(
+        self,
+        env_id: str,
+        *,
+        total_steps: int | None = None,
+        log_dir: str | Path | None = None,
+        hyperparams: dict[str, Any] | None = None,
+        env_kwargs: dict[str, Any] | None = None,
+        config_file: str | Path | None = None,
+        realtime: bool = False,
+        utd: float | None = None,
+        checkpoint_every: int = C.ONROBOT_CHECKPOINT_EVERY,
+        keep_checkpoints: int = C.ONROBOT_KEEP_CHECKPOINTS,
+        init_from: str | Path | None = None,
+        seed: int | None = None,
+        console: str = "auto",
+        log_formats: tuple[str, ...] = ("stdout", "csv"),
+        status_every: float = 1.0,
+        env: gym.Env | None = None,
+        _resume_from: Checkpoint | None = None,
+    ) -> None:
+        if checkpoint_every < 1:
+            raise ValueError(f"checkpoint_every must be at least 1 step, got {checkpoint_every}")
+        if console not in ("auto", "rich", "plain", "none"):
+            raise ValueError(f"console must be 'auto', 'rich', 'plain' or 'none', got {console!r}")
+        crossq_kwargs, config_env_kwargs, n_timesteps = load_hyperparams(env_id, config_file, hyperparams)
+        self.env_id = env_id
+        self.env_kwargs = {**config_env_kwargs, **(env_kwargs or {})}
+        self.hyperparams = dict(hyperparams or {})
+        self.config_file = None if config_file is None else str(config_file)
+        self.total_steps = int(total_steps if total_steps is not None else n_timesteps)
+        train_freq = crossq_kwargs.pop("train_freq", 1)
+        gradient_steps = crossq_kwargs.pop("gradient_steps", 1)
+        if not isinstance(train_freq, int) or gradient_steps < 1:
+            raise ValueError(f"on-robot sessions need train_freq in steps and gradient_steps >= 1, got "
+                             f"{train_freq!r} and {gradient_steps!r}")
+        self.utd = float(utd if utd is not None else gradient_steps / train_freq)
+        self.realtime = bool(realtime)
+        self.checkpoint_every = int(checkpoint_every)
+        self.init_from = None if init_from is None else str(init_from)
+        self.seed = seed
+        self.console_mode = console if console != "auto" else ("rich" if sys.stdout.isatty() else "plain")
+        self.status_every = float(status_every)
+        self.resumed_from = _resume_from
+
+        root = Path("logs") / "onrobot"
+        self.log_dir = Path(log_dir) if log_dir is not None else _next_run_dir(root, env_id)
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.checkpoints = CheckpointManager(self.log_dir / "checkpoints", keep=keep_checkpoints)
+        self.checkpoints.clean_temporaries()
+
+        # ---- env and model (the model never sees the env: it is built on its spaces)
+        self.env = env if env is not None else make_session_env(env_id, self.env_kwargs, self.realtime)
+        try:
+            self._build_model(crossq_kwargs, log_formats)
+        except BaseException:
+            self.env.close()
+            raise
+        self.counters = dict.fromkeys(COUNTERS, 0)
+        self.elapsed_before = 0.0  # session time of the earlier segments (resumes), s
+        self.segment = 0
+        self._episode_returns: deque[float] = deque(maxlen=100)
+        self._episode_lengths: deque[int] = deque(maxlen=100)
+        if _resume_from is not None:
+            self._restore(_resume_from)
+        self._save_session_file()
+
+        self._stop_requested = False
+        self._stop_reason = ""
+        self._in_reset = False
+        self._writer: _CheckpointWriter | None = None
+        self.learner: Learner | None = None
+        self.last_checkpoint_step = _resume_from.step if _resume_from is not None else 0
+        self._periods: list[float] = []
+        self._work: list[float] = []
+        self._dump_periods: list[float] = []
+        self._dump_work: list[float] = []
+        self._velocity: deque[float] = deque(maxlen=int(C.CONTROL_FREQUENCY))
+        self._episode_velocity = 0.0
+        self._status = "starting"
+        self._start_time = time.monotonic()
+        self.utd_at_end: float | None = None
+
+    # ------------------------------------------------------------------------------------------ set-up
+    @classmethod
+    def resume(cls, run_dir: str | Path, **overrides: Any) -> OnRobotSession:
+        """A session continuing a run from its newest complete checkpoint: the same replay buffer contents, model,
+        optimisers and counters; the episode in progress at the checkpoint is not continued (a new one starts).
+
+        :param run_dir: the run directory (``logs/onrobot/<env_id>_<n>``)
+        :param overrides: constructor keywords replacing the run's (``total_steps``, ``console``, ``env``, ...)
+        :return: the session, ready to :meth:`run`
+        :raises FileNotFoundError: if the directory or its checkpoints are missing
+        :raises CheckpointError: if no checkpoint there is complete and intact
+        """
+        run_dir = Path(run_dir)
+        session_file = run_dir / "session.json"
+        if not session_file.is_file():
+            raise FileNotFoundError(f"cannot resume: {session_file} does not exist (is {run_dir} a session's run "
+                                    f"directory?)")
+        if not (run_dir / "checkpoints").is_dir():
+            raise FileNotFoundError(f"cannot resume: {run_dir / 'checkpoints'} does not exist")
+        checkpoint = CheckpointManager(run_dir / "checkpoints").latest()
+        if checkpoint is None:
+            raise CheckpointError(f"cannot resume: no complete checkpoint in {run_dir / 'checkpoints'}")
+        saved = json.loads(session_file.read_text())
+        kwargs: dict[str, Any] = {key: saved[key] for key in (
+            "total_steps", "hyperparams", "env_kwargs", "config_file", "realtime", "utd", "checkpoint_every",
+            "keep_checkpoints", "seed", "status_every") if key in saved}
+        kwargs.update(overrides)
+        return cls(saved["env_id"], log_dir=run_dir, _resume_from=checkpoint, **kwargs)
+
+    def _build_model(self, crossq_kwargs: dict[str, Any], log_formats: tuple[str, ...]) -> None:
+        env = self.env
+        spaces_env = _SpacesEnv(env.observation_space, env.action_space)
+        if self.resumed_from is not None:
+            self.model = CrossQ.load(self.resumed_from.model_path, env=spaces_env, device="cpu")
+        else:
+            crossq_kwargs = {**crossq_kwargs, "replay_buffer_class": ThreadSafeReplayBuffer, "device": "cpu"}
+            crossq_kwargs.setdefault("seed", self.seed)
+            self.model = CrossQ("MlpPolicy", spaces_env, **crossq_kwargs)
+            if self.init_from is not None:
+                self._load_init(Path(self.init_from))
+        model = self.model
+        if not isinstance(model.replay_buffer, ThreadSafeReplayBuffer):
+            raise TypeError(f"the session needs a ThreadSafeReplayBuffer, the model has {type(model.replay_buffer)}")
+        th.set_num_threads(1)
+        suffix = "" if self.resumed_from is None else f"_resume{self._segment_number()}"
+        self.logger = Logger(str(self.log_dir), [make_output_format(f, str(self.log_dir), suffix) for f in log_formats])
+        model.set_logger(self.logger)
+        self.acting = ActingActor(model.actor)
+        self._rng = np.random.default_rng(self.seed)
+
+    def _segment_number(self) -> int:
+        return len(list(self.log_dir.glob("progress_resume*.csv"))) + 1
+
+    def _load_init(self, path: Path) -> None:
+        """Start from a saved CrossQ's actor, critics, optimisers and entropy coefficient (``--init-from``)."""
+        if not path.is_file():
+            raise FileNotFoundError(f"--init-from: {path} does not exist")
+        data, params, variables = load_from_zip_file(path, device="cpu")
+        for name, ours in (("observation", self.model.observation_space), ("action", self.model.action_space)):
+            theirs = (data or {}).get(f"{name}_space")
+            if theirs != ours:
+                raise ValueError(f"--init-from {path}: its {name} space {theirs} differs from {self.env_id}'s {ours}; "
+                                 f"the policy was trained for another env (a JTP policy into a CPG env?)")
+        try:
+            self.model.set_parameters(params, exact_match=True, device="cpu")
+        except (RuntimeError, ValueError, KeyError) as error:
+            raise ValueError(f"--init-from {path}: its networks do not fit this session's (check net_arch and "
+                             f"n_critics in the config): {error}") from error
+        if self.model.log_ent_coef is not None and variables and "log_ent_coef" in variables:
+            with th.no_grad():
+                self.model.log_ent_coef.copy_(variables["log_ent_coef"])
+
+    def _restore(self, checkpoint: Checkpoint) -> None:
+        """Counters, buffer and chunk bookkeeping from a checkpoint (the model was loaded from its zip)."""
+        state = checkpoint.state
+        buffer: ThreadSafeReplayBuffer = self.model.replay_buffer  # type: ignore[assignment]
+        if int(state["buffer"]["buffer_size"]) != buffer.buffer_size:
+            raise CheckpointError(f"{checkpoint.path}: buffer size {state['buffer']['buffer_size']} differs from "
+                                  f"the model's {buffer.buffer_size}")
+        for start, rows in checkpoint.buffer_rows():
+            buffer.restore(start, rows)
+        buffer.set_size(checkpoint.step)
+        self.counters = {name: int(state["counters"][name]) for name in COUNTERS}
+        if self.counters["steps"] != checkpoint.step or int(self.model.num_timesteps) != checkpoint.step:
+            raise CheckpointError(f"{checkpoint.path}: inconsistent step counts (state {checkpoint.step}, counters "
+                                  f"{self.counters['steps']}, model {self.model.num_timesteps})")
+        self.elapsed_before = float(state.get("elapsed", 0.0))
+        self.segment = int(state.get("segment", 0)) + 1
+        self._episode_returns.extend(state.get("episode_returns", []))
+        self._episode_lengths.extend(state.get("episode_lengths", []))
+        self.checkpoints.adopt(checkpoint)
+        self._rng = np.random.default_rng(None if self.seed is None else self.seed + checkpoint.step)
+
+    def _save_session_file(self) -> None:
+        def plain(value: Any) -> Any:
+            try:
+                json.dumps(value)
+                return value
+            except TypeError:
+                return repr(value)
+
+        record = {
+            "env_id": self.env_id, "total_steps": self.total_steps, "hyperparams": plain(self.hyperparams),
+            "env_kwargs": plain(self.env_kwargs), "config_file": self.config_file, "realtime": self.realtime,
+            "utd": self.utd, "checkpoint_every": self.checkpoint_every, "keep_checkpoints": self.checkpoints.keep,
+            "seed": self.seed, "init_from": self.init_from, "status_every": self.status_every,
+        }
+        atomic_write(self.log_dir / "session.json", lambda f: f.write(json.dumps(record, indent=1).encode()))
+
+    # ------------------------------------------------------------------------------------------ status
+    @property
+    def elapsed(self) -> float:
+        """Session time over all segments so far (s)."""
+        return self.elapsed_before + (time.monotonic() - self._start_time)
+
+    def status(self) -> dict[str, Any]:
+        """A snapshot of the session's figures for the console (safe to call from another thread)."""
+        counters = dict(self.counters)
+        learner = self.learner
+        ticks = max(counters["timed_ticks"], 1)
+        recent = self._periods[-40:]
+        return {
+            **counters,
+            "status": self._status,
+            "total_steps": self.total_steps,
+            "elapsed": self.elapsed,
+            "updates": learner.updates if learner is not None else int(self.model._n_updates),
+            "utd": learner.achieved_utd() if learner is not None else 0.0,
+            "overrun_fraction": counters["overruns"] / ticks,
+            "velocity": float(np.mean(self._velocity)) if self._velocity else math.nan,
+            "period_mean": float(np.mean(recent)) if recent else math.nan,
+            "period_max": float(np.max(recent)) if recent else math.nan,
+            "last_checkpoint": self.last_checkpoint_step,
+            "ep_rew_mean": float(np.mean(self._episode_returns)) if self._episode_returns else math.nan,
+        }
+
+    def request_stop(self, reason: str = "stop requested") -> None:
+        """Ask the loop to stop at the next tick (thread-safe; the signal handler calls it).
+
+        :param reason: why, for the log and the summary
+        """
+        if not self._stop_requested:
+            self._stop_reason = reason
+        self._stop_requested = True
+
+    def _on_signal(self, signum: int, frame: FrameType | None) -> None:
+        first = not self._stop_requested
+        self.request_stop(f"signal {signal.Signals(signum).name}")
+        if self._in_reset or not first:
+            # a reset can block for the operator; a second Ctrl-C means now
+            raise KeyboardInterrupt
+
+    # ------------------------------------------------------------------------------------------ running
+    def run(self) -> dict[str, Any]:
+        """Run the session to ``total_steps`` (or until SIGINT / SIGTERM / :meth:`request_stop`).
+
+        :return: the summary (also written to ``summary.json`` in the run directory)
+        """
+        from sb3_crossq_loco.onrobot.console import make_console
+
+        handlers = {}
+        if threading.current_thread() is threading.main_thread():
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                handlers[signum] = signal.signal(signum, self._on_signal)
+        switch_interval = sys.getswitchinterval()
+        sys.setswitchinterval(_SWITCH_INTERVAL)
+        self._start_time = time.monotonic()
+        model = self.model
+        self.learner = Learner(model, self.acting, self.utd, model.learning_starts, model.batch_size,
+                               self.counters["steps"], nice=C.ONROBOT_LEARNER_NICE)
+        self._writer = _CheckpointWriter(self)
+        console = make_console(self.console_mode, self.status, self.status_every)
+        error: BaseException | None = None
+        try:
+            self.learner.start()
+            self._writer.start()
+            console.start()
+            self._loop()
+        except KeyboardInterrupt:
+            self.request_stop(self._stop_reason or "KeyboardInterrupt")
+        except BaseException as raised:
+            error = raised
+            self.request_stop(f"error: {type(raised).__name__}: {raised}")
+        finally:
+            try:
+                summary = self._shutdown(error)
+            finally:
+                console.stop()
+                sys.setswitchinterval(switch_interval)
+                for signum, handler in handlers.items():
+                    signal.signal(signum, handler)
+        if error is not None:
+            raise error
+        if console.prints_summary:
+            print(_summary_text(summary))
+        return summary
+
+    def _reset(self) -> np.ndarray:
+        self._in_reset = True
+        self._status = "reset"
+        try:
+            obs, info = self.env.reset()
+        finally:
+            self._in_reset = False
+        if info.get("operator_intervention"):
+            self.counters["interventions"] += 1
+        self._episode_velocity = 0.0
+        self._status = "learning" if self.counters["steps"] >= self.model.learning_starts else "warm-up"
+        return obs
+
+    def _loop(self) -> None:
+        env, model, learner, acting = self.env, self.model, self.learner, self.acting
+        assert learner is not None and self._writer is not None
+        buffer: ThreadSafeReplayBuffer = model.replay_buffer  # type: ignore[assignment]
+        policy = model.policy
+        counters = self.counters
+        low, high = -np.ones(env.action_space.shape), np.ones(env.action_space.shape)
+        warmup_random = self.init_from is None
+        lockstep: bool | None = None if not self.realtime else False
+        episode_return, episode_length = 0.0, 0
+        obs = self._reset()
+        last_return = None
+        while counters["steps"] < self.total_steps and not self._stop_requested:
+            if learner.error is not None:
+                raise RuntimeError("the learner thread failed") from learner.error
+            if self._writer.error is not None:
+                raise RuntimeError("writing a checkpoint failed") from self._writer.error
+            if lockstep:
+                learner.wait_caught_up()
+            steps = counters["steps"]
+            if warmup_random and steps < model.learning_starts:
+                scaled = self._rng.uniform(low, high).astype(np.float32)
+            else:
+                scaled = acting.act(obs)
+            action = policy.unscale_action(scaled)
+            called = time.perf_counter()
+            next_obs, reward, terminated, truncated, info = env.step(action)
+            if last_return is not None:
+                self._work.append(called - last_return)
+                self._dump_work.append(called - last_return)
+            # the transition, as SB3's collect_rollouts stores it (time-limit truncations bootstrap)
+            done = terminated or truncated
+            buffer.add(obs[None], next_obs[None], scaled[None], np.array([reward]), np.array([done]),
+                       [{"TimeLimit.truncated": truncated and not terminated}])
+            steps += 1
+            counters["steps"] = steps
+            model.num_timesteps = steps
+            learner.step_done(steps)
+            # counting
+            timing = info.get("timing")
+            if lockstep is None:  # decided at the first step: a self-paced env has timing, a plain sim has none
+                lockstep = timing is None
+            if timing is not None:
+                counters["timed_ticks"] += 1
+                counters["overruns"] += bool(timing.get("overrun", False))
+                self._periods.append(float(timing["period"]))
+                self._dump_periods.append(float(timing["period"]))
+            if info.get("fell"):
+                counters["falls"] += 1
+            if info.get("safety_trigger") is not None:
+                counters["safety_triggers"] += 1
+            velocity = info.get("velocity")
+            if velocity is not None:
+                self._velocity.append(float(velocity[0]))
+                self._episode_velocity += float(velocity[0])
+            episode_return += float(reward)
+            episode_length += 1
+            if steps % self.checkpoint_every == 0:
+                self._writer.request(steps, self._checkpoint_state())
+            if steps == model.learning_starts:
+                self._status = "learning"
+            if done:
+                counters["episodes"] += 1
+                self._episode_returns.append(episode_return)
+                self._episode_lengths.append(episode_length)
+                self._dump_logs(self._episode_velocity / max(episode_length, 1))
+                episode_return, episode_length = 0.0, 0
+                if steps < self.total_steps and not self._stop_requested:
+                    obs = self._reset()
+                last_return = None
+            else:
+                obs = next_obs
+                last_return = time.perf_counter()
+        self.utd_at_end = learner.achieved_utd()
+
+    def _checkpoint_state(self) -> dict[str, Any]:
+        return {
+            "env_id": self.env_id, "counters": dict(self.counters), "elapsed": self.elapsed, "segment": self.segment,
+            "utd_target": self.utd, "learning_starts": int(self.model.learning_starts),
+            "episode_returns": list(self._episode_returns), "episode_lengths": list(self._episode_lengths),
+        }
+
+    def save_model(self, path: Path) -> dict[str, Any]:
+        """Save the model (SB3 zip with optimisers) while the learner is paused between two updates.
+
+        :param path: the zip to write
+        :return: ``{"n_updates": ...}``, read under the same pause
+        """
+        lock = self.learner.model_lock if self.learner is not None else threading.Lock()
+        with lock:
+            self.model.save(path)
+            return {"n_updates": int(self.model._n_updates)}
+
+    def _dump_logs(self, forward_velocity: float | None = None) -> None:
+        """Write the session's figures and CrossQ's training statistics through SB3's logger."""
+        record = self.logger.record
+        counters = self.counters
+        lock = self.learner.model_lock if self.learner is not None else threading.Lock()
+        with lock:  # the learner records to the same logger inside its updates
+            for name in COUNTERS:
+                if name != "timed_ticks":
+                    record(f"onrobot/{name}", counters[name])
+            record("onrobot/overrun_fraction", counters["overruns"] / max(counters["timed_ticks"], 1))
+            if self.learner is not None:
+                record("onrobot/utd", self.learner.achieved_utd())
+            record("onrobot/updates", int(self.model._n_updates))
+            if self._dump_periods:
+                record("onrobot/tick_period_mean", float(np.mean(self._dump_periods)))
+                record("onrobot/tick_period_max", float(np.max(self._dump_periods)))
+            if self._dump_work:
+                record("onrobot/loop_work_max", float(np.max(self._dump_work)))
+            if forward_velocity is not None:
+                record("onrobot/forward_velocity", forward_velocity)
+            record("onrobot/elapsed", self.elapsed)
+            if self._episode_returns:
+                record("rollout/ep_rew_mean", float(np.mean(self._episode_returns)))
+                record("rollout/ep_len_mean", float(np.mean(self._episode_lengths)))
+            self.model._record_train_stats()
+            self.logger.dump(counters["steps"])
+        self._dump_periods.clear()
+        self._dump_work.clear()
+
+    def _shutdown(self, error: BaseException | None) -> dict[str, Any]:
+        """Damp the robot, stop the learner, write the last checkpoint, close the env; return the summary."""
+        self._status = "stopping"
+        damp = getattr(self.env.unwrapped, "damp", None)
+        if callable(damp):
+            try:
+                damp()
+            except Exception as damp_error:  # never skip saving because the robot link is gone
+                print(f"warning: damping failed: {damp_error}", file=sys.stderr)
+        if self.utd_at_end is None and self.learner is not None:
+            self.utd_at_end = self.learner.achieved_utd()
+        if self.learner is not None:
+            self.learner.stop()
+        writer = self._writer
+        checkpoint_error: BaseException | None = None
+        if writer is not None:
+            try:
+                if self.counters["steps"] > self.last_checkpoint_step or writer.pending():
+                    writer.request(self.counters["steps"], self._checkpoint_state())
+                writer.close()
+                if writer.error is not None:
+                    raise writer.error
+            except BaseException as raised:
+                checkpoint_error = raised
+                print(f"error: the last checkpoint could not be written: {raised}", file=sys.stderr)
+        try:
+            self._dump_logs()
+        except Exception as dump_error:
+            print(f"warning: logging failed at shutdown: {dump_error}", file=sys.stderr)
+        final_model = None
+        if checkpoint_error is None and self.last_checkpoint_step == self.counters["steps"] and self.counters["steps"]:
+            latest = self.checkpoints.complete()[-1]
+            final_model = self.log_dir / f"{self.env_id}.zip"
+            data = (latest / "model.zip").read_bytes()
+            atomic_write(final_model, lambda f: f.write(data))
+        try:
+            self.env.close()
+        except Exception as close_error:
+            print(f"warning: closing the env failed: {close_error}", file=sys.stderr)
+        summary = self._summary(error, checkpoint_error, final_model)
+        atomic_write(self.log_dir / "summary.json", lambda f: f.write(json.dumps(summary, indent=1).encode()))
+        if error is None and checkpoint_error is not None:
+            raise checkpoint_error
+        return summary
+
+    def _summary(self, error: BaseException | None, checkpoint_error: BaseException | None,
+                 final_model: Path | None) -> dict[str, Any]:
+        periods = np.array(self._periods) if self._periods else None
+        work = np.array(self._work) if self._work else None
+        counters = self.counters
+        learner = self.learner
+        summary: dict[str, Any] = {
+            "env_id": self.env_id, "log_dir": str(self.log_dir), **counters,
+            "stopped": self._stop_reason or "completed",
+            "error": None if error is None else f"{type(error).__name__}: {error}",
+            "elapsed": self.elapsed,
+            "updates": int(self.model._n_updates),
+            "learning_starts": int(self.model.learning_starts),
+            "utd_target": self.utd,
+            "utd": self.utd_at_end,
+            "update_seconds_mean": (learner.update_time / max(learner.updates_this_segment(), 1)
+                                    if learner is not None else None),
+            "overrun_fraction": counters["overruns"] / counters["timed_ticks"] if counters["timed_ticks"] else None,
+            "last_checkpoint_step": self.last_checkpoint_step,
+            "checkpoint_write_seconds": self.checkpoints.last_write_seconds,
+            "checkpoint_bytes": self.checkpoints.last_size_bytes,
+            "checkpoint_error": None if checkpoint_error is None else str(checkpoint_error),
+            "final_model": None if final_model is None else str(final_model),
+            "resumed_from": None if self.resumed_from is None else {
+                "step": self.resumed_from.step, "path": str(self.resumed_from.path),
+                "counters": self.resumed_from.state["counters"]},
+            "init_from": self.init_from,
+        }
+        if periods is not None:
+            summary["tick_period"] = {"mean": float(periods.mean()), "std": float(periods.std()),
+                                      "p50": float(np.percentile(periods, 50)),
+                                      "p99": float(np.percentile(periods, 99)), "max": float(periods.max())}
+        if work is not None:
+            summary["loop_work"] = {"mean": float(work.mean()), "p99": float(np.percentile(work, 99)),
+                                    "max": float(work.max())}
+        return summary
+
+
+class _CheckpointWriter(threading.Thread):
+    """Writes the checkpoints a session requests, off the control loop; requests made while it writes are merged
+    into the newest (the buffer rows are read at write time, from the last written chunk on).
+    """
+
+    def __init__(self, session: OnRobotSession) -> None:
+        super().__init__(name="checkpoint-writer", daemon=True)
+        self.session = session
+        self._cond = threading.Condition()
+        self._request: tuple[int, dict[str, Any]] | None = None
+        self._busy = False
+        self._closing = False
+        self.error: BaseException | None = None
+
+    def request(self, step: int, state: dict[str, Any]) -> None:
+        """Ask for a checkpoint of ``step`` transitions (returns at once)."""
+        with self._cond:
+            self._request = (step, state)
+            self._cond.notify_all()
+
+    def pending(self) -> bool:
+        """Whether a requested checkpoint is not written yet."""
+        with self._cond:
+            return self._request is not None or self._busy
+
+    def close(self, timeout: float = 120.0) -> None:
+        """Write what is pending, then stop the thread."""
+        with self._cond:
+            self._closing = True
+            self._cond.notify_all()
+        if self.is_alive():
+            self.join(timeout)
+        elif self._request is not None:  # never started (an error before the loop)
+            self._write(*self._request)
+
+    def run(self) -> None:
+        """The thread's loop (do not call: use :meth:`start`)."""
+        while True:
+            with self._cond:
+                while self._request is None and not self._closing:
+                    self._cond.wait()
+                if self._request is None:
+                    return
+                step, state = self._request
+                self._request = None
+                self._busy = True
+            try:
+                self._write(step, state)
+            except BaseException as error:
+                self.error = error
+                return
+            finally:
+                with self._cond:
+                    self._busy = False
+
+    def _write(self, step: int, state: dict[str, Any]) -> None:
+        session = self.session
+        buffer: ThreadSafeReplayBuffer = session.model.replay_buffer  # type: ignore[assignment]
+        first = session.checkpoints.buffered_until
+        rows = buffer.rows(first, step)
+        session.checkpoints.write(step, rows, buffer.buffer_size, state, session.save_model)
+        session.last_checkpoint_step = step
+
+
+def _summary_text(summary: dict[str, Any]) -> str:
+    period = summary.get("tick_period") or {}
+    lines = [
+        f"session {summary['stopped']}: {summary['steps']} steps, {summary['episodes']} episodes, "
+        f"{summary['falls']} falls, {summary['safety_triggers']} safety triggers, "
+        f"{summary['interventions']} interventions in {summary['elapsed']:.0f} s",
+        f"updates {summary['updates']} (UTD {summary['utd'] or 0:.3f}, target {summary['utd_target']:g}); "
+        f"overruns {summary['overruns']} of {summary['timed_ticks']} ticks",
+    ]
+    if period:
+        lines.append(f"tick period mean {period['mean'] * 1e3:.2f} ms, p99 {period['p99'] * 1e3:.2f} ms, "
+                     f"max {period['max'] * 1e3:.2f} ms")
+    lines.append(f"last checkpoint at step {summary['last_checkpoint_step']} in {summary['log_dir']}/checkpoints"
+                 + (f"; model {summary['final_model']}" if summary["final_model"] else ""))
+    return "\n".join(lines)
