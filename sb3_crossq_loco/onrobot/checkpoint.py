@@ -5,8 +5,11 @@ Layout of a checkpoint directory::
     checkpoints/
       buffer/transitions_000000000-000001000.npy   replay rows of transitions [0, 1000), written once
       buffer/transitions_000001000-000002000.npy
-      step_000002000/model.zip                     SB3 zip: policy, optimisers, entropy coefficient, counters
-      step_000002000/state.json                    step, counters, the buffer chunks it needs, checksums
+      step_000002000-u000001000/model.zip          SB3 zip: policy, optimisers, entropy coefficient, counters
+      step_000002000-u000001000/state.json         step, counters, the buffer chunks it needs, checksums
+
+(``step_<env steps>-u<gradient updates>``: the last checkpoint of a session may hold the same steps as the one
+before it, with the updates done since.)
 
 The replay buffer only grows during a session (transition ``g`` sits in ring row ``g % buffer_size``), so each
 checkpoint writes only the rows since the previous one as a new chunk file and lists every chunk it needs:
@@ -145,10 +148,11 @@ class CheckpointManager:
         for path in self.directory.glob("step_*"):
             if path.is_dir() and (path / "state.json").is_file():
                 try:
-                    found.append((int(path.name.split("_", 1)[1]), path))
+                    step, updates = path.name[len("step_"):].split("-u")
+                    found.append((int(step), int(updates), path))
                 except ValueError:
                     continue
-        return [path for _, path in sorted(found)]
+        return [path for _, _, path in sorted(found)]
 
     def verify(self, path: Path) -> Checkpoint:
         """Read a checkpoint and check every file it needs against its recorded size and CRC-32.
@@ -235,8 +239,7 @@ class CheckpointManager:
             file = self.directory / name
             chunks.append({"start": first, "stop": step, "file": name, "size": file.stat().st_size,
                            "crc32": _crc32(file)})
-        final = self.directory / f"step_{step:09d}"
-        tmp = self.directory / f"{_TMP}{final.name}-{os.getpid()}"
+        tmp = self.directory / f"{_TMP}step_{step:09d}-{os.getpid()}"
         if tmp.exists():
             shutil.rmtree(tmp)
         tmp.mkdir()
@@ -255,9 +258,11 @@ class CheckpointManager:
         }
         atomic_write(tmp / "state.json", lambda f: f.write(json.dumps(full_state, indent=1).encode()))
         _fsync_dir(tmp)
-        if final.exists():  # only after a resume from an older checkpoint; the old one is superseded
-            shutil.rmtree(final)
-        os.replace(tmp, final)
+        final = self.directory / f"step_{step:09d}-u{int(full_state.get('n_updates', 0)):09d}"
+        if final.exists():  # the same steps and updates: the same checkpoint, already complete
+            shutil.rmtree(tmp)
+        else:
+            os.replace(tmp, final)
         _fsync_dir(self.directory)
         self._chunks = chunks
         self.prune()

@@ -61,11 +61,15 @@ def make_session_env(env_id: str, env_kwargs: dict[str, Any] | None = None, real
     :return: the env
     :raises ValueError: for an unknown env id (listing the HoneyBadger ids)
     """
+    _check_env_id(env_id)
+    env = gym.make(env_id, **(env_kwargs or {}))
+    return RealtimePacer(env) if realtime else env
+
+
+def _check_env_id(env_id: str) -> None:
     if env_id not in gym.registry:
         known = sorted(name for name in gym.registry if name.startswith("HoneyBadger"))
         raise ValueError(f"unknown env id {env_id!r}; the HoneyBadger ids are: {', '.join(known)}")
-    env = gym.make(env_id, **(env_kwargs or {}))
-    return RealtimePacer(env) if realtime else env
 
 
 def _next_run_dir(root: Path, env_id: str) -> Path:
@@ -144,6 +148,8 @@ class OnRobotSession:
             raise ValueError(f"checkpoint_every must be at least 1 step, got {checkpoint_every}")
         if console not in ("auto", "rich", "plain", "none"):
             raise ValueError(f"console must be 'auto', 'rich', 'plain' or 'none', got {console!r}")
+        if env is None:
+            _check_env_id(env_id)
         crossq_kwargs, config_env_kwargs, n_timesteps = load_hyperparams(env_id, config_file, hyperparams)
         self.env_id = env_id
         self.env_kwargs = {**config_env_kwargs, **(env_kwargs or {})}
@@ -192,6 +198,7 @@ class OnRobotSession:
         self._writer: _CheckpointWriter | None = None
         self.learner: Learner | None = None
         self.last_checkpoint_step = _resume_from.step if _resume_from is not None else 0
+        self.last_checkpoint_updates = int(self.model._n_updates)
         self._periods: list[float] = []
         self._work: list[float] = []
         self._dump_periods: list[float] = []
@@ -447,8 +454,7 @@ class OnRobotSession:
             buffer.add(obs[None], next_obs[None], scaled[None], np.array([reward]), np.array([done]),
                        [{"TimeLimit.truncated": truncated and not terminated}])
             steps += 1
-            counters["steps"] = steps
-            model.num_timesteps = steps
+            counters["steps"] = steps  # (model.num_timesteps is set when the model is saved, to its checkpoint's)
             learner.step_done(steps)
             # counting
             timing = info.get("timing")
@@ -485,6 +491,8 @@ class OnRobotSession:
             else:
                 obs = next_obs
                 last_return = time.perf_counter()
+        if lockstep and not self._stop_requested:
+            learner.wait_caught_up()
         self.utd_at_end = learner.achieved_utd()
 
     def _checkpoint_state(self) -> dict[str, Any]:
@@ -494,14 +502,16 @@ class OnRobotSession:
             "episode_returns": list(self._episode_returns), "episode_lengths": list(self._episode_lengths),
         }
 
-    def save_model(self, path: Path) -> dict[str, Any]:
+    def save_model(self, path: Path, steps: int) -> dict[str, Any]:
         """Save the model (SB3 zip with optimisers) while the learner is paused between two updates.
 
         :param path: the zip to write
+        :param steps: the env steps of the checkpoint (saved as the model's ``num_timesteps``)
         :return: ``{"n_updates": ...}``, read under the same pause
         """
         lock = self.learner.model_lock if self.learner is not None else threading.Lock()
         with lock:
+            self.model.num_timesteps = int(steps)
             self.model.save(path)
             return {"n_updates": int(self.model._n_updates)}
 
@@ -551,7 +561,8 @@ class OnRobotSession:
         checkpoint_error: BaseException | None = None
         if writer is not None:
             try:
-                if self.counters["steps"] > self.last_checkpoint_step or writer.pending():
+                if (self.counters["steps"] > self.last_checkpoint_step or writer.pending()
+                        or int(self.model._n_updates) > self.last_checkpoint_updates):
                     writer.request(self.counters["steps"], self._checkpoint_state())
                 writer.close()
                 if writer.error is not None:
@@ -677,7 +688,9 @@ class _CheckpointWriter(threading.Thread):
         buffer: ThreadSafeReplayBuffer = session.model.replay_buffer  # type: ignore[assignment]
         first = session.checkpoints.buffered_until
         rows = buffer.rows(first, step)
-        session.checkpoints.write(step, rows, buffer.buffer_size, state, session.save_model)
+        checkpoint = session.checkpoints.write(step, rows, buffer.buffer_size, state,
+                                               lambda path: session.save_model(path, step))
+        session.last_checkpoint_updates = int(checkpoint.state["n_updates"])
         session.last_checkpoint_step = step
 
 

@@ -1,0 +1,323 @@
+"""On-robot sessions on the simulator: pacing, checkpoints, resume, SIGINT / SIGKILL, fine-tuning, the CLI."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+
+import honeybadger_gym  # noqa: F401
+from sb3_crossq_loco import CrossQ
+from sb3_crossq_loco.onrobot import CheckpointManager, OnRobotSession, RealtimePacer, ThreadSafeReplayBuffer
+from sb3_crossq_loco.onrobot import checkpoint as checkpoint_module
+from sb3_crossq_loco.onrobot.cli import main
+
+REPO = Path(__file__).resolve().parents[1]
+ENV_ID = "HoneyBadger-TrackX-CPG-v0"
+#: small networks where the test is not about timing: fast updates
+SMALL = {"learning_starts": 100, "batch_size": 32, "policy_kwargs": {"net_arch": [64, 64]}}
+SUBPROCESS_ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": f"{REPO}{os.pathsep}"
+                  f"{os.environ.get('PYTHONPATH', '')}"}
+
+
+def session(tmp_path, name="run", **kwargs):
+    options = {"total_steps": 300, "hyperparams": SMALL, "checkpoint_every": 100, "console": "none",
+               "log_formats": ("csv",), "seed": 0}
+    options.update(kwargs)
+    return OnRobotSession(ENV_ID, log_dir=tmp_path / name, **options)
+
+
+def state_of(model):
+    return {k: v.clone() for k, v in model.policy.state_dict().items()}
+
+
+def assert_same_weights(a, b):
+    assert a.keys() == b.keys()
+    for key in a:
+        assert th.equal(a[key], b[key]), key
+
+
+# ------------------------------------------------------------------------------------------------ pacing
+class FakeClock:
+    def __init__(self):
+        self.now = 100.0
+        self.slept = []
+
+    def __call__(self):
+        return self.now
+
+    def sleep(self, seconds):
+        self.slept.append(seconds)
+        self.now += seconds
+
+
+class CostlyEnv(gym.Wrapper):
+    """Advances the fake clock by a given cost per step."""
+
+    def __init__(self, env, clock, costs):
+        super().__init__(env)
+        self.clock, self.costs = clock, list(costs)
+
+    def step(self, action):
+        self.clock.now += self.costs.pop(0)
+        return self.env.step(action)
+
+
+def test_pacer_keeps_a_40_hz_clock_and_counts_late_ticks():
+    clock = FakeClock()
+    env = RealtimePacer(CostlyEnv(gym.make(ENV_ID), clock, [0.005, 0.030, 0.010, 0.004]), clock=clock,
+                        sleep=clock.sleep, reset_seconds=1.5)
+    env.reset(seed=0)
+    assert clock.slept == [pytest.approx(1.5)]  # the stand-up the robot's reset takes
+    timings = [env.step(np.zeros(12))[4]["timing"] for _ in range(4)]
+    assert [t["overrun"] for t in timings] == [False, True, False, False]
+    assert timings[-1]["overruns"] == 1
+    assert [t["period"] for t in timings] == pytest.approx([0.025, 0.030, 0.025, 0.025])
+    assert timings[1]["busy"] == pytest.approx(0.030)
+    env.close()
+
+
+# ------------------------------------------------------------------------------------------------ checkpoints
+def _write(manager, step, rows_from, state=None):
+    rows = np.arange(rows_from * 4, step * 4, dtype=np.float32).reshape(-1, 4)
+
+    def save_model(path):
+        path.write_bytes(b"model at %d" % step)
+        return {"n_updates": step}
+
+    return manager.write(step, rows, 10_000, {"counters": {"steps": step}, **(state or {})}, save_model)
+
+
+def test_checkpoints_are_incremental_pruned_and_verified(tmp_path):
+    manager = CheckpointManager(tmp_path, keep=2)
+    for step in (100, 200, 300):
+        _write(manager, step, manager.buffered_until)
+    assert [p.name for p in manager.complete()] == ["step_000000200-u000000200", "step_000000300-u000000300"]
+    latest = manager.latest()
+    assert latest.step == 300 and latest.state["n_updates"] == 300
+    rows = np.concatenate([r for _, r in latest.buffer_rows()])
+    np.testing.assert_array_equal(rows, np.arange(300 * 4, dtype=np.float32).reshape(-1, 4))
+    # each checkpoint wrote only its own interval; the chunks of the pruned one are still needed and kept
+    assert sorted(f.name for f in (tmp_path / "buffer").iterdir()) == [
+        "transitions_000000000-000000100.npy", "transitions_000000100-000000200.npy",
+        "transitions_000000200-000000300.npy"]
+    # a damaged chunk: the newest checkpoint is set aside, the previous one is used
+    chunk = tmp_path / "buffer/transitions_000000200-000000300.npy"
+    data = bytearray(chunk.read_bytes())
+    data[-1] ^= 0xFF
+    chunk.write_bytes(bytes(data))
+    assert manager.latest().step == 200
+    assert any(p.name.startswith("broken-step_000000300-u000000300") for p in tmp_path.iterdir())
+
+
+def test_a_crash_mid_write_leaves_the_previous_checkpoint_complete(tmp_path, monkeypatch):
+    manager = CheckpointManager(tmp_path, keep=3)
+    _write(manager, 100, 0)
+    real_replace = os.replace
+
+    def crash_on_directory(src, dst):
+        if Path(dst).name.startswith("step_"):
+            raise KeyboardInterrupt("power cut")  # dies between writing the files and renaming the directory
+        real_replace(src, dst)
+
+    monkeypatch.setattr(checkpoint_module.os, "replace", crash_on_directory)
+    with pytest.raises(KeyboardInterrupt):
+        _write(manager, 200, 100)
+    monkeypatch.setattr(checkpoint_module.os, "replace", real_replace)
+    fresh = CheckpointManager(tmp_path)
+    assert fresh.latest().step == 100
+    fresh.clean_temporaries()
+    assert not list(tmp_path.glob(".tmp-*"))
+
+
+# ------------------------------------------------------------------------------------------------ sessions
+def test_session_checkpoints_and_resumes_with_the_same_buffer_counters_and_model(tmp_path):
+    first = session(tmp_path)
+    calls = []
+    first.env.unwrapped.damp = lambda: calls.append("damp")  # the real env's safe stop
+    summary = first.run()
+    assert calls == ["damp"]
+    assert summary["steps"] == 300 and summary["last_checkpoint_step"] == 300
+    # unpaced simulation runs in lock-step with the learner: exactly one update per step after learning_starts
+    assert summary["updates"] == 200 and summary["utd"] == 1.0
+    assert (tmp_path / "run" / f"{ENV_ID}.zip").is_file()
+    progress = (tmp_path / "run" / "progress.csv").read_text().splitlines()
+    header = progress[0].split(",")
+    for name in ("onrobot/falls", "onrobot/utd", "onrobot/overruns", "onrobot/steps", "train/critic_loss"):
+        assert name in header
+    checkpoint = CheckpointManager(tmp_path / "run" / "checkpoints").latest()
+    stored = first.model.replay_buffer.observations[:300].copy()
+
+    resumed = OnRobotSession.resume(tmp_path / "run", total_steps=400, console="none", log_formats=("csv",))
+    buffer = resumed.model.replay_buffer
+    assert buffer.pos == 300 and not buffer.full
+    np.testing.assert_array_equal(buffer._storage[:300], first.model.replay_buffer._storage[:300])
+    np.testing.assert_array_equal(buffer.observations[:300], stored)
+    assert resumed.counters == checkpoint.state["counters"]
+    assert resumed.model._n_updates == checkpoint.state["n_updates"] == 200
+    assert_same_weights(state_of(resumed.model), state_of(first.model))
+    for name in ("actor", "critic"):  # optimiser moments too
+        ours = getattr(resumed.model, name).optimizer.state_dict()["state"]
+        theirs = getattr(first.model, name).optimizer.state_dict()["state"]
+        for key in ours:
+            for field in ("exp_avg", "exp_avg_sq", "step"):
+                assert th.equal(ours[key][field], theirs[key][field])
+    summary = resumed.run()
+    assert summary["steps"] == 400 and summary["updates"] == 300
+    assert summary["resumed_from"]["step"] == 300
+    np.testing.assert_array_equal(resumed.model.replay_buffer._storage[:300], first.model.replay_buffer._storage[:300])
+    assert (tmp_path / "run" / "progress_resume1.csv").is_file()
+
+
+def test_sigkill_mid_run_loses_at_most_one_checkpoint_interval(tmp_path):
+    run_dir, every = tmp_path / "killed", 200
+    command = [sys.executable, "-m", "sb3_crossq_loco.onrobot", "train", "--env", ENV_ID, "--steps", "5000",
+               "--checkpoint-every", str(every), "--log-dir", str(run_dir), "--console", "plain", "--status-every",
+               "0.1", "--log-formats", "csv", "--seed", "0", "-params", "learning_starts:100", "batch_size:32",
+               "policy_kwargs:dict(net_arch=[64,64])"]
+    process = subprocess.Popen(command, cwd=tmp_path, env=SUBPROCESS_ENV, stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, text=True)
+    last_step, output = 0, []
+    try:
+        for line in process.stdout:
+            output.append(line)
+            if " step=" in line:
+                last_step = int(line.split(" step=")[1].split("/")[0])
+                if last_step >= 2 * every + every // 2:
+                    process.send_signal(signal.SIGKILL)
+                    break
+    finally:
+        process.kill()
+        process.wait(30)
+    assert last_step >= 2 * every, "".join(output[-20:])
+    manager = CheckpointManager(run_dir / "checkpoints")
+    checkpoint = manager.latest()
+    assert checkpoint is not None and checkpoint.step % every == 0
+    assert last_step - checkpoint.step < every + 10  # the steps since the newest checkpoint, and no more
+    resumed = OnRobotSession.resume(run_dir, total_steps=checkpoint.step + 50, console="none", log_formats=("csv",))
+    rows = np.concatenate([r for _, r in checkpoint.buffer_rows()])
+    np.testing.assert_array_equal(resumed.model.replay_buffer._storage[: checkpoint.step, 0], rows)
+    assert resumed.model.replay_buffer.pos == checkpoint.step
+    assert resumed.counters == checkpoint.state["counters"] and resumed.counters["steps"] == checkpoint.step
+    assert resumed.model.num_timesteps == checkpoint.step
+    assert resumed.model._n_updates == checkpoint.state["n_updates"] >= checkpoint.step - 100 - 1
+    summary = resumed.run()
+    assert summary["steps"] == checkpoint.step + 50
+    assert summary["falls"] >= checkpoint.state["counters"]["falls"]
+
+
+def test_sigint_damps_saves_and_exits_cleanly(tmp_path):
+    run_dir = tmp_path / "interrupted"
+    command = [sys.executable, "-m", "sb3_crossq_loco.onrobot", "train", "--env", ENV_ID, "--steps", "5000",
+               "--checkpoint-every", "1000", "--log-dir", str(run_dir), "--console", "plain", "--status-every",
+               "0.1", "--log-formats", "csv", "--realtime", "-params", "learning_starts:100", "batch_size:32",
+               "policy_kwargs:dict(net_arch=[64,64])"]
+    process = subprocess.Popen(command, cwd=tmp_path, env=SUBPROCESS_ENV, stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, text=True)
+    output = []
+    for line in process.stdout:
+        output.append(line)
+        if " step=" in line and int(line.split(" step=")[1].split("/")[0]) >= 60:
+            process.send_signal(signal.SIGINT)
+            break
+    rest, _ = process.communicate(timeout=60)
+    assert process.returncode == 0, "".join(output) + rest
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["stopped"] == "signal SIGINT" and summary["error"] is None
+    assert 60 <= summary["steps"] < 5000 and summary["last_checkpoint_step"] == summary["steps"]
+    assert CheckpointManager(run_dir / "checkpoints").latest().step == summary["steps"]
+
+
+def test_realtime_rehearsal_meets_the_tick_and_the_update_to_data_ratio(tmp_path):
+    """1,000 steps at 40 Hz wall-clock with the config's networks (256 x 256, batch 128): fewer than 1% overrun
+    ticks and an achieved UTD of at least 0.95."""
+    rehearsal = OnRobotSession(ENV_ID, log_dir=tmp_path / "rt", total_steps=1000, realtime=True,
+                               hyperparams={"learning_starts": 200}, checkpoint_every=500, console="none",
+                               log_formats=("csv",), seed=0)
+    summary = rehearsal.run()
+    message = json.dumps(summary, indent=1)
+    assert summary["timed_ticks"] == 1000
+    assert summary["overruns"] / summary["timed_ticks"] < 0.01, message
+    assert summary["utd"] >= 0.95, message
+    assert summary["tick_period"]["mean"] == pytest.approx(0.025, abs=0.001), message
+
+
+# ------------------------------------------------------------------------------------------------ fine-tuning
+@pytest.fixture(scope="module")
+def sim_policy(tmp_path_factory):
+    """A CrossQ trained briefly in simulation with the robot's velocity estimate (as the session's networks)."""
+    path = tmp_path_factory.mktemp("sim") / "sim_policy.zip"
+    env = gym.make(ENV_ID, velocity_source="estimated")
+    model = CrossQ("MlpPolicy", env, learning_starts=50, batch_size=32, policy_kwargs={"net_arch": [64, 64]},
+                   policy_delay=1, seed=1, device="cpu")
+    model.learn(120)
+    model.save(path)
+    env.close()
+    return path
+
+
+def test_init_from_starts_from_the_sim_policy(tmp_path, sim_policy):
+    source = CrossQ.load(sim_policy, device="cpu")
+    tuned = session(tmp_path, "tuned", init_from=sim_policy, total_steps=0)
+    fresh = session(tmp_path, "fresh", total_steps=0)
+    for name in ("actor", "critic"):
+        ours, theirs, new = (getattr(m.policy, name).state_dict() for m in (tuned.model, source, fresh.model))
+        assert_same_weights(ours, theirs)
+        assert any(not th.equal(ours[k], new[k]) for k in ours if ours[k].is_floating_point())
+    assert th.equal(tuned.model.log_ent_coef.detach(), source.log_ent_coef.detach())
+    assert_same_weights(tuned.acting.actor.state_dict(), source.actor.state_dict())  # the loop acts with it
+    for s in (tuned, fresh):
+        s.env.close()
+
+
+def test_init_from_a_policy_of_other_spaces_is_refused(tmp_path, sim_policy):
+    with pytest.raises(ValueError, match="observation space"):
+        OnRobotSession("HoneyBadger-TrackX-JTP-v0", log_dir=tmp_path / "x", init_from=sim_policy, hyperparams=SMALL,
+                       console="none")
+
+
+# ------------------------------------------------------------------------------------------------ command line
+def test_cli_names_the_problem(tmp_path, capsys):
+    with pytest.raises(SystemExit, match="unknown env id 'HoneyBadger-Nope-v0'"):
+        main(["train", "--env", "HoneyBadger-Nope-v0", "--log-dir", str(tmp_path / "a")])
+    with pytest.raises(SystemExit, match="cannot resume: .*session.json does not exist"):
+        main(["train", "--resume", str(tmp_path / "missing")])
+    with pytest.raises(SystemExit, match="does not exist"):
+        main(["train", "--env", ENV_ID, "--init-from", str(tmp_path / "none.zip"), "--log-dir", str(tmp_path / "b")])
+    (tmp_path / "c").mkdir()
+    (tmp_path / "c" / "session.json").write_text(json.dumps({"env_id": ENV_ID}))
+    (tmp_path / "c" / "checkpoints").mkdir()
+    with pytest.raises(SystemExit, match="no complete checkpoint"):
+        main(["train", "--resume", str(tmp_path / "c")])
+
+
+def test_learner_never_sees_a_half_written_row():
+    """Inserts and samples from two threads into a small ring (rows are overwritten all the time): every sampled
+    transition is one that was inserted whole."""
+    space = gym.spaces.Box(-np.inf, np.inf, (200,), np.float64)
+    buffer = ThreadSafeReplayBuffer(16, space, gym.spaces.Box(-1, 1, (12,), np.float32), device="cpu")
+    stop, bad, samples = threading.Event(), [], [0]
+
+    def sample():
+        while not stop.is_set():
+            if buffer.pos or buffer.full:
+                obs, actions, next_obs, rewards, _ = buffer.sample_tensors(64)
+                samples[0] += 1
+                if not (th.all(obs == rewards) and th.all(next_obs == rewards)):
+                    bad.append(1)
+
+    thread = threading.Thread(target=sample)
+    thread.start()
+    for i in range(20_000):
+        row = np.full((1, 200), float(i % 997))
+        buffer.add(row, row, np.zeros((1, 12), np.float32), np.array([float(i % 997)]), np.array([False]), [{}])
+    stop.set()
+    thread.join()
+    assert samples[0] > 100 and not bad
