@@ -79,8 +79,9 @@ def test_pacer_keeps_a_40_hz_clock_and_counts_late_ticks():
     timings = [env.step(np.zeros(12))[4]["timing"] for _ in range(4)]
     assert [t["overrun"] for t in timings] == [False, True, False, False]
     assert timings[-1]["overruns"] == 1
-    assert [t["period"] for t in timings] == pytest.approx([0.025, 0.030, 0.025, 0.025])
-    assert timings[1]["busy"] == pytest.approx(0.030)
+    # the late tick is not made up by a short one only when a whole period behind; here 5 ms late
+    assert [t["period"] for t in timings] == pytest.approx([0.025, 0.030, 0.020, 0.025])
+    assert timings[1]["env_time"] == pytest.approx(0.030) and timings[1]["late"] == pytest.approx(0.005)
     env.close()
 
 

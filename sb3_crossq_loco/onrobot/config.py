@@ -42,8 +42,8 @@ def load_hyperparams(
     :param env_id: the env id
     :param config_file: the YAML file (default: the project's ``zoo_configs/crossq.yml``)
     :param overrides: keys replacing the config's (rl_zoo3 names, e.g. ``learning_starts``, ``batch_size``)
-    :return: ``(crossq_kwargs, env_kwargs, n_timesteps)``; ``env_kwargs`` are the entry's own only when the entry is
-        the env's own (a real-robot env does not take the simulation's keywords)
+    :return: ``(crossq_kwargs, env_kwargs, n_timesteps)`` (the real env takes the sim env's task keywords:
+        ``action_filter``, ``curriculum``, ...)
     """
     path = Path(config_file) if config_file is not None else ZOO_CONFIGS / "crossq.yml"
     if not path.is_file():
@@ -51,7 +51,7 @@ def load_hyperparams(
     config = yaml.safe_load(path.read_text())
     entry_id = config_entry_id(env_id, config)
     entry = {**config[entry_id], **(overrides or {})}
-    env_kwargs = dict(entry.get("env_kwargs") or {}) if entry_id == env_id else {}
+    env_kwargs = dict(entry.get("env_kwargs") or {})
     n_timesteps = int(float(entry.get("n_timesteps", 20_000)))
     policy = entry.get("policy", "MlpPolicy")
     if policy != "MlpPolicy":

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import sys
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 __all__ = ["Console", "make_console"]
@@ -56,6 +57,11 @@ class Console:
     def stop(self) -> None:
         """Stop showing (idempotent)."""
 
+    @contextlib.contextmanager
+    def paused(self) -> Iterator[None]:
+        """Stop redrawing meanwhile (the real env's reset may prompt the operator on the terminal)."""
+        yield
+
 
 class PlainConsole(Console):
     """A status line every ``every`` seconds on stdout (a log file, a CI job, a terminal without rich).
@@ -69,11 +75,22 @@ class PlainConsole(Console):
     def __init__(self, status: Status, every: float = 1.0) -> None:
         super().__init__(status, every)
         self._stop = threading.Event()
+        self._quiet = threading.Event()
         self._thread = threading.Thread(target=self._run, name="console", daemon=True)
 
     def _run(self) -> None:
         while not self._stop.wait(self.every):
-            print(status_line(self.status()), flush=True)
+            if not self._quiet.is_set():
+                print(status_line(self.status()), flush=True)
+
+    @contextlib.contextmanager
+    def paused(self) -> Iterator[None]:
+        """No status lines meanwhile (the operator's prompt stays the last line)."""
+        self._quiet.set()
+        try:
+            yield
+        finally:
+            self._quiet.clear()
 
     def start(self) -> None:
         """Start printing."""
@@ -144,6 +161,18 @@ class RichConsole(Console):
             self._live.refresh()
             self._live.stop()
             self._live = None
+
+    @contextlib.contextmanager
+    def paused(self) -> Iterator[None]:
+        """Take the panel off the screen meanwhile (the operator's prompt and answer must stay readable)."""
+        running = self._live is not None
+        if running:
+            self.stop()
+        try:
+            yield
+        finally:
+            if running:
+                self.start()
 
 
 def make_console(mode: str, status: Status, every: float = 1.0) -> Console:

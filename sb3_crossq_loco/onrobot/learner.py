@@ -92,31 +92,55 @@ class ThreadSafeReplayBuffer(TensorReplayBuffer):
 
 
 class ActingActor:
-    """A copy of the actor that only the control loop runs (running normalisation statistics, sampled actions),
+    """Copies of the actor that only the control loop runs (running normalisation statistics, sampled actions),
     refreshed from the learner's actor after its updates, so a forward pass never sees weights mid-update.
+
+    Three copies, and the lock guards only which one is which (a few pointer assignments, never a torch op):
+    the loop acts with the *front* copy; a refresh writes into a copy that is neither the front nor the one the
+    loop is acting with, outside the lock, then makes it the front. So the learner never holds a lock the loop
+    waits for while it copies (a niced learner thread descheduled inside the copy would otherwise stall the
+    loop), and the loop never waits for more than the swap.
 
     :param actor: the learning actor (``model.actor``)
     """
 
     def __init__(self, actor: Actor) -> None:
         self.source = actor
-        params = actor._get_constructor_parameters()
-        params["features_extractor"] = copy.deepcopy(params["features_extractor"])
-        self.actor = Actor(**params).to(next(actor.parameters()).device)
-        self.actor.load_state_dict(actor.state_dict())
-        self.actor.set_training_mode(False)
-        for param in self.actor.parameters():
-            param.requires_grad_(False)
-        self._dst = [*self.actor.parameters(), *self.actor.buffers()]
         self._src = [*actor.parameters(), *actor.buffers()]
+        self.copies = [self._copy(actor) for _ in range(3)]
+        self._tensors = {id(c): [*c.parameters(), *c.buffers()] for c in self.copies}
+        self.front = self.copies[0]
+        self._in_use: Actor | None = None
         self.lock = threading.Lock()
         self.syncs = 0
 
+    @staticmethod
+    def _copy(actor: Actor) -> Actor:
+        params = actor._get_constructor_parameters()
+        params["features_extractor"] = copy.deepcopy(params["features_extractor"])
+        clone = Actor(**params).to(next(actor.parameters()).device)
+        clone.load_state_dict(actor.state_dict())
+        clone.set_training_mode(False)
+        for param in clone.parameters():
+            param.requires_grad_(False)
+        return clone
+
+    @property
+    def actor(self) -> Actor:
+        """The copy the loop acts with now."""
+        return self.front
+
     def sync(self) -> None:
-        """Copy the learning actor's weights and normalisation statistics (one ``_foreach_copy_``, ~50 us)."""
-        with self.lock, th.no_grad():
-            th._foreach_copy_(self._dst, self._src)
-            self.syncs += 1
+        """Copy the learning actor's weights and normalisation statistics into a free copy and make it the front
+        (one ``_foreach_copy_``, ~50 us, outside the lock).
+        """
+        with self.lock:
+            target = next(c for c in self.copies if c is not self.front and c is not self._in_use)
+        with th.no_grad():
+            th._foreach_copy_(self._tensors[id(target)], self._src)
+        with self.lock:
+            self.front = target
+        self.syncs += 1
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """A sampled action for one observation.
@@ -124,8 +148,14 @@ class ActingActor:
         :param obs: one observation
         :return: the action in [-1, 1] (the policy's scaled space), shape ``(action_dim,)``
         """
-        with self.lock, th.inference_mode():
-            return self.actor(th.as_tensor(obs, dtype=th.float32).reshape(1, -1)).numpy()[0]
+        with self.lock:
+            actor = self._in_use = self.front
+        try:
+            with th.inference_mode():
+                return actor(th.as_tensor(obs, dtype=th.float32).reshape(1, -1)).numpy()[0]
+        finally:
+            with self.lock:
+                self._in_use = None
 
 
 class Learner(threading.Thread):

@@ -9,25 +9,21 @@ from typing import Any
 import gymnasium as gym
 
 from honeybadger_gym import constants as C
+from honeybadger_gym.real.clock import Ticker
 
 __all__ = ["RealtimePacer"]
 
 
 class RealtimePacer(gym.Wrapper):
     """Make a simulated env keep the real robot's clock: :meth:`step` returns at the next tick of a
-    ``frequency`` Hz monotonic clock, as the real-robot env's ``step()`` does, and reports the same
-    ``info["timing"]`` (so a session runner cannot tell a rehearsal from the robot by its timing).
+    ``frequency`` Hz monotonic clock, the real env's own :class:`~honeybadger_gym.real.clock.Ticker` (absolute
+    deadlines, a tick called past its deadline is an overrun, a whole period behind re-anchors the grid), and
+    reports the same ``info["timing"]`` (``period``, ``busy``, ``late``, ``overrun``, ``overruns``, ``skipped``,
+    ``ticks``, ``env_time``), so a session cannot tell a rehearsal from the robot by its timing.
 
-    A tick is an *overrun* when the work since the previous tick (the runner's acting and bookkeeping,
-    then the simulation itself) ended after the tick's deadline, the clock is then re-anchored at the
-    late moment (the late tick is not made up by a short one). A wait that wakes up late is not an overrun
-    by itself (it is in ``period``), but it eats into the next tick's budget. :meth:`reset` takes ``reset_seconds`` of
-    wall-clock, as the real env's reset takes at least the robot's stand-up (``STAND_UP_DURATION``, 1.5 s; the
-    operator or the twin putting it back comes on top), and starts the clock anew: no tick is owed across it.
-    A session's learner keeps learning meanwhile, as it does on the robot.
-
-    ``info["timing"]``: ``period`` (s, from the previous step's return to this one's), ``busy`` (s spent
-    in the wrapped env's ``step``), ``overrun`` (bool, this tick was late) and ``overruns`` (the total).
+    :meth:`reset` takes ``reset_seconds`` of wall-clock, as the real env's reset takes at least the robot's
+    stand-up (``STAND_UP_DURATION``, 1.5 s; the operator or the twin putting it back comes on top), and starts the
+    clock anew: no tick is owed across it. A session's learner keeps learning meanwhile, as it does on the robot.
 
     :param env: the env to pace (any Gymnasium env; the HoneyBadger sim envs are the intended one)
     :param frequency: the tick rate (Hz); the robot's policy rate by default
@@ -49,14 +45,10 @@ class RealtimePacer(gym.Wrapper):
             raise ValueError(f"frequency must be positive, got {frequency}")
         if reset_seconds < 0:
             raise ValueError(f"reset_seconds must be >= 0, got {reset_seconds}")
-        self.period = 1.0 / frequency
         self.reset_seconds = float(reset_seconds)
         self._clock = clock
         self._sleep = sleep
-        self._deadline = 0.0
-        self._last_return = 0.0
-        self.overruns = 0
-        self.ticks = 0
+        self.ticker = Ticker(1.0 / frequency, clock=clock, sleep=sleep)
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
         """Reset the wrapped env, take ``reset_seconds`` (the stand-up), start the clock: the first step is due one
@@ -70,9 +62,7 @@ class RealtimePacer(gym.Wrapper):
         remaining = self.reset_seconds - (self._clock() - start)
         if remaining > 0:
             self._sleep(remaining)
-        now = self._clock()
-        self._deadline = now + self.period
-        self._last_return = now
+        self.ticker.start()
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
@@ -83,19 +73,8 @@ class RealtimePacer(gym.Wrapper):
         """
         start = self._clock()
         obs, reward, terminated, truncated, info = self.env.step(action)
-        now = self._clock()
-        busy = now - start
-        overrun = now > self._deadline
-        if overrun:
-            self.overruns += 1
-            self._deadline = now + self.period
-            returned = self._clock()
-        else:
-            self._sleep(self._deadline - now)
-            returned = self._clock()
-            self._deadline += self.period
-        self.ticks += 1
-        info["timing"] = {"period": returned - self._last_return, "busy": busy, "overrun": overrun,
-                          "overruns": self.overruns}
-        self._last_return = returned
+        env_time = self._clock() - start
+        timing = self.ticker.wait()
+        timing["env_time"] = env_time
+        info["timing"] = timing
         return obs, reward, terminated, truncated, info

@@ -25,6 +25,7 @@ from honeybadger_gym import constants as C
 from sb3_crossq_loco.crossq import CrossQ
 from sb3_crossq_loco.onrobot.checkpoint import Checkpoint, CheckpointError, CheckpointManager, atomic_write
 from sb3_crossq_loco.onrobot.config import load_hyperparams
+from sb3_crossq_loco.onrobot.console import Console, make_console
 from sb3_crossq_loco.onrobot.learner import ActingActor, Learner, ThreadSafeReplayBuffer
 from sb3_crossq_loco.onrobot.pacing import RealtimePacer
 
@@ -196,10 +197,12 @@ class OnRobotSession:
         self._stop_reason = ""
         self._in_reset = False
         self._writer: _CheckpointWriter | None = None
+        self._console: Console = Console(self.status)
         self.learner: Learner | None = None
         self.last_checkpoint_step = _resume_from.step if _resume_from is not None else 0
         self.last_checkpoint_updates = int(self.model._n_updates)
         self._periods: list[float] = []
+        self._overrun_steps: list[int] = []
         self._work: list[float] = []
         self._dump_periods: list[float] = []
         self._dump_work: list[float] = []
@@ -367,8 +370,6 @@ class OnRobotSession:
 
         :return: the summary (also written to ``summary.json`` in the run directory)
         """
-        from sb3_crossq_loco.onrobot.console import make_console
-
         handlers = {}
         if threading.current_thread() is threading.main_thread():
             for signum in (signal.SIGINT, signal.SIGTERM):
@@ -380,7 +381,7 @@ class OnRobotSession:
         self.learner = Learner(model, self.acting, self.utd, model.learning_starts, model.batch_size,
                                self.counters["steps"], nice=C.ONROBOT_LEARNER_NICE)
         self._writer = _CheckpointWriter(self)
-        console = make_console(self.console_mode, self.status, self.status_every)
+        console = self._console = make_console(self.console_mode, self.status, self.status_every)
         error: BaseException | None = None
         try:
             self.learner.start()
@@ -410,7 +411,8 @@ class OnRobotSession:
         self._in_reset = True
         self._status = "reset"
         try:
-            obs, info = self.env.reset()
+            with self._console.paused():
+                obs, info = self.env.reset()
         finally:
             self._in_reset = False
         if info.get("operator_intervention"):
@@ -462,7 +464,10 @@ class OnRobotSession:
                 lockstep = timing is None
             if timing is not None:
                 counters["timed_ticks"] += 1
-                counters["overruns"] += bool(timing.get("overrun", False))
+                if timing.get("overrun", False):
+                    counters["overruns"] += 1
+                    if len(self._overrun_steps) < 1000:
+                        self._overrun_steps.append(steps)
                 self._periods.append(float(timing["period"]))
                 self._dump_periods.append(float(timing["period"]))
             if info.get("fell"):
@@ -608,6 +613,7 @@ class OnRobotSession:
             "update_seconds_mean": (learner.update_time / max(learner.updates_this_segment(), 1)
                                     if learner is not None else None),
             "overrun_fraction": counters["overruns"] / counters["timed_ticks"] if counters["timed_ticks"] else None,
+            "overrun_steps": self._overrun_steps,
             "last_checkpoint_step": self.last_checkpoint_step,
             "checkpoint_write_seconds": self.checkpoints.last_write_seconds,
             "checkpoint_bytes": self.checkpoints.last_size_bytes,
