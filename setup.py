@@ -20,7 +20,10 @@ setup(
     package_dir={"sb3_crossq_loco.zoo_configs": "zoo_configs"},
     package_data={"honeybadger_gym": ["assets/*.xml", "real/msg/*.msg", "real/msg/*.md"],
                   "sb3_crossq_loco.zoo_configs": ["*.yml"]},
-    entry_points={"console_scripts": ["sb3-crossq-zoo = sb3_crossq_loco.zoo:main"]},
+    entry_points={"console_scripts": [
+        "sb3-crossq-zoo = sb3_crossq_loco.zoo:main",
+        "sb3-crossq-onrobot = sb3_crossq_loco.onrobot.cli:main",
+    ]},
     python_requires=">=3.10",
     install_requires=[
         "numpy>=1.24,<3",

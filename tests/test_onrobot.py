@@ -322,3 +322,21 @@ def test_learner_never_sees_a_half_written_row():
     stop.set()
     thread.join()
     assert samples[0] > 100 and not bad
+
+
+def test_the_live_console_shows_what_the_operator_needs():
+    from rich.console import Console as RichTerminal
+
+    from sb3_crossq_loco.onrobot.console import RichConsole, status_line
+
+    figures = {"status": "learning", "steps": 1234, "total_steps": 20000, "episodes": 7, "elapsed": 75.0,
+               "falls": 5, "safety_triggers": 1, "interventions": 6, "overruns": 2, "timed_ticks": 1234,
+               "overrun_fraction": 2 / 1234, "velocity": 0.31, "period_mean": 0.025, "period_max": 0.031,
+               "updates": 230, "utd": 0.98, "last_checkpoint": 1000, "ep_rew_mean": 123.4}
+    terminal = RichTerminal(record=True, width=100)
+    terminal.print(RichConsole(lambda: figures)._render())
+    text = terminal.export_text()
+    for expected in ("01:15", "1,234 / 20,000", "+0.31 m/s", "falls", "5", "safety triggers 1", "interventions 6",
+                     "2 (0.16%)", "25.0 ms", "UTD 0.980", "step 1,000", "Ctrl-C"):
+        assert expected in text, expected
+    assert "step=1234/20000" in status_line(figures) and "falls=5" in status_line(figures)

@@ -55,6 +55,12 @@ def parser() -> argparse.ArgumentParser:
                        help="override hyperparameters, e.g. -params batch_size:128 learning_rate:0.005")
     train.add_argument("--env-kwargs", nargs="+", action=StoreDict, default=None, metavar="KEY:VALUE",
                        help="env keywords, e.g. --env-kwargs operator:'\"auto\"'")
+    train.add_argument("--domain-id", type=int, default=None,
+                       help="real robot: the ROS 2 domain (ROS_DOMAIN_ID) of the robot or the twin "
+                            "(sets --env-kwargs transport_kwargs)")
+    train.add_argument("--operator", choices=["console", "auto"], default=None,
+                       help="real robot: who puts the robot back after a fall: a person at the console "
+                            "(default) or the twin (auto)")
     train.add_argument("--console", choices=["auto", "rich", "plain", "none"], default="auto",
                        help="live panel (rich), status lines (plain) or nothing; auto: rich on a terminal")
     train.add_argument("--status-every", type=float, default=1.0, help="seconds between plain status lines")
@@ -94,6 +100,11 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
                         ("keep_checkpoints", args.keep_checkpoints), ("utd", args.utd), ("seed", args.seed)):
         if value is not None:
             options[name] = value
+    env_kwargs = dict(args.env_kwargs or {})
+    if args.domain_id is not None:
+        env_kwargs["transport_kwargs"] = {**env_kwargs.get("transport_kwargs", {}), "domain_id": args.domain_id}
+    if args.operator is not None:
+        env_kwargs["operator"] = args.operator
     if args.resume is not None:
         if args.init_from:
             raise SystemExit("error: --init-from starts a new session; it cannot be combined with --resume")
@@ -103,6 +114,8 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         run_dir = _resume_dir(args)
         if args.realtime:
             options["realtime"] = True
+        if env_kwargs:  # --domain-id / --operator: the robot's network or operator may change between segments
+            options["env_kwargs"] = env_kwargs
         session = OnRobotSession.resume(run_dir, **options)
         if args.env and args.env != session.env_id:
             session.env.close()
@@ -110,7 +123,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     else:
         if not args.env:
             raise SystemExit("error: train needs --env (or --resume)")
-        session = OnRobotSession(args.env, log_dir=args.log_dir, hyperparams=hyperparams, env_kwargs=args.env_kwargs,
+        session = OnRobotSession(args.env, log_dir=args.log_dir, hyperparams=hyperparams, env_kwargs=env_kwargs,
                                  config_file=args.conf_file, realtime=args.realtime, init_from=args.init_from,
                                  **options)
     return session.run()

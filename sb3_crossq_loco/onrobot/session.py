@@ -63,6 +63,8 @@ def make_session_env(env_id: str, env_kwargs: dict[str, Any] | None = None, real
     :raises ValueError: for an unknown env id (listing the HoneyBadger ids)
     """
     _check_env_id(env_id)
+    if realtime and env_id in honeybadger_gym.REAL_ENV_IDS:
+        raise ValueError(f"--realtime paces a simulated env; {env_id} keeps the robot's own 40 Hz clock")
     env = gym.make(env_id, **(env_kwargs or {}))
     return RealtimePacer(env) if realtime else env
 
@@ -219,7 +221,8 @@ class OnRobotSession:
         optimisers and counters; the episode in progress at the checkpoint is not continued (a new one starts).
 
         :param run_dir: the run directory (``logs/onrobot/<env_id>_<n>``)
-        :param overrides: constructor keywords replacing the run's (``total_steps``, ``console``, ``env``, ...)
+        :param overrides: constructor keywords replacing the run's (``total_steps``, ``console``, ``env``, ...);
+            ``env_kwargs`` are merged into the run's (e.g. a new ``transport_kwargs`` after a network change)
         :return: the session, ready to :meth:`run`
         :raises FileNotFoundError: if the directory or its checkpoints are missing
         :raises CheckpointError: if no checkpoint there is complete and intact
@@ -238,7 +241,8 @@ class OnRobotSession:
         kwargs: dict[str, Any] = {key: saved[key] for key in (
             "total_steps", "hyperparams", "env_kwargs", "config_file", "realtime", "utd", "checkpoint_every",
             "keep_checkpoints", "seed", "status_every") if key in saved}
-        kwargs.update(overrides)
+        env_kwargs = {**(kwargs.get("env_kwargs") or {}), **(overrides.pop("env_kwargs", None) or {})}
+        kwargs.update(overrides, env_kwargs=env_kwargs)
         return cls(saved["env_id"], log_dir=run_dir, _resume_from=checkpoint, **kwargs)
 
     def _build_model(self, crossq_kwargs: dict[str, Any], log_formats: tuple[str, ...]) -> None:
