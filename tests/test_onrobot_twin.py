@@ -15,10 +15,13 @@ ENV_ID = "HoneyBadger-Real-TrackX-CPG-v0"
 
 def test_1000_steps_over_dds_never_miss_a_tick_and_keep_the_update_to_data_ratio(tmp_path, dds_domain):
     """The issue's figures: 1,000 steps through the real env and the twin with the config's networks
-    (256 x 256, batch 128), fewer than 1% overrun ticks and an achieved UTD of at least 0.95."""
+    (256 x 256, batch 128), fewer than 1% overrun ticks and an achieved UTD of at least 0.95. The stand-up after
+    each reset is shortened to 0.5 s (the robot's is 1.5 s): the test is quicker, and the learner has less time
+    to catch up during resets than on the robot."""
     with twin.running_twin(dds_domain, pose="crouch"):
         session = OnRobotSession(ENV_ID, log_dir=tmp_path / "twin", total_steps=1000,
-                                 env_kwargs={"transport_kwargs": {"domain_id": dds_domain}, "operator": "auto"},
+                                 env_kwargs={"transport_kwargs": {"domain_id": dds_domain}, "operator": "auto",
+                                             "stand_up_duration": 0.5, "settle_duration": 0.1},
                                  hyperparams={"learning_starts": 200}, checkpoint_every=500, console="none",
                                  log_formats=("csv",), seed=0)
         summary = session.run()

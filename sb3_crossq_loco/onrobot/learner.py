@@ -14,7 +14,27 @@ import torch as th
 from sb3_crossq_loco.crossq import CrossQ, TensorReplayBuffer
 from sb3_crossq_loco.crossq.policies import Actor
 
-__all__ = ["ActingActor", "Learner", "ThreadSafeReplayBuffer"]
+__all__ = ["ActingActor", "Learner", "ThreadSafeReplayBuffer", "renice_thread"]
+
+
+def renice_thread(nice: int, absolute: bool = False) -> int | None:
+    """Change the niceness of the calling thread only (Linux: ``setpriority`` on the thread id). Lowering it (a
+    negative change: a higher priority) needs ``CAP_SYS_NICE`` or an ``RLIMIT_NICE`` allowance; without them
+    nothing changes.
+
+    :param nice: the change (or, with ``absolute``, the new value)
+    :param absolute: set ``nice`` instead of adding it
+    :return: the niceness before, or None if it could not be changed (not permitted, or not Linux)
+    """
+    if not hasattr(os, "setpriority") or not hasattr(threading, "get_native_id"):
+        return None
+    tid = threading.get_native_id()
+    try:
+        before = os.getpriority(os.PRIO_PROCESS, tid)
+        os.setpriority(os.PRIO_PROCESS, tid, nice if absolute else before + nice)
+    except OSError:
+        return None
+    return before
 
 
 class ThreadSafeReplayBuffer(TensorReplayBuffer):
@@ -257,12 +277,8 @@ class Learner(threading.Thread):
     def run(self) -> None:
         """The thread's loop (do not call: use :meth:`start`)."""
         th.set_num_threads(1)
-        if self.nice and hasattr(os, "setpriority"):
-            try:  # per thread on Linux: the thread id is a "process" to setpriority
-                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(),
-                               os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) + self.nice)
-            except OSError:
-                pass
+        if self.nice:
+            renice_thread(self.nice)
         model = self.model
         try:
             while True:

@@ -26,7 +26,7 @@ from sb3_crossq_loco.crossq import CrossQ
 from sb3_crossq_loco.onrobot.checkpoint import Checkpoint, CheckpointError, CheckpointManager, atomic_write
 from sb3_crossq_loco.onrobot.config import load_hyperparams
 from sb3_crossq_loco.onrobot.console import Console, make_console
-from sb3_crossq_loco.onrobot.learner import ActingActor, Learner, ThreadSafeReplayBuffer
+from sb3_crossq_loco.onrobot.learner import ActingActor, Learner, ThreadSafeReplayBuffer, renice_thread
 from sb3_crossq_loco.onrobot.pacing import RealtimePacer
 
 __all__ = ["COUNTERS", "OnRobotSession", "make_session_env"]
@@ -34,8 +34,9 @@ __all__ = ["COUNTERS", "OnRobotSession", "make_session_env"]
 #: The session's counters: saved in every checkpoint, restored on resume, logged as ``onrobot/<name>``.
 COUNTERS = ("steps", "episodes", "falls", "safety_triggers", "interventions", "overruns", "timed_ticks")
 
-#: Seconds the loop's switch interval of the GIL is lowered to (Python's default is 5 ms): a thread that wants
-#: the GIL waits at most this long for the learner's Python code to hand it over.
+#: Seconds the switch interval of the GIL is lowered to during a session (Python's default is 5 ms): the loop,
+#: woken at its deadline, waits at most this long for the learner's Python code to hand the GIL over. Against
+#: the twin on the loaded 2-core machine, 5 ms and 2 ms gave 29 to 54 overrun ticks per 1,000, 0.5 ms 0 to 15.
 _SWITCH_INTERVAL = 0.0005
 
 
@@ -213,6 +214,7 @@ class OnRobotSession:
         self._status = "starting"
         self._start_time = time.monotonic()
         self.utd_at_end: float | None = None
+        self.loop_reniced = False
 
     # ------------------------------------------------------------------------------------------ set-up
     @classmethod
@@ -387,10 +389,14 @@ class OnRobotSession:
         self._writer = _CheckpointWriter(self)
         console = self._console = make_console(self.console_mode, self.status, self.status_every)
         error: BaseException | None = None
+        previous_nice: int | None = None
         try:
             self.learner.start()
             self._writer.start()
             console.start()
+            # after starting the other threads (a new thread inherits its creator's niceness)
+            previous_nice = renice_thread(C.ONROBOT_LOOP_NICE)
+            self.loop_reniced = previous_nice is not None
             self._loop()
         except KeyboardInterrupt:
             self.request_stop(self._stop_reason or "KeyboardInterrupt")
@@ -401,6 +407,8 @@ class OnRobotSession:
             try:
                 summary = self._shutdown(error)
             finally:
+                if previous_nice is not None:
+                    renice_thread(previous_nice, absolute=True)
                 console.stop()
                 sys.setswitchinterval(switch_interval)
                 for signum, handler in handlers.items():
@@ -627,6 +635,7 @@ class OnRobotSession:
                 "step": self.resumed_from.step, "path": str(self.resumed_from.path),
                 "counters": self.resumed_from.state["counters"]},
             "init_from": self.init_from,
+            "loop_reniced": self.loop_reniced,
         }
         if periods is not None:
             summary["tick_period"] = {"mean": float(periods.mean()), "std": float(periods.std()),
