@@ -236,21 +236,6 @@ def test_sigint_damps_saves_and_exits_cleanly(tmp_path):
     assert CheckpointManager(run_dir / "checkpoints").latest().step == summary["steps"]
 
 
-def test_realtime_rehearsal_meets_the_tick_and_the_update_to_data_ratio(tmp_path):
-    """A rehearsal on the simulator at 40 Hz wall-clock with the config's networks (256 x 256, batch 128): fewer
-    than 1% overrun ticks and an achieved UTD of at least 0.95 (the 1,000-step test runs against the twin, in
-    test_onrobot_twin.py)."""
-    rehearsal = OnRobotSession(ENV_ID, log_dir=tmp_path / "rt", total_steps=500, realtime=True,
-                               hyperparams={"learning_starts": 100}, checkpoint_every=250, console="none",
-                               log_formats=("csv",), seed=0)
-    summary = rehearsal.run()
-    message = json.dumps(summary, indent=1)
-    assert summary["timed_ticks"] == 500
-    assert summary["overruns"] / summary["timed_ticks"] < 0.01, message
-    assert summary["utd"] >= 0.95, message
-    assert summary["tick_period"]["mean"] == pytest.approx(0.025, abs=0.001), message
-
-
 # ------------------------------------------------------------------------------------------------ fine-tuning
 @pytest.fixture(scope="module")
 def sim_policy(tmp_path_factory):

@@ -147,6 +147,7 @@ class OnRobotSession:
         status_every: float = 1.0,
         env: gym.Env | None = None,
         _resume_from: Checkpoint | None = None,
+        _resumed_init_from: str | None = None,
     ) -> None:
         if checkpoint_every < 1:
             raise ValueError(f"checkpoint_every must be at least 1 step, got {checkpoint_every}")
@@ -169,6 +170,9 @@ class OnRobotSession:
         self.realtime = bool(realtime)
         self.checkpoint_every = int(checkpoint_every)
         self.init_from = None if init_from is None else str(init_from)
+        #: act with the policy from the first step (a fine-tuning session, also once resumed)
+        self.warmup_random = init_from is None and _resumed_init_from is None
+        self._init_from_record = self.init_from or _resumed_init_from
         self.seed = seed
         self.console_mode = console if console != "auto" else ("rich" if sys.stdout.isatty() else "plain")
         self.status_every = float(status_every)
@@ -199,6 +203,7 @@ class OnRobotSession:
         self._stop_requested = False
         self._stop_reason = ""
         self._in_reset = False
+        self._shutting_down = False
         self._writer: _CheckpointWriter | None = None
         self._console: Console = Console(self.status)
         self.learner: Learner | None = None
@@ -245,7 +250,8 @@ class OnRobotSession:
             "keep_checkpoints", "seed", "status_every") if key in saved}
         env_kwargs = {**(kwargs.get("env_kwargs") or {}), **(overrides.pop("env_kwargs", None) or {})}
         kwargs.update(overrides, env_kwargs=env_kwargs)
-        return cls(saved["env_id"], log_dir=run_dir, _resume_from=checkpoint, **kwargs)
+        return cls(saved["env_id"], log_dir=run_dir, _resume_from=checkpoint,
+                   _resumed_init_from=saved.get("init_from"), **kwargs)
 
     def _build_model(self, crossq_kwargs: dict[str, Any], log_formats: tuple[str, ...]) -> None:
         env = self.env
@@ -323,7 +329,7 @@ class OnRobotSession:
             "env_id": self.env_id, "total_steps": self.total_steps, "hyperparams": plain(self.hyperparams),
             "env_kwargs": plain(self.env_kwargs), "config_file": self.config_file, "realtime": self.realtime,
             "utd": self.utd, "checkpoint_every": self.checkpoint_every, "keep_checkpoints": self.checkpoints.keep,
-            "seed": self.seed, "init_from": self.init_from, "status_every": self.status_every,
+            "seed": self.seed, "init_from": self._init_from_record, "status_every": self.status_every,
         }
         atomic_write(self.log_dir / "session.json", lambda f: f.write(json.dumps(record, indent=1).encode()))
 
@@ -364,6 +370,9 @@ class OnRobotSession:
         self._stop_requested = True
 
     def _on_signal(self, signum: int, frame: FrameType | None) -> None:
+        if self._shutting_down:  # damping and the last checkpoint must not be interrupted
+            print("stopping: the robot is in damping, the last checkpoint is being written", file=sys.stderr)
+            return
         first = not self._stop_requested
         self.request_stop(f"signal {signal.Signals(signum).name}")
         if self._in_reset or not first:
@@ -404,6 +413,7 @@ class OnRobotSession:
             error = raised
             self.request_stop(f"error: {type(raised).__name__}: {raised}")
         finally:
+            self._shutting_down = True
             try:
                 summary = self._shutdown(error)
             finally:
@@ -440,7 +450,7 @@ class OnRobotSession:
         policy = model.policy
         counters = self.counters
         low, high = -np.ones(env.action_space.shape), np.ones(env.action_space.shape)
-        warmup_random = self.init_from is None
+        warmup_random = self.warmup_random
         lockstep: bool | None = None if not self.realtime else False
         episode_return, episode_length = 0.0, 0
         obs = self._reset()
@@ -500,7 +510,7 @@ class OnRobotSession:
                 counters["episodes"] += 1
                 self._episode_returns.append(episode_return)
                 self._episode_lengths.append(episode_length)
-                self._dump_logs(self._episode_velocity / max(episode_length, 1))
+                self._writer.log(steps, self._log_record(self._episode_velocity / max(episode_length, 1)))
                 episode_return, episode_length = 0.0, 0
                 if steps < self.total_steps and not self._stop_requested:
                     obs = self._reset()
@@ -532,34 +542,39 @@ class OnRobotSession:
             self.model.save(path)
             return {"n_updates": int(self.model._n_updates)}
 
-    def _dump_logs(self, forward_velocity: float | None = None) -> None:
-        """Write the session's figures and CrossQ's training statistics through SB3's logger."""
-        record = self.logger.record
+    def _log_record(self, forward_velocity: float | None = None) -> dict[str, float]:
+        """The session's figures for SB3's logger (read in the loop: cheap, no lock)."""
         counters = self.counters
-        lock = self.learner.model_lock if self.learner is not None else threading.Lock()
-        with lock:  # the learner records to the same logger inside its updates
-            for name in COUNTERS:
-                if name != "timed_ticks":
-                    record(f"onrobot/{name}", counters[name])
-            record("onrobot/overrun_fraction", counters["overruns"] / max(counters["timed_ticks"], 1))
-            if self.learner is not None:
-                record("onrobot/utd", self.learner.achieved_utd())
-            record("onrobot/updates", int(self.model._n_updates))
-            if self._dump_periods:
-                record("onrobot/tick_period_mean", float(np.mean(self._dump_periods)))
-                record("onrobot/tick_period_max", float(np.max(self._dump_periods)))
-            if self._dump_work:
-                record("onrobot/loop_work_max", float(np.max(self._dump_work)))
-            if forward_velocity is not None:
-                record("onrobot/forward_velocity", forward_velocity)
-            record("onrobot/elapsed", self.elapsed)
-            if self._episode_returns:
-                record("rollout/ep_rew_mean", float(np.mean(self._episode_returns)))
-                record("rollout/ep_len_mean", float(np.mean(self._episode_lengths)))
-            self.model._record_train_stats()
-            self.logger.dump(counters["steps"])
+        values: dict[str, float] = {f"onrobot/{name}": counters[name] for name in COUNTERS if name != "timed_ticks"}
+        values["onrobot/overrun_fraction"] = counters["overruns"] / max(counters["timed_ticks"], 1)
+        if self.learner is not None:
+            values["onrobot/utd"] = self.learner.achieved_utd()
+        values["onrobot/updates"] = int(self.model._n_updates)
+        if self._dump_periods:
+            values["onrobot/tick_period_mean"] = float(np.mean(self._dump_periods))
+            values["onrobot/tick_period_max"] = float(np.max(self._dump_periods))
+        if self._dump_work:
+            values["onrobot/loop_work_max"] = float(np.max(self._dump_work))
+        if forward_velocity is not None:
+            values["onrobot/forward_velocity"] = forward_velocity
+        values["onrobot/elapsed"] = self.elapsed
+        if self._episode_returns:
+            values["rollout/ep_rew_mean"] = float(np.mean(self._episode_returns))
+            values["rollout/ep_len_mean"] = float(np.mean(self._episode_lengths))
         self._dump_periods.clear()
         self._dump_work.clear()
+        return values
+
+    def _dump_logs(self, values: dict[str, float], steps: int) -> None:
+        """Write figures and CrossQ's training statistics through SB3's logger (pauses the learner between two
+        updates: it records to the same logger; so it runs on the writer thread, never in the loop).
+        """
+        lock = self.learner.model_lock if self.learner is not None else threading.Lock()
+        with lock:
+            for key, value in values.items():
+                self.logger.record(key, value)
+            self.model._record_train_stats()
+            self.logger.dump(steps)
 
     def _shutdown(self, error: BaseException | None) -> dict[str, Any]:
         """Damp the robot, stop the learner, write the last checkpoint, close the env; return the summary."""
@@ -588,7 +603,7 @@ class OnRobotSession:
                 checkpoint_error = raised
                 print(f"error: the last checkpoint could not be written: {raised}", file=sys.stderr)
         try:
-            self._dump_logs()
+            self._dump_logs(self._log_record(), self.counters["steps"])
         except Exception as dump_error:
             print(f"warning: logging failed at shutdown: {dump_error}", file=sys.stderr)
         final_model = None
@@ -634,7 +649,7 @@ class OnRobotSession:
             "resumed_from": None if self.resumed_from is None else {
                 "step": self.resumed_from.step, "path": str(self.resumed_from.path),
                 "counters": self.resumed_from.state["counters"]},
-            "init_from": self.init_from,
+            "init_from": self._init_from_record,
             "loop_reniced": self.loop_reniced,
         }
         if periods is not None:
@@ -648,8 +663,9 @@ class OnRobotSession:
 
 
 class _CheckpointWriter(threading.Thread):
-    """Writes the checkpoints a session requests, off the control loop; requests made while it writes are merged
-    into the newest (the buffer rows are read at write time, from the last written chunk on).
+    """Writes the checkpoints and the log dumps a session requests, off the control loop; checkpoint requests made
+    while it writes are merged into the newest (the buffer rows are read at write time, from the last written
+    chunk on).
     """
 
     def __init__(self, session: OnRobotSession) -> None:
@@ -657,6 +673,7 @@ class _CheckpointWriter(threading.Thread):
         self.session = session
         self._cond = threading.Condition()
         self._request: tuple[int, dict[str, Any]] | None = None
+        self._logs: list[tuple[int, dict[str, float]]] = []
         self._busy = False
         self._closing = False
         self.error: BaseException | None = None
@@ -665,6 +682,12 @@ class _CheckpointWriter(threading.Thread):
         """Ask for a checkpoint of ``step`` transitions (returns at once)."""
         with self._cond:
             self._request = (step, state)
+            self._cond.notify_all()
+
+    def log(self, steps: int, values: dict[str, float]) -> None:
+        """Ask for a log dump of ``values`` at ``steps`` (returns at once)."""
+        with self._cond:
+            self._logs.append((steps, values))
             self._cond.notify_all()
 
     def pending(self) -> bool:
@@ -686,15 +709,18 @@ class _CheckpointWriter(threading.Thread):
         """The thread's loop (do not call: use :meth:`start`)."""
         while True:
             with self._cond:
-                while self._request is None and not self._closing:
+                while self._request is None and not self._logs and not self._closing:
                     self._cond.wait()
-                if self._request is None:
+                if self._request is None and not self._logs:
                     return
-                step, state = self._request
-                self._request = None
+                logs, self._logs = self._logs, []
+                request, self._request = self._request, None
                 self._busy = True
             try:
-                self._write(step, state)
+                for steps, values in logs:
+                    self.session._dump_logs(values, steps)
+                if request is not None:
+                    self._write(*request)
             except BaseException as error:
                 self.error = error
                 return
