@@ -152,22 +152,27 @@ class RichConsole(Console):
         """Start the live panel."""
         from rich.live import Live
 
-        self._live = Live(get_renderable=self._render, refresh_per_second=1.0 / self.every, transient=False)
+        # transient: taken off the screen when paused (the operator's prompt) or stopped; printed once at the end
+        self._live = Live(get_renderable=self._render, refresh_per_second=1.0 / self.every, transient=True)
         self._live.start()
 
-    def stop(self) -> None:
-        """Draw the panel a last time and stop."""
+    def _take_down(self) -> None:
         if self._live is not None:
-            self._live.refresh()
             self._live.stop()
             self._live = None
+
+    def stop(self) -> None:
+        """Stop, and print the panel a last time."""
+        if self._live is not None:
+            terminal = self._live.console
+            self._take_down()
+            terminal.print(self._render())
 
     @contextlib.contextmanager
     def paused(self) -> Iterator[None]:
         """Take the panel off the screen meanwhile (the operator's prompt and answer must stay readable)."""
         running = self._live is not None
-        if running:
-            self.stop()
+        self._take_down()
         try:
             yield
         finally:
