@@ -17,7 +17,8 @@ class LocomotionMetricsCallback(BaseCallback):
     Logged every time the algorithm dumps its logs (and so into its CSV, stdout or tensorboard output):
 
     - ``locomotion/falls``: falls so far in training (cumulative, steps with ``info["fell"]`` true);
-    - ``locomotion/safety_triggers``: safety triggers so far (cumulative, ``info["safety_trigger"]`` not None);
+    - ``locomotion/safety_triggers``: safety triggers so far that were not falls (cumulative,
+      ``info["safety_trigger"]`` not None; on the robot a tilt beyond both limits is a fall, counted once);
     - ``locomotion/episodes``: episodes finished so far (cumulative);
     - ``locomotion/forward_velocity``: mean of ``info["velocity"][0]`` (m/s, body frame);
     - ``locomotion/tracking_error``: mean of ``|info["velocity"][:2] - info["command"]|`` (Euclidean norm, m/s);
@@ -63,7 +64,7 @@ class LocomotionMetricsCallback(BaseCallback):
                 self.falls += 1
                 if self.verbose:
                     print(f"fall at step {self.num_timesteps} ({info.get('fall_cause')})")
-            if info.get("safety_trigger") is not None:
+            elif info.get("safety_trigger") is not None:
                 self.safety_triggers += 1
             velocity = info.get("velocity")
             if velocity is not None:

@@ -116,3 +116,19 @@ def test_maxx_env_id_switches_tracking_off() -> None:
     callback = LocomotionMetricsCallback()
     model.learn(8, callback=callback)
     assert callback.track_velocity is True
+
+
+def test_a_fall_that_trips_a_safety_limit_counts_once():
+    """On the robot a tilt beyond 30 deg is a fall and a safety trigger at once: one fall, no safety trigger."""
+    from types import SimpleNamespace
+
+    from stable_baselines3.common.logger import configure
+
+    callback = LocomotionMetricsCallback()
+    callback.init_callback(SimpleNamespace(logger=configure(None, []), get_env=lambda: None, num_timesteps=0))
+    steps = [{"fell": True, "fall_cause": "tilt", "safety_trigger": "tilt"},
+             {"fell": False, "safety_trigger": "torque:fr_j1"}, {"fell": False, "safety_trigger": None}]
+    for info in steps:
+        callback.locals = {"infos": [info], "dones": np.array([info["safety_trigger"] is not None])}
+        callback.on_step()
+    assert (callback.falls, callback.safety_triggers) == (1, 1)

@@ -494,7 +494,7 @@ class OnRobotSession:
                 self._dump_periods.append(float(timing["period"]))
             if info.get("fell"):
                 counters["falls"] += 1
-            if info.get("safety_trigger") is not None:
+            elif info.get("safety_trigger") is not None:  # a fall that also tripped a limit counts once, as a fall
                 counters["safety_triggers"] += 1
             velocity = info.get("velocity")
             if velocity is not None:
