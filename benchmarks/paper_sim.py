@@ -1,11 +1,19 @@
 """The paper's simulation results, rerun: CrossQ with ``zoo_configs/crossq.yml`` on the HoneyBadger envs.
 
 For each env and seed it trains CrossQ with the config's hyperparameters, training length and env
-keywords, evaluates the deterministic policy (TrackXY: the 8 compass directions at 0.5 m/s), and
-writes ``<out>/sim_results.md`` (a table beside the paper's figures) and one learning-curve PNG per env.
+keywords (one torch thread by default), evaluates the deterministic policy (TrackXY: the 8 compass
+directions at 0.5 m/s), keeps each run's figures in ``<out>/runs/<env>_s<seed>.json`` and writes
+``<out>/sim_results.md`` (a table beside the paper's figures, over every run found in ``<out>/runs``,
+so runs made one at a time add up) and one learning-curve PNG per env.
 
     python benchmarks/paper_sim.py                                  # all six envs, seeds 0 1 2
     python benchmarks/paper_sim.py --envs HoneyBadger-TrackX-JTP-v0 --seeds 0 --steps 5000
+    python benchmarks/paper_sim.py --report-only                    # the table from the runs kept
+
+Evaluation figures per episode: mean and max forward velocity v_x (body frame), tracking error
+|v_xy - command| (m/s), the yaw drift (the heading change from the first to the last step, deg),
+the lateral drift (world-frame sideways displacement per metre walked along the start heading),
+falls, safety triggers and the squared action-rate norm ||a_t - a_{t-1}||^2.
 """
 
 from __future__ import annotations
@@ -19,12 +27,13 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 import yaml
 from stable_baselines3.common.monitor import Monitor
 
 import honeybadger_gym
 from sb3_crossq_loco import CrossQ
-from sb3_crossq_loco.evaluation import evaluate_locomotion, plot_learning_curve, read_monitor
+from sb3_crossq_loco.evaluation import plot_learning_curve, read_monitor
 from sb3_crossq_loco.zoo import ZOO_CONFIGS
 
 #: What the paper reports for each env (its simulation results, facts sheet).
@@ -51,52 +60,154 @@ def crossq_kwargs(entry: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]
     return entry, env_kwargs, steps
 
 
-def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: int | None) -> dict[str, Any]:
-    """Train and evaluate one (env, seed)."""
+def evaluate(model: CrossQ, env_id: str, env_kwargs: dict[str, Any], seed: int,
+             commands: list[tuple[float, float]] | None, episodes: int = 3) -> dict[str, Any]:
+    """Run the deterministic policy; the figures of the module docstring, averaged over episodes.
+
+    :param model: the trained model.
+    :param env_id: the env to evaluate on.
+    :param env_kwargs: keywords of ``gym.make`` (no curriculum: commands are set).
+    :param seed: the first episode's seed (episode i uses ``seed + i``).
+    :param commands: TrackXY: one episode per command (v_x, v_y); None: ``episodes`` episodes.
+    :param episodes: number of episodes without ``commands``.
+    :return: ``mean_vx``, ``max_vx``, ``tracking_error`` (None for MaxX), ``yaw_drift_deg`` (mean
+        |heading change| per episode), ``lateral_drift`` (forward tasks), ``falls``, ``safety_triggers``,
+        ``action_rate``, ``mean_episode_steps`` and, with commands, ``per_command`` tracking errors.
+    """
+    env = gym.make(env_id, **env_kwargs)
+    plan: list[dict[str, Any] | None] = [{"command": c} for c in commands] if commands else [None] * episodes
+    vx, errors, rates, lengths, drifts, laterals, per_command = [], [], [], [], [], [], []
+    falls = safety = 0
+    tracks = "MaxX" not in env_id
+    for i, options in enumerate(plan):
+        obs, info = env.reset(seed=seed + i, options=options)
+        heading0, position0 = info["heading"], info["position"][:2].copy()
+        done, steps, episode_errors = False, 0, []
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, _, terminated, truncated, info = env.step(action)
+            done, steps = terminated or truncated, steps + 1
+            vx.append(float(info["velocity"][0]))
+            rates.append(info["action_rate"])
+            if tracks:
+                episode_errors.append(float(np.linalg.norm(info["velocity"][:2] - info["command"])))
+        # heading change over the episode, wrapped to (-180, 180] deg
+        drifts.append(abs(math.degrees(math.remainder(info["heading"] - heading0, 2 * math.pi))))
+        shift = info["position"][:2] - position0
+        along = shift[0] * math.cos(heading0) + shift[1] * math.sin(heading0)
+        across = -shift[0] * math.sin(heading0) + shift[1] * math.cos(heading0)
+        if along > 0.1:
+            laterals.append(abs(across) / along)
+        falls += int(info.get("fell", False))
+        safety += int(info.get("safety_trigger") is not None)
+        lengths.append(steps)
+        errors.extend(episode_errors)
+        if options is not None:
+            per_command.append({"command": [round(c, 3) for c in options["command"]],
+                                "tracking_error": float(np.mean(episode_errors)), "steps": steps})
+    env.close()
+    summary: dict[str, Any] = {
+        "env": env_id, "episodes": len(plan), "mean_vx": float(np.mean(vx)), "max_vx": float(np.max(vx)),
+        "tracking_error": float(np.mean(errors)) if errors else None,
+        "yaw_drift_deg": float(np.mean(drifts)),
+        "lateral_drift": float(np.mean(laterals)) if laterals and commands is None else None,
+        "falls": falls, "safety_triggers": safety, "action_rate": float(np.mean(rates)),
+        "mean_episode_steps": float(np.mean(lengths)),
+    }
+    if per_command:
+        summary["per_command"] = per_command
+    return summary
+
+
+def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: int | None = None,
+        n_threads: int | None = 1, models: Path | None = None,
+        env_overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Train and evaluate one (env, seed); the figures are also written to ``<out>/runs``.
+
+    :param env_id: the env.
+    :param seed: the seed of CrossQ and of the training env.
+    :param steps: training length; None takes the config's.
+    :param out: the output folder (the Monitor CSV and the run's JSON go there).
+    :param learning_starts: override of the config's random steps.
+    :param n_threads: torch threads (None: torch's default).
+    :param models: if given, the trained model is saved there as ``<env>_s<seed>.zip``.
+    :param env_overrides: env keywords over the config's (for experiments; training and evaluation).
+    :return: the run's summary (evaluation, training falls and safety triggers, wall-clock time).
+    """
     config = yaml.safe_load((ZOO_CONFIGS / "crossq.yml").read_text())
     kwargs, env_kwargs, config_steps = crossq_kwargs(config[env_id])
+    env_kwargs.update(env_overrides or {})
     if learning_starts is not None:
         kwargs["learning_starts"] = learning_starts
     monitor = out / f"{env_id}_s{seed}"
     env = Monitor(gym.make(env_id, **env_kwargs), str(monitor), info_keywords=("fell", "safety_trigger"))
-    model = CrossQ("MlpPolicy", env, seed=seed, **kwargs)
+    model = CrossQ("MlpPolicy", env, seed=seed, n_threads=n_threads, **kwargs)
     start = time.perf_counter()
     model.learn(steps or config_steps)
     seconds = time.perf_counter() - start
     env.close()
+    if models is not None:
+        models.mkdir(parents=True, exist_ok=True)
+        model.save(models / f"{env_id}_s{seed}.zip")
     episodes = read_monitor(f"{monitor}.monitor.csv")
     eval_kwargs = {k: v for k, v in env_kwargs.items() if k != "curriculum"}
     commands = COMPASS if "TrackXY" in env_id else None
-    summary = evaluate_locomotion(model, env_id, episodes=3, seed=10_000 + seed, env_kwargs=eval_kwargs,
-                                  commands=commands)
-    summary.update(seed=seed, train_steps=steps or config_steps, train_seconds=seconds,
-                   falls_during_training=sum(bool(e.get("fell")) for e in episodes), episodes_log=episodes)
+    summary = evaluate(model, env_id, eval_kwargs, 10_000 + seed, commands)
+    summary.update(seed=seed, env_overrides=env_overrides or {}, train_steps=steps or config_steps,
+                   train_seconds=seconds,
+                   training_episodes=len(episodes), falls_during_training=sum(bool(e.get("fell")) for e in episodes),
+                   safety_during_training=_safety_count(f"{monitor}.monitor.csv"), episodes_log=episodes)
+    (out / "runs").mkdir(exist_ok=True)
+    (out / "runs" / f"{env_id}_s{seed}.json").write_text(json.dumps(summary))
     return summary
 
 
+def _safety_count(path: str) -> int:
+    """Training episodes that ended on a safety trigger (the Monitor CSV's ``safety_trigger`` column)."""
+    import csv
+
+    with open(path, encoding="utf-8") as f:
+        f.readline()
+        return sum(row.get("safety_trigger", "") not in ("", "None") for row in csv.DictReader(f))
+
+
+def load_runs(out: Path) -> dict[str, list[dict[str, Any]]]:
+    """Every run kept in ``<out>/runs``, by env, in the order of the registered env ids."""
+    results: dict[str, list[dict[str, Any]]] = {}
+    for path in sorted((out / "runs").glob("*.json")):
+        run_summary = json.loads(path.read_text())
+        results.setdefault(run_summary["env"], []).append(run_summary)
+    order = list(honeybadger_gym.SIM_ENV_IDS)
+    return {env_id: sorted(results[env_id], key=lambda r: r["seed"])
+            for env_id in sorted(results, key=lambda e: order.index(e) if e in order else len(order))}
+
+
 def write_report(results: dict[str, list[dict[str, Any]]], out: Path) -> Path:
-    """The markdown table and one learning-curve PNG per env."""
+    """The markdown table (medians over seeds, with each seed's figure) and one learning-curve PNG per env."""
     lines = ["# CrossQ on the HoneyBadger envs: simulation results", "",
-             "Produced by `python benchmarks/paper_sim.py` (medians over seeds; eval: deterministic policy, "
-             "3 episodes, TrackXY: the 8 compass directions at 0.5 m/s).", "",
-             "| env | seeds | steps | eval mean v_x (m/s) | eval max v_x (m/s) | tracking error (m/s) | eval falls | "
-             "falls in training | action-rate norm | training time (s) | the paper |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "Produced by `python benchmarks/paper_sim.py` (medians over seeds, each seed's figure in brackets; "
+             "eval: deterministic policy, 3 episodes of 10 s, TrackXY: the 8 compass directions at 0.5 m/s; "
+             "yaw drift: |heading change| over an eval episode).", "",
+             "| env | seeds | steps | eval mean v_x (m/s) | eval max v_x (m/s) | tracking error (m/s) | "
+             "yaw drift (deg) | eval falls | falls in training | safety triggers in training | action-rate norm | "
+             "training time (s) | the paper |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for env_id, runs in results.items():
-        def med(key: str, runs: list[dict[str, Any]] = runs) -> float | None:
+        def cell(key: str, digits: int = 2, runs: list[dict[str, Any]] = runs) -> str:
             values = [r[key] for r in runs if r.get(key) is not None]
-            return statistics.median(values) if values else None
+            if not values:
+                return "-"
+            median = f"{statistics.median(values):.{digits}f}"
+            if len(values) == 1:
+                return median
+            return f"{median} ({', '.join(f'{v:.{digits}f}' for v in values)})"
 
-        def fmt(value: float | None, digits: int = 2) -> str:
-            return "-" if value is None else f"{value:.{digits}f}"
-
-        lines.append(f"| `{env_id}` | {len(runs)} | {runs[0]['train_steps']} | {fmt(med('mean_vx'))} | "
-                     f"{fmt(med('max_vx'))} | {fmt(med('tracking_error'))} | {fmt(med('falls'), 0)} | "
-                     f"{fmt(med('falls_during_training'), 0)} | {fmt(med('action_rate'))} | "
-                     f"{fmt(med('train_seconds'), 0)} | {PAPER.get(env_id, '')} |")
-        episodes = [e for r in runs for e in r["episodes_log"]]
-        episodes.sort(key=lambda e: e["step"])
-        plot_learning_curve(episodes, out / f"{env_id}_curve.png", f"CrossQ on {env_id} ({len(runs)} seeds)")
+        lines.append(f"| `{env_id}` | {len(runs)} | {runs[0]['train_steps']} | {cell('mean_vx')} | "
+                     f"{cell('max_vx')} | {cell('tracking_error')} | {cell('yaw_drift_deg', 0)} | {cell('falls', 0)} | "
+                     f"{cell('falls_during_training', 0)} | {cell('safety_during_training', 0)} | "
+                     f"{cell('action_rate')} | {cell('train_seconds', 0)} | {PAPER.get(env_id, '')} |")
+        episodes = sorted((e for r in runs for e in r["episodes_log"]), key=lambda e: e["step"])
+        plot_learning_curve(episodes, out / f"sim_{env_id}_curve.png", f"CrossQ on {env_id} ({len(runs)} seeds)")
     path = out / "sim_results.md"
     path.write_text("\n".join(lines) + "\n")
     return path
@@ -109,17 +220,22 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--steps", type=int, default=None, help="override the config's training length")
     parser.add_argument("--learning-starts", type=int, default=None, help="override the config's random steps")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (0: torch's default)")
+    parser.add_argument("--models", type=Path, default=None, help="save the trained models in this folder")
+    parser.add_argument("--env-kwargs", type=json.loads, default=None,
+                        help='env keywords over the config\'s, as JSON (e.g. \'{"action_filter": "none"}\')')
+    parser.add_argument("--report-only", action="store_true", help="only write the report from <out>/runs")
     parser.add_argument("--out", type=Path, default=Path("results"))
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
-    results: dict[str, list[dict[str, Any]]] = {}
-    for env_id in args.envs:
-        for seed in args.seeds:
-            summary = run(env_id, seed, args.steps, args.out, args.learning_starts)
-            results.setdefault(env_id, []).append(summary)
-            printable = {k: v for k, v in summary.items() if k not in ("episodes_log", "per_command")}
-            print(json.dumps(printable))
-    print(f"wrote {write_report(results, args.out)}")
+    if not args.report_only:
+        for env_id in args.envs:
+            for seed in args.seeds:
+                summary = run(env_id, seed, args.steps, args.out, args.learning_starts, args.threads or None,
+                              args.models, args.env_kwargs)
+                printable = {k: v for k, v in summary.items() if k not in ("episodes_log", "per_command")}
+                print(json.dumps(printable), flush=True)
+    print(f"wrote {write_report(load_runs(args.out), args.out)}")
 
 
 if __name__ == "__main__":

@@ -411,3 +411,22 @@ def test_joint_targets_never_leave_the_joint_ranges(make_env):
     wide = make_env(jtp_action_scale=(0.2, 0.4, 1.6))  # nominal -1.4 + 1.6 would pass the fr knee's 0 limit
     wide.reset(seed=0)
     assert wide.core.joint_targets(np.ones(12))[2] == 0.0
+
+
+def test_info_has_the_trunk_heading_and_world_position(make_env):
+    env = make_env(reset_noise_scale=0.0)
+    _, info = env.reset(seed=0)
+    assert info["heading"] == pytest.approx(0.0, abs=1e-9)
+    np.testing.assert_allclose(info["position"], [0.0, 0.0, C.SPAWN_TRUNK_HEIGHT])
+    # turn the trunk by 30 deg about z and move it: heading and position follow the world pose
+    yaw = np.deg2rad(30.0)
+    env.data.qpos[:3] = (0.4, -0.2, C.SPAWN_TRUNK_HEIGHT)
+    env.data.qpos[3:7] = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
+    mujoco.mj_forward(env.model, env.data)
+    _, _, _, _, info = env.step(np.zeros(12))
+    assert info["heading"] == pytest.approx(yaw, abs=0.02)
+    np.testing.assert_allclose(info["position"][:2], [0.4, -0.2], atol=0.02)
+    kept = info["position"].copy()
+    env.step(np.zeros(12))
+    env.data.qpos[:3] += 1.0
+    np.testing.assert_array_equal(info["position"], kept)  # a copy, not a view that changes under the caller

@@ -35,6 +35,11 @@ def _sensor_block(addresses: dict[str, slice], names: list[str]) -> slice:
     return slice(starts[0], starts[0] + len(names))
 
 
+def heading(w: float, x: float, y: float, z: float) -> float:
+    """:return: the yaw (ZYX Euler) of the orientation (w, x, y, z), rad in (-pi, pi]: where the trunk points."""
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
 class HoneyBadgerSimEnv(gym.Env, EzPickle):
     """The HoneyBadger 4.0 in MuJoCo, in the setting of Gait in Eight (Bohlinger, Kinzel et al., 2025).
 
@@ -51,7 +56,9 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
 
     ``info`` carries ``reward_terms`` (each term of the reward), ``fell`` and ``fall_cause``,
     ``safety_trigger`` (None or the cause), ``physics_error``, ``command``, ``velocity`` (true body-frame
-    (vx, vy, vz)), ``action_rate`` (||a_t - a_{t-1}||^2) and ``action_delay_substeps``.
+    (vx, vy, vz)), ``action_rate`` (||a_t - a_{t-1}||^2), ``action_delay_substeps``, ``position`` (the
+    trunk's world position, m) and ``heading`` (the trunk's yaw in the world, rad, in (-pi, pi]; the
+    heading change over an episode is its yaw drift).
 
     :param task: ``"track_x"`` (track a forward velocity), ``"max_x"`` (as fast as possible) or
         ``"track_xy"`` (omnidirectional).
@@ -364,7 +371,8 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         self._command = command.copy()
         state = self._read_state()
         obs = self.core.observe(self._noisy(state))
-        info = {"command": self._command.copy(), "action_delay_substeps": self.action_delay_substeps}
+        info = {"command": self._command.copy(), "action_delay_substeps": self.action_delay_substeps,
+                "position": d.qpos[:3].copy(), "heading": heading(*state.quat.tolist())}
         if self.render_mode == "human":
             self.render()
         return obs, info
@@ -389,7 +397,7 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         if not sound:
             self._needs_reset = True
             info.update(physics_error=True, fell=False, fall_cause=None, safety_trigger=None, reward_terms={},
-                        velocity=np.zeros(3))
+                        velocity=np.zeros(3), position=self.data.qpos[:3].copy(), heading=0.0)
             return np.zeros(self.observation_space.shape), 0.0, True, False, info
         state = self._read_state()
         true_velocity = state.linear_velocity
@@ -398,7 +406,8 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
             info["velocity_estimate"] = state.linear_velocity
         obs, reward, terminated, step_info = self.core.finish_step(state, self._noisy(state), true_velocity)
         self._needs_reset = terminated
-        info.update(step_info, physics_error=False, foot_contact=state.foot_contact)
+        info.update(step_info, physics_error=False, foot_contact=state.foot_contact,
+                    position=self.data.qpos[:3].copy(), heading=heading(*state.quat.tolist()))
         if self.render_mode == "human":
             self.render()
         return obs, reward, terminated, False, info
