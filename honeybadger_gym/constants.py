@@ -173,9 +173,18 @@ JTP_ACTION_SCALE: Final = (0.2, 0.4, 0.4)
 CPG_FREQUENCY: Final = 2.0
 CPG_FREQUENCY_ROBOT: Final = 1.75
 CPG_FOOT_HEIGHT: Final = 0.15
-#: CPG: bound of the policy's Cartesian offset per foot (x, y, z), m. Our choice: +-0.15 m in x
-#: covers the stride of 0.75 m/s at 2 Hz (0.19 m per stance), y and z leave room to balance.
-CPG_OFFSET_BOUND: Final = (0.15, 0.08, 0.06)
+#: CPG: bound of the policy's Cartesian offset per foot (x, y, z), m, for the forward tasks (TrackX,
+#: MaxX). Our choice (the paper gives no figure). x: a 2 Hz sine of +-0.12 m through the One-Euro
+#: filter walks at 0.70 m/s (0.10 m: 0.59, 0.08: 0.45; results/sim_results.md). y and z are small
+#: because random offsets in a larger box topple the trot: uniformly random actions (the first
+#: 1,000 training steps) fell in 8 of 8 episodes with the earlier (0.15, 0.08, 0.06) and in 6 of 16
+#: with this box; the released code's joint-space offsets of +-(0.15, 0.15, 0.10) rad are about
+#: +-(0.05, 0.045, 0.03) m at the feet, smaller still.
+CPG_OFFSET_BOUND: Final = (0.12, 0.03, 0.02)
+#: CPG: the offset box of the omnidirectional task (TrackXY), m. Our choice: walking sideways needs
+#: the same stride across as forward walking needs along, so y matches x short of the feet meeting
+#: under the trunk (feet at |y| = 0.126 m).
+CPG_OFFSET_BOUND_OMNI: Final = (0.12, 0.10, 0.02)
 #: One-Euro filter (paper): mincutoff (Hz), beta, dcutoff (Hz).
 ONE_EURO_MINCUTOFF: Final = 2.5
 ONE_EURO_BETA: Final = 0.1

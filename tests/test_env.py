@@ -430,3 +430,30 @@ def test_info_has_the_trunk_heading_and_world_position(make_env):
     env.step(np.zeros(12))
     env.data.qpos[:3] += 1.0
     np.testing.assert_array_equal(info["position"], kept)  # a copy, not a view that changes under the caller
+
+
+def test_cpg_offset_box_is_the_tasks(make_env):
+    np.testing.assert_allclose(make_env("HoneyBadger-TrackX-CPG-v0").core.controller.bound, C.CPG_OFFSET_BOUND)
+    np.testing.assert_allclose(make_env("HoneyBadger-MaxX-CPG-v0").core.controller.bound, C.CPG_OFFSET_BOUND)
+    np.testing.assert_allclose(make_env("HoneyBadger-TrackXY-CPG-v0").core.controller.bound, C.CPG_OFFSET_BOUND_OMNI)
+    np.testing.assert_allclose(make_env("HoneyBadger-TrackXY-CPG-v0", cpg_offset_bound=(0.1, 0.1, 0.1))
+                               .core.controller.bound, 0.1)
+
+
+def test_random_actions_in_the_forward_cpg_box_seldom_topple_the_trot(make_env):
+    """Training starts with uniformly random actions: the forward box keeps the trot up, the earlier
+    (0.15, 0.08, 0.06) m box toppled it in almost every episode."""
+    def falls_in_random_steps(bound, steps=2000):
+        env = make_env("HoneyBadger-TrackX-CPG-v0", wrapped=True, cpg_offset_bound=bound)
+        rng = np.random.default_rng(0)
+        falls, episodes = 0, 0
+        env.reset(seed=0)
+        for _ in range(steps):
+            _, _, terminated, truncated, info = env.step(rng.uniform(-1, 1, 12))
+            if terminated or truncated:
+                falls, episodes = falls + int(info["fell"]), episodes + 1
+                env.reset(seed=episodes)
+        return falls
+
+    assert falls_in_random_steps(C.CPG_OFFSET_BOUND) <= 6  # observed 2-5 over three seeds
+    assert falls_in_random_steps((0.15, 0.08, 0.06)) >= 20  # observed 26-35

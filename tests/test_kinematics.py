@@ -15,7 +15,7 @@ def kin():
 
 def cpg_workspace(kin, rng, n):
     """Foot targets the CPG can ask for: nominal feet, plus the offset box, plus a swing height."""
-    box = np.asarray(C.CPG_OFFSET_BOUND)
+    box = np.maximum(C.CPG_OFFSET_BOUND, C.CPG_OFFSET_BOUND_OMNI)  # both tasks' boxes
     for _ in range(n):
         offsets = rng.uniform(-1, 1, (4, 3)) * box
         offsets[:, 2] += rng.uniform(0, C.CPG_FOOT_HEIGHT, 4)

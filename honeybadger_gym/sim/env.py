@@ -78,7 +78,9 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
     :param jtp_action_scale: JTP's phi for (j0, j1, j2) (rad).
     :param cpg_frequency: the trot's frequency (Hz).
     :param cpg_foot_height: the trot's maximum foot height h (m).
-    :param cpg_offset_bound: the box of the CPG action's foot offsets (x, y, z) (m).
+    :param cpg_offset_bound: the box of the CPG action's foot offsets (x, y, z) (m); None takes
+        :data:`~honeybadger_gym.constants.CPG_OFFSET_BOUND_OMNI` for TrackXY and
+        :data:`~honeybadger_gym.constants.CPG_OFFSET_BOUND` for the forward tasks.
     :param action_delay_range: (min, max) action delay (s); each episode draws a whole number of
         substeps uniformly in it.
     :param observation_noise: ``"none"`` or ``"robot"`` (Gaussian noise with the robot's sensor
@@ -130,7 +132,7 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         jtp_action_scale: Sequence[float] = C.JTP_ACTION_SCALE,
         cpg_frequency: float = C.CPG_FREQUENCY,
         cpg_foot_height: float = C.CPG_FOOT_HEIGHT,
-        cpg_offset_bound: Sequence[float] = C.CPG_OFFSET_BOUND,
+        cpg_offset_bound: Sequence[float] | None = None,
         action_delay_range: tuple[float, float] = C.ACTION_DELAY_RANGE,
         observation_noise: str = "none",
         velocity_source: str = "true",
@@ -226,6 +228,8 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         }
 
         # ---- shared locomotion code
+        if cpg_offset_bound is None:
+            cpg_offset_bound = C.CPG_OFFSET_BOUND_OMNI if task == "track_xy" else C.CPG_OFFSET_BOUND
         controller = make_controller(control, self.control_dt, action_filter, action_filter_kwargs,
                                      jtp_action_scale, cpg_frequency, cpg_foot_height, cpg_offset_bound)
         self.core = LocomotionCore(
