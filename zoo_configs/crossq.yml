@@ -21,6 +21,11 @@ crossq-honeybadger: &crossq
   monitor_kwargs: "dict(info_keywords=('fell',))"  # falls in the Monitor CSV
   env_kwargs: &filter
     action_filter: one_euro
+    # The released experiments multiplied the reward by 10 before the max(., 0) clip. With the
+    # temperature starting at 1.0 it makes the task, not the entropy bonus, drive the first updates:
+    # after 10,000 steps (seed 0) TrackX-CPG walked at 0.56 m/s with it, 0.40 m/s without, and
+    # MaxX-JTP ran at 1.15 m/s with it, 0.47 m/s without even after 20,000 (results/sim_results.md).
+    reward_scale: 10
 
 HoneyBadger-TrackX-JTP-v0: *crossq
 HoneyBadger-TrackX-CPG-v0: *crossq
