@@ -32,6 +32,7 @@ import yaml
 from stable_baselines3.common.monitor import Monitor
 
 import honeybadger_gym
+from honeybadger_gym.constants import MAX_EPISODE_STEPS
 from sb3_crossq_loco import CrossQ
 from sb3_crossq_loco.evaluation import plot_learning_curve, read_monitor
 from sb3_crossq_loco.zoo import ZOO_CONFIGS
@@ -208,6 +209,13 @@ def write_report(results: dict[str, list[dict[str, Any]]], out: Path) -> Path:
                      f"{cell('action_rate')} | {cell('train_seconds', 0)} | {PAPER.get(env_id, '')} |")
         episodes = sorted((e for r in runs for e in r["episodes_log"]), key=lambda e: e["step"])
         plot_learning_curve(episodes, out / f"sim_{env_id}_curve.png", f"CrossQ on {env_id} ({len(runs)} seeds)")
+    for env_id, runs in results.items():
+        for r in runs:
+            if r.get("per_command"):
+                cells = ", ".join(f"({c['command'][0]:+.2f}, {c['command'][1]:+.2f}): {c['tracking_error']:.2f}"
+                                  + ("" if c["steps"] == MAX_EPISODE_STEPS else f" (ended at step {c['steps']})")
+                                  for c in r["per_command"])
+                lines += ["", f"`{env_id}` seed {r['seed']}, tracking error per command (v_x, v_y) in m/s: {cells}."]
     path = out / "sim_results.md"
     path.write_text("\n".join(lines) + "\n")
     return path
