@@ -37,6 +37,8 @@ def test_every_config_has_the_six_envs_and_the_papers_figures():
     assert crossq["HoneyBadger-TrackX-JTP-v0"]["learning_rate"] == 0.005
     assert crossq["HoneyBadger-TrackX-JTP-v0"]["batch_size"] == 128
     assert crossq["HoneyBadger-TrackXY-JTP-v0"]["env_kwargs"]["curriculum"] is True
+    # the released experiments' reward x10 before the clip, for every env (results/sim_results.md)
+    assert all(crossq[env_id]["env_kwargs"]["reward_scale"] == 10 for env_id in honeybadger_gym.SIM_ENV_IDS)
     assert "curriculum" not in crossq["HoneyBadger-TrackXY-CPG-v0"]["env_kwargs"]
     sac = yaml.safe_load((CONFIGS / "sac.yml").read_text())
     assert sac["HoneyBadger-MaxX-CPG-v0"]["learning_rate"] == 0.003 and sac["HoneyBadger-MaxX-CPG-v0"][
