@@ -145,7 +145,8 @@ def make_controller(control: str, control_dt: float, action_filter: str = "one_e
                     action_filter_kwargs: Mapping[str, float] | None = None,
                     jtp_action_scale: tuple[float, ...] = C.JTP_ACTION_SCALE,
                     cpg_frequency: float = C.CPG_FREQUENCY, cpg_foot_height: float = C.CPG_FOOT_HEIGHT,
-                    cpg_offset_bound: tuple[float, ...] = C.CPG_OFFSET_BOUND) -> JTPController | CPGController:
+                    cpg_offset_bound: tuple[float, ...] | None = None, task: str = "track_x",
+                    ) -> JTPController | CPGController:
     """The control architecture both backends use, with its action filter.
 
     :param control: ``"jtp"`` (joint target prediction) or ``"cpg"`` (central pattern generator).
@@ -155,7 +156,10 @@ def make_controller(control: str, control_dt: float, action_filter: str = "one_e
     :param jtp_action_scale: JTP's phi for (j0, j1, j2) (rad).
     :param cpg_frequency: the trot's frequency (Hz).
     :param cpg_foot_height: the trot's maximum foot height h (m).
-    :param cpg_offset_bound: the box of the CPG action's foot offsets (x, y, z) (m).
+    :param cpg_offset_bound: the box of the CPG action's foot offsets (x, y, z) (m); None takes the
+        task's: :data:`~honeybadger_gym.constants.CPG_OFFSET_BOUND_OMNI` for TrackXY,
+        :data:`~honeybadger_gym.constants.CPG_OFFSET_BOUND` for the forward tasks.
+    :param task: the task, for the default offset box.
     :return: the controller.
     """
     if control not in CONTROLS:
@@ -165,6 +169,8 @@ def make_controller(control: str, control_dt: float, action_filter: str = "one_e
         return JTPController(filt, jtp_action_scale)
     from honeybadger_gym.kinematics import HoneyBadgerKinematics
 
+    if cpg_offset_bound is None:
+        cpg_offset_bound = C.CPG_OFFSET_BOUND_OMNI if task == "track_xy" else C.CPG_OFFSET_BOUND
     return CPGController(filt, TrotCPG(cpg_frequency, control_dt, cpg_foot_height), HoneyBadgerKinematics(),
                          cpg_offset_bound)
 

@@ -333,3 +333,12 @@ def test_console_operator_says_why_and_waits_for_enter():
     assert len(robot.commands) >= 5 and all(kind == "pd" for kind, _ in robot.commands)
     assert robot.last_is_damping()
     env.close()
+
+
+def test_the_cpg_offset_box_is_the_sim_envs_for_each_task():
+    for task in ("track_x", "track_xy"):
+        env, robot, _ = make_env(task=task, control="cpg")
+        sim = gym.make(f"HoneyBadger-{'TrackXY' if task == 'track_xy' else 'TrackX'}-CPG-v0").unwrapped
+        np.testing.assert_array_equal(env.core.controller.bound, sim.core.controller.bound)
+        env.close()
+    np.testing.assert_array_equal(sim.core.controller.bound, C.CPG_OFFSET_BOUND_OMNI)

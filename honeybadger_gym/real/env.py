@@ -78,7 +78,7 @@ class HoneyBadgerRealEnv(gym.Env):
     :param jtp_action_scale: JTP's phi per leg joint (rad).
     :param cpg_frequency: the trot's frequency (Hz; the paper's robot used 1.75).
     :param cpg_foot_height: the trot's maximum foot height h (m).
-    :param cpg_offset_bound: the CPG action's foot offset box (m).
+    :param cpg_offset_bound: the CPG action's foot offset box (m); None takes the task's, as in simulation.
     :param estimator_kwargs: keywords of :class:`~honeybadger_gym.estimation.VelocityEstimator`.
     :param observation_scales: per-block observation scales.
     :param reward_scale: multiplies the reward before its max(., 0) clip.
@@ -121,7 +121,7 @@ class HoneyBadgerRealEnv(gym.Env):
         jtp_action_scale: Sequence[float] = C.JTP_ACTION_SCALE,
         cpg_frequency: float = C.CPG_FREQUENCY_ROBOT,
         cpg_foot_height: float = C.CPG_FOOT_HEIGHT,
-        cpg_offset_bound: Sequence[float] = C.CPG_OFFSET_BOUND,
+        cpg_offset_bound: Sequence[float] | None = None,
         estimator_kwargs: dict[str, Any] | None = None,
         observation_scales: Mapping[str, float] | None = None,
         reward_scale: float = 1.0,
@@ -158,7 +158,8 @@ class HoneyBadgerRealEnv(gym.Env):
         self.operator = make_operator(operator)
 
         controller = make_controller(control, self.control_dt, action_filter, action_filter_kwargs,
-                                     tuple(jtp_action_scale), cpg_frequency, cpg_foot_height, tuple(cpg_offset_bound))
+                                     tuple(jtp_action_scale), cpg_frequency, cpg_foot_height,
+                                     None if cpg_offset_bound is None else tuple(cpg_offset_bound), task)
         self.core = LocomotionCore(
             Task(task, target_velocity, command_range, curriculum, curriculum_kwargs, yaw_coefficient),
             controller, self.control_dt, observation_scales, reward_scale, upright_coefficient,

@@ -228,10 +228,8 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         }
 
         # ---- shared locomotion code
-        if cpg_offset_bound is None:
-            cpg_offset_bound = C.CPG_OFFSET_BOUND_OMNI if task == "track_xy" else C.CPG_OFFSET_BOUND
         controller = make_controller(control, self.control_dt, action_filter, action_filter_kwargs,
-                                     jtp_action_scale, cpg_frequency, cpg_foot_height, cpg_offset_bound)
+                                     jtp_action_scale, cpg_frequency, cpg_foot_height, cpg_offset_bound, task)
         self.core = LocomotionCore(
             Task(task, target_velocity, command_range, curriculum, curriculum_kwargs, yaw_coefficient),
             controller, self.control_dt, observation_scales, reward_scale, upright_coefficient,
