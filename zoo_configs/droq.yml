@@ -18,6 +18,7 @@ droq-honeybadger: &droq
   monitor_kwargs: "dict(info_keywords=('fell',))"  # falls in the Monitor CSV
   env_kwargs: &filter
     action_filter: one_euro
+    reward_scale: 10  # as crossq.yml (the released experiments' reward x10): one scale for every algorithm
 
 HoneyBadger-TrackX-JTP-v0: *droq
 HoneyBadger-TrackX-CPG-v0: *droq

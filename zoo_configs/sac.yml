@@ -16,6 +16,7 @@ sac-honeybadger: &sac
   monitor_kwargs: "dict(info_keywords=('fell',))"  # falls in the Monitor CSV
   env_kwargs: &filter
     action_filter: one_euro
+    reward_scale: 10  # as crossq.yml (the released experiments' reward x10): one scale for every algorithm
 
 HoneyBadger-TrackX-JTP-v0: *sac
 HoneyBadger-TrackX-CPG-v0: *sac
