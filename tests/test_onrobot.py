@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import gymnasium as gym
@@ -302,9 +303,12 @@ def test_learner_never_sees_a_half_written_row():
 
     thread = threading.Thread(target=sample)
     thread.start()
-    for i in range(20_000):
+    # insert until the sampler has had its share of turns (how often it runs is up to the scheduler and the GIL)
+    i, deadline = 0, time.monotonic() + 20.0
+    while (i < 20_000 or samples[0] <= 100) and time.monotonic() < deadline:
         row = np.full((1, 200), float(i % 997))
         buffer.add(row, row, np.zeros((1, 12), np.float32), np.array([float(i % 997)]), np.array([False]), [{}])
+        i += 1
     stop.set()
     thread.join()
     assert samples[0] > 100 and not bad

@@ -52,7 +52,9 @@ def test_plain_rl_zoo3_trains_with_the_config_and_sb3_contribs_crossq(tmp_path):
 
 
 def test_our_command_line_trains_evaluates_plots_and_replays_a_video(tmp_path):
-    result = run(["-m", "sb3_crossq_loco.zoo", "train", "--env", "HoneyBadger-TrackX-CPG-v0", *TINY], cwd=tmp_path)
+    # 100-step episodes, so that the 300 training steps finish episodes (the trot no longer falls by itself)
+    result = run(["-m", "sb3_crossq_loco.zoo", "train", "--env", "HoneyBadger-TrackX-CPG-v0", *TINY,
+                  "--env-kwargs", "max_episode_steps:100"], cwd=tmp_path)
     folder = tmp_path / "logs/crossq/HoneyBadger-TrackX-CPG-v0_1"
     model = CrossQ.load(folder / "HoneyBadger-TrackX-CPG-v0.zip")  # ours, not sb3_contrib's
     assert isinstance(model, CrossQ) and model.batch_size == 128
