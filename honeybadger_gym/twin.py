@@ -61,7 +61,7 @@ from honeybadger_gym import constants as C
 from honeybadger_gym.locomotion import rotate_to_body
 from honeybadger_gym.real import messages as M
 from honeybadger_gym.real.dds import (
-    MAX_DOMAIN_ID,
+    check_domain_id,
     command_qos,
     delete_entities,
     latched_qos,
@@ -117,8 +117,7 @@ class Twin:
             raise ValueError(f"unknown pose {pose!r}; choose one of {list(C.RESET_POSES)}")
         if joint_order not in JOINT_ORDERS:
             raise ValueError(f"unknown joint_order {joint_order!r}; choose one of {list(JOINT_ORDERS)}")
-        if not 0 <= domain_id <= MAX_DOMAIN_ID:
-            raise ValueError(f"domain_id must be in 0..{MAX_DOMAIN_ID}, got {domain_id}")
+        check_domain_id(domain_id)
         steps = C.DRIVE_RATE / sensor_rate if sensor_rate > 0 else 0.0
         if steps < 1 or abs(steps - round(steps)) > 1e-9:
             raise ValueError(f"sensor_rate must divide the drive rate {C.DRIVE_RATE:g} Hz into whole steps, "

@@ -53,3 +53,43 @@ def stand(env, steps, action=None):
         if terminated or truncated:
             return infos, i + 1
     return infos, None
+
+
+def sigkill_mid_run_and_resume(command, run_dir, every, cwd, extra_steps):
+    """Start an on-robot trainer (``command``), SIGKILL it 2.5 checkpoint intervals in, check that its newest
+    checkpoint is at most one interval behind, and resume from it in this process with the buffer as saved.
+
+    :return: the checkpoint and the resumed session (not yet run; ``extra_steps`` past the checkpoint).
+    """
+    import signal
+    import subprocess
+    import sys
+
+    from sb3_crossq_loco.onrobot import CheckpointManager, OnRobotSession
+
+    repo = Path(__file__).resolve().parents[1]
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": f"{repo}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    process = subprocess.Popen([sys.executable, *command], cwd=cwd, env=env, stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, text=True)
+    last_step, output = 0, []
+    try:
+        for line in process.stdout:
+            output.append(line)
+            if " step=" in line:
+                last_step = int(line.split(" step=")[1].split("/")[0])
+                if last_step >= 2 * every + every // 2:
+                    process.send_signal(signal.SIGKILL)
+                    break
+    finally:
+        process.kill()
+        process.wait(30)
+    assert last_step >= 2 * every, "".join(output[-20:])
+    checkpoint = CheckpointManager(run_dir / "checkpoints").latest()
+    assert checkpoint is not None and checkpoint.step % every == 0
+    assert last_step - checkpoint.step < every + 10  # the steps since the newest checkpoint, and no more
+    resumed = OnRobotSession.resume(run_dir, total_steps=checkpoint.step + extra_steps, console="none",
+                                    log_formats=("csv",))
+    rows = np.concatenate([r for _, r in checkpoint.buffer_rows()])
+    np.testing.assert_array_equal(resumed.model.replay_buffer._storage[: checkpoint.step, 0], rows)
+    assert resumed.counters == checkpoint.state["counters"] and resumed.counters["steps"] == checkpoint.step
+    return checkpoint, resumed

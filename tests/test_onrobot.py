@@ -13,6 +13,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from conftest import sigkill_mid_run_and_resume
 
 import honeybadger_gym  # noqa: F401
 from sb3_crossq_loco import CrossQ
@@ -180,34 +181,12 @@ def test_session_checkpoints_and_resumes_with_the_same_buffer_counters_and_model
 
 def test_sigkill_mid_run_loses_at_most_one_checkpoint_interval(tmp_path):
     run_dir, every = tmp_path / "killed", 200
-    command = [sys.executable, "-m", "sb3_crossq_loco.onrobot", "train", "--env", ENV_ID, "--steps", "5000",
+    command = ["-m", "sb3_crossq_loco.onrobot", "train", "--env", ENV_ID, "--steps", "5000",
                "--checkpoint-every", str(every), "--log-dir", str(run_dir), "--console", "plain", "--status-every",
                "0.1", "--log-formats", "csv", "--seed", "0", "-params", "learning_starts:100", "batch_size:32",
                "policy_kwargs:dict(net_arch=[64,64])"]
-    process = subprocess.Popen(command, cwd=tmp_path, env=SUBPROCESS_ENV, stdout=subprocess.PIPE,
-                               stderr=subprocess.STDOUT, text=True)
-    last_step, output = 0, []
-    try:
-        for line in process.stdout:
-            output.append(line)
-            if " step=" in line:
-                last_step = int(line.split(" step=")[1].split("/")[0])
-                if last_step >= 2 * every + every // 2:
-                    process.send_signal(signal.SIGKILL)
-                    break
-    finally:
-        process.kill()
-        process.wait(30)
-    assert last_step >= 2 * every, "".join(output[-20:])
-    manager = CheckpointManager(run_dir / "checkpoints")
-    checkpoint = manager.latest()
-    assert checkpoint is not None and checkpoint.step % every == 0
-    assert last_step - checkpoint.step < every + 10  # the steps since the newest checkpoint, and no more
-    resumed = OnRobotSession.resume(run_dir, total_steps=checkpoint.step + 50, console="none", log_formats=("csv",))
-    rows = np.concatenate([r for _, r in checkpoint.buffer_rows()])
-    np.testing.assert_array_equal(resumed.model.replay_buffer._storage[: checkpoint.step, 0], rows)
+    checkpoint, resumed = sigkill_mid_run_and_resume(command, run_dir, every, tmp_path, 50)
     assert resumed.model.replay_buffer.pos == checkpoint.step
-    assert resumed.counters == checkpoint.state["counters"] and resumed.counters["steps"] == checkpoint.step
     assert resumed.model.num_timesteps == checkpoint.step
     assert resumed.model._n_updates == checkpoint.state["n_updates"] >= checkpoint.step - 100 - 1
     summary = resumed.run()

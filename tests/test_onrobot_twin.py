@@ -3,12 +3,10 @@
 
 import json
 
-import pytest
+from conftest import sigkill_mid_run_and_resume
 
-pytest.importorskip("cyclonedds")
-twin = pytest.importorskip("honeybadger_gym.twin")
-
-from sb3_crossq_loco.onrobot import CheckpointManager, OnRobotSession  # noqa: E402
+from honeybadger_gym import twin
+from sb3_crossq_loco.onrobot import CheckpointManager, OnRobotSession
 
 ENV_ID = "HoneyBadger-Real-TrackX-CPG-v0"
 
@@ -37,46 +35,14 @@ def test_1000_steps_over_dds_never_miss_a_tick_and_keep_the_update_to_data_ratio
 
 def test_sigkill_against_the_twin_loses_at_most_one_checkpoint_interval(tmp_path, dds_domain):
     """The trainer, on the real env over DDS, killed with SIGKILL mid-run, then resumed against the same twin."""
-    import os
-    import signal
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    import numpy as np
-
-    repo = Path(__file__).resolve().parents[1]
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": f"{repo}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
     run_dir, every = tmp_path / "killed", 200
     with twin.running_twin(dds_domain, pose="crouch"):
-        command = [sys.executable, "-m", "sb3_crossq_loco.onrobot", "train", "--env", ENV_ID, "--steps", "5000",
+        command = ["-m", "sb3_crossq_loco.onrobot", "train", "--env", ENV_ID, "--steps", "5000",
                    "--domain-id", str(dds_domain), "--operator", "auto", "--checkpoint-every", str(every),
                    "--log-dir", str(run_dir), "--console", "plain", "--status-every", "0.1", "--log-formats", "csv",
                    "--seed", "0", "--env-kwargs", "stand_up_duration:0.5", "settle_duration:0.1",
                    "-params", "learning_starts:100", "batch_size:32", "policy_kwargs:dict(net_arch=[64,64])"]
-        process = subprocess.Popen(command, cwd=tmp_path, env=env, stdout=subprocess.PIPE,
-                                   stderr=subprocess.STDOUT, text=True)
-        last_step, output = 0, []
-        try:
-            for line in process.stdout:
-                output.append(line)
-                if " step=" in line:
-                    last_step = int(line.split(" step=")[1].split("/")[0])
-                    if last_step >= 2 * every + every // 2:
-                        process.send_signal(signal.SIGKILL)
-                        break
-        finally:
-            process.kill()
-            process.wait(30)
-        assert last_step >= 2 * every, "".join(output[-20:])
-        checkpoint = CheckpointManager(run_dir / "checkpoints").latest()
-        assert checkpoint is not None and checkpoint.step % every == 0
-        assert last_step - checkpoint.step < every + 10  # the steps since the newest checkpoint, and no more
-        resumed = OnRobotSession.resume(run_dir, total_steps=checkpoint.step + 40, console="none",
-                                        log_formats=("csv",))
-        rows = np.concatenate([r for _, r in checkpoint.buffer_rows()])
-        np.testing.assert_array_equal(resumed.model.replay_buffer._storage[: checkpoint.step, 0], rows)
-        assert resumed.counters == checkpoint.state["counters"] and resumed.counters["steps"] == checkpoint.step
+        checkpoint, resumed = sigkill_mid_run_and_resume(command, run_dir, every, tmp_path, 40)
         assert resumed.model._n_updates == checkpoint.state["n_updates"]
         summary = resumed.run()  # over DDS against the same twin: the run directory kept its domain id
     assert summary["steps"] == checkpoint.step + 40

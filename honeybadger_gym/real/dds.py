@@ -62,6 +62,17 @@ SENSOR_DEPTH = 5
 SENSOR_WRITER_DEPTH = 10
 #: The largest DDS domain id Cyclone's default port mapping allows.
 MAX_DOMAIN_ID = 232
+
+
+def check_domain_id(domain_id: object) -> int:
+    """:param domain_id: a DDS domain id. :return: it, checked.
+    :raises ValueError: unless it is a whole number in 0..MAX_DOMAIN_ID.
+    """
+    if isinstance(domain_id, bool) or not isinstance(domain_id, int) or not 0 <= domain_id <= MAX_DOMAIN_ID:
+        raise ValueError(f"domain_id must be a whole number in 0..{MAX_DOMAIN_ID}, got {domain_id!r}")
+    return domain_id
+
+
 #: What the receive thread takes from a reader at once.
 _TAKE_BATCH = 64
 #: ROS 2 serialises with plain CDR (XCDR1); say so rather than rely on the binding's default.
@@ -157,8 +168,7 @@ class DDSTransport(Transport):
         match_timeout: float = 1.0,
     ) -> None:
         super().__init__()
-        if isinstance(domain_id, bool) or not isinstance(domain_id, int) or not 0 <= domain_id <= MAX_DOMAIN_ID:
-            raise ValueError(f"domain_id must be a whole number in 0..{MAX_DOMAIN_ID}, got {domain_id!r}")
+        check_domain_id(domain_id)
         if match_timeout < 0:
             raise ValueError(f"match_timeout must be >= 0, got {match_timeout}")
         reader_qos = sensor_reader_qos(sensor_reliability)

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from honeybadger_gym import constants as C
-from honeybadger_gym.real.dds import MAX_DOMAIN_ID, SENSOR_DEPTH, SENSOR_RELIABILITY
+from honeybadger_gym.real.dds import SENSOR_DEPTH, SENSOR_RELIABILITY, check_domain_id
 from honeybadger_gym.real.readings import JointStateDecoder, imu_reading, truth_reading
 from honeybadger_gym.real.transport import Transport
 
@@ -61,8 +61,7 @@ class ROS2Transport(Transport):
         node_name: str = "honeybadger_env",
     ) -> None:
         super().__init__()
-        if isinstance(domain_id, bool) or not isinstance(domain_id, int) or not 0 <= domain_id <= MAX_DOMAIN_ID:
-            raise ValueError(f"domain_id must be a whole number in 0..{MAX_DOMAIN_ID}, got {domain_id!r}")
+        check_domain_id(domain_id)
         if sensor_reliability not in SENSOR_RELIABILITY:
             raise ValueError(f"unknown sensor_reliability {sensor_reliability!r}; "
                              f"choose one of {list(SENSOR_RELIABILITY)}")
