@@ -44,7 +44,7 @@ def make_env(env_id: str) -> gym.Env:
 
 
 def algorithms(
-    env_id: str, learning_starts: int, compiled: bool, policy_delay: int = 3
+    env_id: str, learning_starts: int, compiled: bool, policy_delay: int = 3, autograd: bool = False
 ) -> dict[str, Callable[[int], BaseAlgorithm]]:
     """Constructors of the compared algorithms (``seed -> model``).
 
@@ -52,6 +52,7 @@ def algorithms(
     :param learning_starts: Random steps before learning (identical for all)
     :param compiled: Also benchmark ``CrossQ(use_compile=True)``
     :param policy_delay: CrossQ's ``policy_delay`` (both implementations)
+    :param autograd: Also benchmark ``CrossQ(use_fused_critic=False)`` (the critic update through autograd)
     :return: Name -> constructor
     """
     crossq = dict(learning_rate=5e-3, batch_size=128, learning_starts=learning_starts, policy_delay=policy_delay)
@@ -72,6 +73,10 @@ def algorithms(
             seed=seed,
         ),
     }
+    if autograd:
+        algos["crossq (ours, autograd critic)"] = lambda seed: CrossQ(
+            "MlpPolicy", make_env(env_id), policy_kwargs=NET, seed=seed, use_fused_critic=False, **crossq
+        )
     if compiled:
         algos["crossq (ours, compiled)"] = lambda seed: CrossQ(
             "MlpPolicy", make_env(env_id), policy_kwargs=NET, seed=seed, use_compile=True, **crossq
@@ -88,7 +93,7 @@ def bench(args: argparse.Namespace, threads: int) -> dict[str, Any]:
     """
     th.set_num_threads(threads)
     models = {}
-    makers = algorithms(args.env, args.learning_starts, args.compile, args.policy_delay)
+    makers = algorithms(args.env, args.learning_starts, args.compile, args.policy_delay, args.autograd)
     if args.no_sac:
         makers.pop("SAC-20")
     for name, make in makers.items():
@@ -127,6 +132,9 @@ def main() -> None:
     parser.add_argument("--learning-starts", type=int, default=1000, help="random steps before learning (untimed)")
     parser.add_argument("--warmup-steps", type=int, default=50, help="untimed learning steps before the first turn")
     parser.add_argument("--compile", action="store_true", help="also time CrossQ(use_compile=True)")
+    parser.add_argument(
+        "--autograd", action="store_true", help="also time CrossQ(use_fused_critic=False): the autograd critic update"
+    )
     parser.add_argument("--policy-delay", type=int, default=3, help="CrossQ policy_delay (3: sb3_contrib's default)")
     parser.add_argument("--no-sac", action="store_true", help="skip SAC-20 (slow)")
     parser.add_argument("--json", default=None, help="write the results to this file")

@@ -13,6 +13,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 
 from sb3_crossq_loco.crossq.buffers import TensorReplayBuffer
+from sb3_crossq_loco.crossq.fused import critic_loss_and_grad, supports_fused_critic
 from sb3_crossq_loco.crossq.policies import NORMS, Actor, CrossQCritic, CrossQPolicy, MlpPolicy, MultiInputPolicy
 
 SelfCrossQ = TypeVar("SelfCrossQ", bound="CrossQ")
@@ -96,6 +97,11 @@ class CrossQ(OffPolicyAlgorithm):
         (inductor). Off by default: on a 2-core CPU it saved only ~10 % per update and costs tens of seconds of
         compilation; falls back to eager mode with a warning if compilation fails. The random draws are made
         eagerly either way, so compiled and eager runs differ only by float round-off. Not used with gSDE.
+    :param use_fused_critic: Update the critic with the hand-written forward and backward of
+        :mod:`sb3_crossq_loco.crossq.fused` (normalisation folded into the linear layers, about a quarter fewer
+        passes over memory) when the critic allows it (normalisation layers, ReLU, vector observations) and neither
+        ``use_compile`` nor a subclass's own ``_critic_loss`` is in use; same arithmetic as the autograd path to
+        float round-off. ``False`` always uses autograd.
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -137,6 +143,7 @@ class CrossQ(OffPolicyAlgorithm):
         _init_setup_model: bool = True,
         n_threads: int | None = None,
         use_compile: bool = False,
+        use_fused_critic: bool = True,
     ) -> None:
         kwargs = policy_kwargs or {}
         norm = kwargs.get("norm", "batch_renorm")
@@ -152,6 +159,7 @@ class CrossQ(OffPolicyAlgorithm):
             th.set_num_threads(n_threads)
         self.n_threads = n_threads
         self.use_compile = use_compile
+        self.use_fused_critic = use_fused_critic
         super().__init__(
             policy,
             env,
@@ -369,6 +377,12 @@ class CrossQ(OffPolicyAlgorithm):
         self._critic_loss_fn = self._critic_loss
         self._actor_loss_fn = self._actor_loss
         self._compiled = False
+        self._fused_critic = (
+            self.use_fused_critic
+            and not self.use_compile
+            and type(self)._critic_loss is CrossQ._critic_loss
+            and supports_fused_critic(self.critic)
+        )
         if self.use_compile and not self.use_sde:
             self._critic_loss_fn = th.compile(self._critic_loss, dynamic=False)  # type: ignore[assignment]
             self._actor_loss_fn = th.compile(self._actor_loss, dynamic=False)  # type: ignore[assignment]
@@ -410,6 +424,63 @@ class CrossQ(OffPolicyAlgorithm):
             ent_coef = self.ent_coef_tensor
         # Noise drawn eagerly, in the same order as the reference: same random stream with or without compile
         noise = None if self.use_sde else th.randn(actions.shape, device=actions.device)
+        critic_update = self._fused_critic_update if self._fused_critic else self._autograd_critic_update
+        critic_loss = critic_update(obs, actions, next_obs, rewards, not_dones, discounts, ent_coef, noise)
+        _optimizer_step(critic.optimizer)
+        stats = th.stack([critic_loss.detach(), ent_coef.reshape(())])
+        self._critic_stats = stats if self._critic_stats is None else self._critic_stats + stats
+        self._n_critic_stats += 1
+
+        if not update_actor:
+            return
+        self._actor_update(obs, ent_coef, actions.shape)
+
+    def _fused_critic_update(
+        self,
+        obs: th.Tensor,
+        actions: th.Tensor,
+        next_obs: th.Tensor,
+        rewards: th.Tensor,
+        not_dones: th.Tensor,
+        discounts: float | th.Tensor,
+        ent_coef: th.Tensor,
+        noise: th.Tensor | None,
+    ) -> th.Tensor:
+        """The critic loss and its gradient by :func:`sb3_crossq_loco.crossq.fused.critic_loss_and_grad` (same
+        maths as :meth:`_critic_loss` and its backward).
+
+        :return: The critic loss (the gradients are in the critic's parameters)
+        """
+        critic = self.critic
+        with th.no_grad():
+            next_actions, next_log_prob = self.actor.action_log_prob(next_obs, train=False, noise=noise)
+            next_log_prob = next_log_prob.unsqueeze(1)
+            x = th.cat([critic.features(th.cat([obs, next_obs])), th.cat([actions, next_actions])], dim=1)
+
+            def target(next_q: th.Tensor) -> th.Tensor:
+                next_v = next_q.min(dim=0).values - ent_coef * next_log_prob
+                return rewards + not_dones * discounts * next_v
+
+            # Every gradient of the critic is overwritten: no zeroing needed (rebind as _zero_grad does)
+            critic.flat_params.grad = critic.flat_grad  # type: ignore[union-attr]
+            return critic_loss_and_grad(critic, x, actions.shape[0], target)
+
+    def _autograd_critic_update(
+        self,
+        obs: Any,
+        actions: th.Tensor,
+        next_obs: Any,
+        rewards: th.Tensor,
+        not_dones: th.Tensor,
+        discounts: float | th.Tensor,
+        ent_coef: th.Tensor,
+        noise: th.Tensor | None,
+    ) -> th.Tensor:
+        """The critic loss of :meth:`_critic_loss` (eager or compiled) and its backward.
+
+        :return: The critic loss (the gradients are in the critic's parameters)
+        """
+        critic = self.critic
         try:
             critic_loss = self._critic_loss_fn(obs, actions, next_obs, rewards, not_dones, discounts, ent_coef, noise)
             _zero_grad(critic)
@@ -423,14 +494,17 @@ class CrossQ(OffPolicyAlgorithm):
             critic_loss.backward()
         if self._compiled:
             critic.advance_norms()
-        _optimizer_step(critic.optimizer)
-        stats = th.stack([critic_loss.detach(), ent_coef.reshape(())])
-        self._critic_stats = stats if self._critic_stats is None else self._critic_stats + stats
-        self._n_critic_stats += 1
+        return critic_loss
 
-        if not update_actor:
-            return
-        noise = None if self.use_sde else th.randn(actions.shape, device=actions.device)
+    def _actor_update(self, obs: Any, ent_coef: th.Tensor, noise_shape: th.Size) -> None:
+        """One update of the actor and of the entropy coefficient.
+
+        :param obs: Observations
+        :param ent_coef: Entropy coefficient alpha (detached)
+        :param noise_shape: Shape of the actions (of the noise of a ~ pi(o))
+        """
+        actor = self.actor
+        noise = None if self.use_sde else th.randn(noise_shape, device=self.device)
         actor_loss, log_prob = self._actor_loss_fn(obs, ent_coef, noise)
         if self._compiled:
             actor.advance_norms()
