@@ -275,7 +275,8 @@ class LocomotionCore:
         :param true_velocity: the best known body-frame velocity (true in simulation), for the
             curriculum and ``info["velocity"]``.
         :return: observation, reward, terminated, and the info keys ``fell``, ``fall_cause``,
-            ``safety_trigger``, ``reward_terms``, ``velocity``.
+            ``safety_trigger``, ``reward_terms``, ``velocity``; with the omnidirectional curriculum also
+            ``curriculum_open_bins``, the number of open bins of the (left, right) half circles.
         """
         obs = self.observe(observed)
         reward, terms, fall, safety = self.evaluate(state)
@@ -285,6 +286,9 @@ class LocomotionCore:
         self.episode_steps += 1
         info = {"fell": fall is not None, "fall_cause": fall, "safety_trigger": safety, "reward_terms": terms,
                 "velocity": true_velocity}
+        if self._track_velocity:
+            bins = self.task.curriculum.open_bins  # type: ignore[union-attr]
+            info["curriculum_open_bins"] = (bins["left"], bins["right"])
         return obs, reward, terminated, info
 
     # ---------------------------------------------------------------------------------- action

@@ -24,7 +24,9 @@ class LocomotionMetricsCallback(BaseCallback):
     - ``locomotion/tracking_error``: mean of ``|info["velocity"][:2] - info["command"]|`` (Euclidean norm, m/s);
       not logged for the MaxX tasks, which have no velocity target;
     - ``locomotion/action_rate``: mean of ``info["action_rate"]``, the squared action-rate norm
-      ``||a_t - a_{t-1}||^2``.
+      ``||a_t - a_{t-1}||^2``;
+    - ``locomotion/curriculum_left``, ``locomotion/curriculum_right``: the open bins of the omnidirectional
+      curriculum's two half circles (``info["curriculum_open_bins"]``, latest value of the first env that has it).
 
     The means are over the env steps (of all envs) since the last log dump: for an on-policy algorithm that is
     the rollout, for an off-policy one the steps since the previous dump (every ``log_interval`` episodes).
@@ -75,6 +77,12 @@ class LocomotionMetricsCallback(BaseCallback):
                     record_mean("locomotion/tracking_error", float(np.hypot(error[0], error[1])))
             if "action_rate" in info:
                 record_mean("locomotion/action_rate", float(info["action_rate"]))
+        for info in infos:
+            bins = info.get("curriculum_open_bins")
+            if bins is not None:
+                self.logger.record("locomotion/curriculum_left", int(bins[0]))
+                self.logger.record("locomotion/curriculum_right", int(bins[1]))
+                break
         if dones is not None:
             self.episodes += int(np.sum(dones))
         self.logger.record("locomotion/falls", self.falls)

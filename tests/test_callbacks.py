@@ -105,6 +105,29 @@ def test_no_tracking_error_without_a_target(tmp_path) -> None:
     assert float(row["locomotion/action_rate"]) == pytest.approx(3.0)
 
 
+class CurriculumEnv(FakeLocomotionEnv):
+    """FakeLocomotionEnv whose curriculum opens one more left bin every 5 steps."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.total = 0
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        obs, reward, terminated, truncated, info = super().step(action)
+        self.total += 1
+        info["curriculum_open_bins"] = (1 + (self.total - 1) // 5, 1)
+        return obs, reward, terminated, truncated, info
+
+
+def test_curriculum_bins_are_logged(tmp_path) -> None:
+    model = PPO("MlpPolicy", make_vec_env(CurriculumEnv, n_envs=1), n_steps=10, batch_size=10, n_epochs=1)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(20, callback=LocomotionMetricsCallback())
+    rows = _read_csv(str(tmp_path / "progress.csv"))
+    assert [int(float(r["locomotion/curriculum_left"])) for r in rows] == [2, 4]  # the value at steps 10 and 20
+    assert [int(float(r["locomotion/curriculum_right"])) for r in rows] == [1, 1]
+
+
 def test_maxx_env_id_switches_tracking_off() -> None:
     import honeybadger_gym  # noqa: F401
 

@@ -283,6 +283,20 @@ def test_trackxy_command_from_reset_options_and_curriculum(make_env):
         make_env("HoneyBadger-TrackX-JTP-v0", curriculum=True)
 
 
+def test_step_info_reports_the_curriculum_open_bins(make_env):
+    cur = make_env("HoneyBadger-TrackXY-JTP-v0", curriculum=True)
+    _, info = cur.reset(seed=3)
+    assert cur.step(np.zeros(12))[4]["curriculum_open_bins"] == (1, 1)
+    curriculum = cur.unwrapped.core.task.curriculum
+    half = curriculum.last[0]
+    assert curriculum.update(0.5, 400)  # an episode at the full commanded speed opens that half's next bin
+    expected = (2, 1) if half == "left" else (1, 2)
+    assert cur.step(np.zeros(12))[4]["curriculum_open_bins"] == expected
+    plain = make_env("HoneyBadger-TrackXY-JTP-v0")
+    plain.reset(seed=0)
+    assert "curriculum_open_bins" not in plain.step(np.zeros(12))[4]
+
+
 # ------------------------------------------------------------------------------------------ episode ends
 def _set_trunk(env, quat=None, angular_velocity=None, height=None):
     if quat is not None:
