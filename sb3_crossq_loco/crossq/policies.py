@@ -120,7 +120,9 @@ class BatchRenorm(nn.Module):
         if train is None:
             train = self.training
         if not train:
-            return th.addcmul(bias, x - self.ra_mean, scale * th.rsqrt(self.ra_var + self.eps))
+            # (x - mean) * a + bias as ONE pass over x: x * a + (bias - mean * a), the per-feature part is small
+            a = scale * th.rsqrt(self.ra_var + self.eps)
+            return th.addcmul(bias - self.ra_mean * a, x, a)
         if th.compiler.is_compiling():
             # Traced by torch.compile: plain autograd formula (inductor fuses it); the step counter is advanced
             # by the caller (``advance()``) so that no Python int changes inside the compiled graph
