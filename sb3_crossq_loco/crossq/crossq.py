@@ -39,15 +39,17 @@ class CrossQ(OffPolicyAlgorithm):
     the same weights and batch, one update equals sb3_contrib's to float32 round-off (``tests/test_crossq_parity.py``).
 
     Why it is faster (same arithmetic): the critic ensemble is one batched network (``baddbmm`` over stacked
-    weights), batch (re)normalisation with a hand-written backward (5 large tensor ops instead of ~20 autograd
-    nodes), parameters in one flat buffer per network stepped by one fused Adam kernel, replay samples gathered
+    weights) whose update is written out by hand (:mod:`sb3_crossq_loco.crossq.fused`: normalisation folded into the
+    linear layers, fewer passes over memory), batch (re)normalisation with a hand-written backward in the actor,
+    parameters in one flat buffer per network stepped by one fused Adam kernel, replay samples gathered
     with one ``index_select`` from a preallocated tensor, no ``.item()`` device syncs per step (losses are averaged
     lazily and logged at dump time), no weight gradients for the critic in the actor loss, and acting calls the
     actor directly under ``torch.inference_mode``.
     Measured in one run on a shared 2-core Xeon (``HoneyBadger-TrackX-JTP-v0``, 256x256, batch 128, lr 5e-3,
-    policy_delay 3, UTD 1; learning phase only): 8.1 ms per env step with 2 torch threads (sb3_contrib: 18.2 ms,
-    2.25x) and 9.7 ms with 1 thread (sb3_contrib: 18.3 ms, 1.9x); SAC-20 took 309 and 370 ms. That is within
-    the 25 ms per step a 40 Hz loop allows on one core. Details: ``benchmarks/CROSSQ_RESULTS.md``.
+    policy_delay 3, UTD 1; learning phase only): 2.86x sb3_contrib's env steps per second with 2 torch threads
+    and 2.5x with 1 thread; on a quiet machine a step took 5.7 ms (2 threads) and 7.6 ms (1 thread) before the
+    hand-written critic update, within the 25 ms per step a 40 Hz loop allows on one core. Details:
+    ``benchmarks/CROSSQ_RESULTS.md``.
 
     Logged values: ``train/critic_loss``, ``train/ent_coef`` (means over the updates since the last log dump),
     ``train/actor_loss``, ``train/ent_coef_loss`` (means over the actor updates since the last dump),
