@@ -120,9 +120,27 @@ def evaluate(model: CrossQ, env_id: str, env_kwargs: dict[str, Any], seed: int,
     return summary
 
 
+def merge_algo_kwargs(kwargs: dict[str, Any], overrides: dict[str, Any] | None) -> dict[str, Any]:
+    """The config's CrossQ keywords with ``overrides`` over them; ``policy_kwargs`` merged key by key.
+
+    :param kwargs: the config's CrossQ keywords (from :func:`crossq_kwargs`).
+    :param overrides: keywords to set (e.g. ``{"target_entropy": -6.0, "policy_kwargs":
+        {"renorm_warmup_steps": 1000}}``); None changes nothing.
+    :return: a new dict; ``kwargs`` and its ``policy_kwargs`` are left as they were.
+    """
+    merged = dict(kwargs)
+    for key, value in (overrides or {}).items():
+        if key == "policy_kwargs":
+            merged[key] = {**(merged.get(key) or {}), **(value or {})}
+        else:
+            merged[key] = value
+    return merged
+
+
 def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: int | None = None,
         n_threads: int | None = 1, models: Path | None = None,
-        env_overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+        env_overrides: dict[str, Any] | None = None,
+        algo_overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """Train and evaluate one (env, seed); the figures are also written to ``<out>/runs``.
 
     :param env_id: the env.
@@ -133,11 +151,13 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
     :param n_threads: torch threads (None: torch's default).
     :param models: if given, the trained model is saved there as ``<env>_s<seed>.zip``.
     :param env_overrides: env keywords over the config's (for experiments; training and evaluation).
+    :param algo_overrides: CrossQ keywords over the config's (:func:`merge_algo_kwargs`).
     :return: the run's summary (evaluation, training falls and safety triggers, wall-clock time).
     """
     config = yaml.safe_load((ZOO_CONFIGS / "crossq.yml").read_text())
     kwargs, env_kwargs, config_steps = crossq_kwargs(config[env_id])
     env_kwargs.update(env_overrides or {})
+    kwargs = merge_algo_kwargs(kwargs, algo_overrides)
     if learning_starts is not None:
         kwargs["learning_starts"] = learning_starts
     monitor = out / f"{env_id}_s{seed}"
@@ -154,7 +174,8 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
     eval_kwargs = {k: v for k, v in env_kwargs.items() if k != "curriculum"}
     commands = COMPASS if "TrackXY" in env_id else None
     summary = evaluate(model, env_id, eval_kwargs, 10_000 + seed, commands)
-    summary.update(seed=seed, env_overrides=env_overrides or {}, train_steps=steps or config_steps,
+    summary.update(seed=seed, env_overrides=env_overrides or {}, algo_overrides=algo_overrides or {},
+                   train_steps=steps or config_steps,
                    train_seconds=seconds,
                    training_episodes=len(episodes), falls_during_training=sum(bool(e.get("fell")) for e in episodes),
                    safety_during_training=_safety_count(f"{monitor}.monitor.csv"), episodes_log=episodes)
@@ -232,6 +253,9 @@ def main() -> None:
     parser.add_argument("--models", type=Path, default=None, help="save the trained models in this folder")
     parser.add_argument("--env-kwargs", type=json.loads, default=None,
                         help='env keywords over the config\'s, as JSON (e.g. \'{"action_filter": "none"}\')')
+    parser.add_argument("--algo-kwargs", type=json.loads, default=None,
+                        help="CrossQ keywords over the config's, as JSON; policy_kwargs merge key by key "
+                             '(e.g. \'{"target_entropy": -6.0, "policy_kwargs": {"renorm_warmup_steps": 1000}}\')')
     parser.add_argument("--report-only", action="store_true", help="only write the report from <out>/runs")
     parser.add_argument("--out", type=Path, default=Path("results"))
     args = parser.parse_args()
@@ -240,7 +264,7 @@ def main() -> None:
         for env_id in args.envs:
             for seed in args.seeds:
                 summary = run(env_id, seed, args.steps, args.out, args.learning_starts, args.threads or None,
-                              args.models, args.env_kwargs)
+                              args.models, args.env_kwargs, args.algo_kwargs)
                 printable = {k: v for k, v in summary.items() if k not in ("episodes_log", "per_command")}
                 print(json.dumps(printable), flush=True)
     print(f"wrote {write_report(load_runs(args.out), args.out)}")

@@ -28,3 +28,32 @@ def test_paper_sim_smoke(tmp_path):
                            capture_output=True, text=True, timeout=120, check=False)
     assert again.returncode == 0, again.stderr[-2000:]
     assert (tmp_path / "sim_results.md").read_text() == report
+
+
+def _paper_sim_module():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("paper_sim", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_algo_kwargs_merge_over_the_config_and_policy_kwargs_key_by_key():
+    paper_sim = _paper_sim_module()
+    import yaml
+
+    from sb3_crossq_loco.zoo import ZOO_CONFIGS
+
+    config = yaml.safe_load((ZOO_CONFIGS / "crossq.yml").read_text())
+    kwargs, _, _ = paper_sim.crossq_kwargs(config["HoneyBadger-TrackX-CPG-v0"])
+    merged = paper_sim.merge_algo_kwargs(
+        kwargs, {"target_entropy": -6.0, "policy_kwargs": {"renorm_warmup_steps": 1000}})
+    assert merged["target_entropy"] == -6.0
+    # the config's net_arch survives beside the new policy keyword
+    assert merged["policy_kwargs"] == {**kwargs["policy_kwargs"], "renorm_warmup_steps": 1000}
+    assert merged["policy_kwargs"]["net_arch"] == {"pi": [256, 256], "qf": [256, 256]}
+    assert merged["learning_rate"] == kwargs["learning_rate"] == 0.005
+    # the config's own dicts are not changed
+    assert "target_entropy" not in kwargs and "renorm_warmup_steps" not in kwargs["policy_kwargs"]
+    assert paper_sim.merge_algo_kwargs(kwargs, None) == kwargs
