@@ -457,3 +457,48 @@ def test_random_actions_in_the_forward_cpg_box_seldom_topple_the_trot(make_env):
 
     assert falls_in_random_steps(C.CPG_OFFSET_BOUND) <= 6  # observed 2-5 over three seeds
     assert falls_in_random_steps((0.15, 0.08, 0.06)) >= 20  # observed 26-35
+
+
+#: Left <-> right: FR <-> FL and RL <-> RR, in the canonical joint order.
+MIRROR_JOINTS = np.array([3, 4, 5, 0, 1, 2, 9, 10, 11, 6, 7, 8])
+
+
+@pytest.mark.parametrize("control", ["jtp", "cpg"])
+def test_the_sim_is_mirror_symmetric_so_a_turn_comes_from_the_policy(control, make_env):
+    """Mirror the actions left <-> right and the robot turns the other way by exactly as much.
+
+    JTP: the MAB joint convention mirrors a left joint as minus the right one (the home pose
+    (0.05, 0.7, -1.4) vs (-0.05, -0.7, 1.4)), so the mirrored action is -a with the legs swapped. CPG:
+    the feet swap and y offsets flip sign; the mirror of pair A (FR + RL) is pair B (FL + RR), so the
+    mirrored trot starts half a cycle later. From the symmetric home pose (no reset noise, one fixed
+    delay) any asymmetry of the model, the IK, the filter or the action mapping would show as a
+    yaw rate that does not flip sign exactly.
+    """
+    env_id = f"HoneyBadger-TrackX-{control.upper()}-v0"
+    if control == "jtp":
+        mirror = lambda a: -a[MIRROR_JOINTS]  # noqa: E731
+    else:
+        mirror = lambda a: (a * np.tile([1.0, -1.0, 1.0], 4))[MIRROR_JOINTS]  # noqa: E731
+    rng = np.random.default_rng(3)
+    actions = np.clip(np.cumsum(rng.normal(0.0, 0.05, (120, 12)), axis=0), -0.5, 0.5)  # smooth, asymmetric
+
+    def rollout(mirrored):
+        env = make_env(env_id, reset_noise_scale=0.0)
+        env.reset(seed=0, options={"action_delay_substeps": 2})
+        if mirrored and control == "cpg":
+            env.core.controller.cpg.reset(0.5)
+        out = []
+        for a in actions:
+            _, _, terminated, _, info = env.step(mirror(a) if mirrored else a)
+            assert not terminated
+            terms = info["reward_terms"]
+            out.append((env.data.qvel[5], info["heading"], *info["position"][:2], terms["yaw"], terms["task"]))
+        return np.array(out)
+
+    plain, mirrored = rollout(False), rollout(True)
+    assert np.abs(plain[:, 0]).max() > 0.3  # the actions do turn the robot
+    np.testing.assert_allclose(mirrored[:, 0], -plain[:, 0], atol=1e-6)  # yaw rate
+    np.testing.assert_allclose(mirrored[:, 1], -plain[:, 1], atol=1e-6)  # heading
+    np.testing.assert_allclose(mirrored[:, 2], plain[:, 2], atol=1e-7)  # forward position
+    np.testing.assert_allclose(mirrored[:, 3], -plain[:, 3], atol=1e-7)  # sideways position
+    np.testing.assert_allclose(mirrored[:, 4:], plain[:, 4:], atol=1e-7)  # the reward pays both the same
