@@ -11,7 +11,7 @@ so runs made one at a time add up) and one learning-curve PNG per env.
     python benchmarks/paper_sim.py --report-only                    # the table from the runs kept
 
 Evaluation figures per episode: mean and max forward velocity v_x (body frame), tracking error
-|v_xy - command| (m/s), the yaw drift (the heading change from the first to the last step, deg),
+|v_xy - command| (m/s), the yaw drift (the total heading change over the episode, unwrapped: a full circle is 360 deg),
 the lateral drift (world-frame sideways displacement per metre walked along the start heading),
 falls, safety triggers and the squared action-rate norm ||a_t - a_{t-1}||^2.
 """
@@ -61,6 +61,15 @@ def crossq_kwargs(entry: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]
     return entry, env_kwargs, steps
 
 
+def turned(headings: list[float]) -> float:
+    """The total heading change of a sequence of headings, unwrapped (a full turn is 2 pi, not 0).
+
+    :param headings: headings (rad, each in (-pi, pi]), one per step, consecutive steps less than pi apart.
+    :return: the signed sum of the step-to-step changes, rad.
+    """
+    return float(sum(math.remainder(b - a, 2 * math.pi) for a, b in zip(headings, headings[1:])))
+
+
 def evaluate(model: CrossQ, env_id: str, env_kwargs: dict[str, Any], seed: int,
              commands: list[tuple[float, float]] | None, episodes: int = 3) -> dict[str, Any]:
     """Run the deterministic policy; the figures of the module docstring, averaged over episodes.
@@ -72,8 +81,9 @@ def evaluate(model: CrossQ, env_id: str, env_kwargs: dict[str, Any], seed: int,
     :param commands: TrackXY: one episode per command (v_x, v_y); None: ``episodes`` episodes.
     :param episodes: number of episodes without ``commands``.
     :return: ``mean_vx``, ``max_vx``, ``tracking_error`` (None for MaxX), ``yaw_drift_deg`` (mean
-        |heading change| per episode), ``lateral_drift`` (forward tasks), ``falls``, ``safety_triggers``,
-        ``action_rate``, ``mean_episode_steps`` and, with commands, ``per_command`` tracking errors.
+        |total heading change| per episode, unwrapped), ``lateral_drift`` (forward tasks), ``falls``,
+        ``safety_triggers``, ``action_rate``, ``mean_episode_steps`` and, with commands, ``per_command``
+        tracking errors.
     """
     env = gym.make(env_id, **env_kwargs)
     plan: list[dict[str, Any] | None] = [{"command": c} for c in commands] if commands else [None] * episodes
@@ -83,17 +93,19 @@ def evaluate(model: CrossQ, env_id: str, env_kwargs: dict[str, Any], seed: int,
     for i, options in enumerate(plan):
         obs, info = env.reset(seed=seed + i, options=options)
         heading0, position0 = info["heading"], info["position"][:2].copy()
+        headings = [heading0]
         done, steps, episode_errors = False, 0, []
         while not done:
             action, _ = model.predict(obs, deterministic=True)
             obs, _, terminated, truncated, info = env.step(action)
             done, steps = terminated or truncated, steps + 1
             vx.append(float(info["velocity"][0]))
+            headings.append(info["heading"])
             rates.append(info["action_rate"])
             if tracks:
                 episode_errors.append(float(np.linalg.norm(info["velocity"][:2] - info["command"])))
-        # heading change over the episode, wrapped to (-180, 180] deg
-        drifts.append(abs(math.degrees(math.remainder(info["heading"] - heading0, 2 * math.pi))))
+        # the total turn over the episode (a wrapped first-to-last difference would read 310 deg as 50)
+        drifts.append(abs(math.degrees(turned(headings))))
         shift = info["position"][:2] - position0
         along = shift[0] * math.cos(heading0) + shift[1] * math.sin(heading0)
         across = -shift[0] * math.sin(heading0) + shift[1] * math.cos(heading0)
@@ -209,7 +221,7 @@ def write_report(results: dict[str, list[dict[str, Any]]], out: Path) -> Path:
     lines = ["# CrossQ on the HoneyBadger envs: simulation results", "",
              "Produced by `python benchmarks/paper_sim.py` (medians over seeds, each seed's figure in brackets; "
              "eval: deterministic policy, 3 episodes of 10 s, TrackXY: the 8 compass directions at 0.5 m/s; "
-             "yaw drift: |heading change| over an eval episode).", "",
+             "yaw drift: |total heading change| over an eval episode, unwrapped).", "",
              "| env | seeds | steps | eval mean v_x (m/s) | eval max v_x (m/s) | tracking error (m/s) | "
              "yaw drift (deg) | eval falls | falls in training | safety triggers in training | action-rate norm | "
              "training time (s) | the paper |",

@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "paper_sim.py"
 ENV = "HoneyBadger-TrackXY-CPG-v0"
 
@@ -20,7 +22,7 @@ def test_paper_sim_smoke(tmp_path):
     assert (tmp_path / f"sim_{ENV}_curve.png").read_bytes()[:4] == b"\x89PNG"
     assert '"episodes": 8' in result.stdout  # TrackXY is evaluated on the 8 compass directions
     run = json.loads((tmp_path / "runs" / f"{ENV}_s0.json").read_text())
-    assert len(run["per_command"]) == 8 and 0.0 <= run["yaw_drift_deg"] <= 180.0
+    assert len(run["per_command"]) == 8 and run["yaw_drift_deg"] >= 0.0
     assert run["train_steps"] == 150 and run["falls_during_training"] <= run["training_episodes"]
     # the report is rebuilt from the kept runs alone
     (tmp_path / "sim_results.md").unlink()
@@ -57,3 +59,18 @@ def test_algo_kwargs_merge_over_the_config_and_policy_kwargs_key_by_key():
     # the config's own dicts are not changed
     assert "target_entropy" not in kwargs and "renorm_warmup_steps" not in kwargs["policy_kwargs"]
     assert paper_sim.merge_algo_kwargs(kwargs, None) == kwargs
+
+
+def test_yaw_drift_counts_whole_turns():
+    """A robot circling at 0.54 rad/s turns 310 deg in 10 s; a wrapped difference would read 50 deg."""
+    import math
+
+    paper_sim = _paper_sim_module()
+    rate, dt = 0.54, 1 / 40
+    headings = [math.remainder(0.3 + rate * dt * k, 2 * math.pi) for k in range(401)]
+    assert math.degrees(paper_sim.turned(headings)) == pytest.approx(math.degrees(rate * 10), rel=1e-9)
+    assert math.degrees(paper_sim.turned([-h for h in headings])) == pytest.approx(-309.4, abs=0.1)
+    # a wobble that ends where it began has turned nothing
+    wobble = [0.05 * math.sin(2 * math.pi * 2 * dt * k) for k in range(401)]
+    assert paper_sim.turned(wobble) == pytest.approx(wobble[-1] - wobble[0], abs=1e-12)
+    assert paper_sim.turned([1.0]) == 0.0
