@@ -22,7 +22,7 @@ crossq-honeybadger: &crossq
   # -dim(A) = -12, and batch renormalisation after 1,000 updates instead of the libraries' 100,000
   # (which is plain batch normalisation for the whole of a 20,000-step run). After 10,000 steps they
   # cut the turn of TrackX-JTP's eval episodes from 310 to 24 deg (seed 0) and TrackX-CPG's to 19
-  # deg, at 0.53 and 0.59 m/s (results/sim_results.md).
+  # deg (seed 0), at 0.53 and 0.59 m/s; TrackX-CPG seed 1 still turned 153 deg (results/sim_results.md).
   target_entropy: -6.0
   policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]), renorm_warmup_steps=1000)"
   monitor_kwargs: "dict(info_keywords=('fell',))"  # falls in the Monitor CSV
