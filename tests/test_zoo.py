@@ -40,12 +40,6 @@ def test_every_config_has_the_six_envs_and_the_papers_figures():
     # the released experiments' reward x10 before the clip, for every env (results/sim_results.md)
     assert all(crossq[env_id]["env_kwargs"]["reward_scale"] == 10 for env_id in honeybadger_gym.SIM_ENV_IDS)
     assert "curriculum" not in crossq["HoneyBadger-TrackXY-CPG-v0"]["env_kwargs"]
-    # the released experiments' target entropy (half the action dimension) and batch renormalisation
-    # after 1,000 updates, for every env: they cut the eval episodes' turning (results/sim_results.md)
-    for env_id in honeybadger_gym.SIM_ENV_IDS:
-        policy_kwargs = eval(crossq[env_id]["policy_kwargs"], {"__builtins__": {}}, {"dict": dict})  # noqa: S307
-        assert crossq[env_id]["target_entropy"] == -6.0 and policy_kwargs["renorm_warmup_steps"] == 1000
-        assert policy_kwargs["net_arch"] == {"pi": [256, 256], "qf": [256, 256]}
     sac = yaml.safe_load((CONFIGS / "sac.yml").read_text())
     assert sac["HoneyBadger-MaxX-CPG-v0"]["learning_rate"] == 0.003 and sac["HoneyBadger-MaxX-CPG-v0"][
         "batch_size"] == 256

@@ -1,9 +1,8 @@
 # CrossQ on the HoneyBadger envs: the paper's on-robot figures (Gait in Eight, appendix table and
 # its released experiments): learning rate 5e-3 for actor, critic and temperature, batch 128,
 # 256 x 256 actor and critics, gamma 0.99, update-to-data ratio 1, 1,000 random steps first,
-# the actor updated at every step, batch renormalisation in actor and critic (the default of both
-# sb3-contrib's CrossQ and ours) after a warm-up of 1,000 updates, target entropy -6.0 (half the
-# action dimension). Training lengths: 20,000 steps for the forward tasks, 50,000
+# the actor updated at every step, batch renormalisation in the critic (the default of both
+# sb3-contrib's CrossQ and ours). Training lengths: 20,000 steps for the forward tasks, 50,000
 # for the omnidirectional one. Every key means the same to sb3_contrib.CrossQ and to
 # sb3_crossq_loco.CrossQ, so the file works with plain rl_zoo3 too.
 crossq-honeybadger: &crossq
@@ -18,13 +17,10 @@ crossq-honeybadger: &crossq
   gradient_steps: 1
   policy_delay: 1
   ent_coef: 'auto'
-  # The released experiments' figures (not in the paper's text): target entropy -6.0 instead of
-  # -dim(A) = -12, and batch renormalisation after 1,000 updates instead of the libraries' 100,000
-  # (which is plain batch normalisation for the whole of a 20,000-step run). After 10,000 steps they
-  # cut the turn of TrackX-JTP's eval episodes from 310 to 24 deg (seed 0) and TrackX-CPG's to 19
-  # deg (seed 0), at 0.53 and 0.59 m/s; TrackX-CPG seed 1 still turned 153 deg (results/sim_results.md).
-  target_entropy: -6.0
-  policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]), renorm_warmup_steps=1000)"
+  # Tried for issue 6 and not adopted: the released experiments' target entropy -6.0 and batch
+  # renormalisation after 1,000 updates. Over 10,000 steps, seed 0 turned less with them (TrackX-JTP
+  # 24 deg per eval episode instead of 310), seed 1 more (218 instead of 147; results/sim_results.md).
+  policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]))"
   monitor_kwargs: "dict(info_keywords=('fell',))"  # falls in the Monitor CSV
   env_kwargs: &filter
     action_filter: one_euro
