@@ -17,6 +17,9 @@ crossq-honeybadger: &crossq
   gradient_steps: 1
   policy_delay: 1
   ent_coef: 'auto'
+  # Tried for issue 6 and not adopted: the released experiments' target entropy -6.0 and batch
+  # renormalisation after 1,000 updates. Over 10,000 steps, seed 0 turned less with them (TrackX-JTP
+  # 24 deg per eval episode instead of 310), seed 1 more (218 instead of 147; results/sim_results.md).
   policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]))"
   monitor_kwargs: "dict(info_keywords=('fell',))"  # falls in the Monitor CSV
   env_kwargs: &filter
