@@ -10,7 +10,7 @@ import pytest
 import sb3_contrib
 import torch as th
 from sb3_contrib.crossq.policies import CrossQPolicy as ContribPolicy
-from stable_baselines3.common.callbacks import BaseCallback, EvalCallback, StopTrainingOnRewardThreshold
+from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.logger import configure
@@ -52,16 +52,31 @@ class DictObsEnv(gym.Env):
 
 
 # ------------------------------------------------------------------------------------------------- learning
+class StopWhenTwiceAbove(BaseCallback):
+    """Stop training once two evaluations in a row reach ``threshold`` (one lucky 5-episode evaluation is not enough:
+    with the first one alone, a seed stopped after 1,000 updates at -101 and scored -445 on fresh episodes)."""
+
+    def __init__(self, threshold: float) -> None:
+        super().__init__()
+        self.threshold = threshold
+        self.streak = 0
+
+    def _on_step(self) -> bool:
+        self.streak = self.streak + 1 if self.parent.last_mean_reward >= self.threshold else 0
+        return self.streak < 2
+
+
 @pytest.mark.parametrize("seed", [0, 1])
 def test_pendulum_reaches_minus_250_within_6000_steps(seed):
     """Defaults except learning_rate=1e-3 (sb3_contrib's CrossQ reached -118 at that setting)."""
     model = CrossQ("MlpPolicy", "Pendulum-v1", learning_rate=1e-3, seed=seed)
     eval_env = make_vec_env("Pendulum-v1", n_envs=1, seed=100 + seed)
-    stop = StopTrainingOnRewardThreshold(reward_threshold=-250, verbose=0)
-    evaluation = EvalCallback(eval_env, callback_on_new_best=stop, eval_freq=500, n_eval_episodes=5, verbose=0)
+    stop = StopWhenTwiceAbove(-250)
+    evaluation = EvalCallback(eval_env, callback_after_eval=stop, eval_freq=500, n_eval_episodes=5, verbose=0)
     model.learn(6_000, callback=evaluation)
     assert model.num_timesteps <= 6_000
-    assert evaluation.best_mean_reward >= -250, evaluation.evaluations_results
+    results = [float(np.mean(r)) for r in evaluation.evaluations_results]
+    assert stop.streak == 2, results  # two evaluations in a row at -250 or better
     mean_return, _ = evaluate_policy(model, eval_env, n_eval_episodes=10)
     assert mean_return >= -400  # the stopped policy is good on fresh episodes too, not a lucky evaluation
 
