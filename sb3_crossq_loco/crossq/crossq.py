@@ -45,11 +45,11 @@ class CrossQ(OffPolicyAlgorithm):
     with one ``index_select`` from a preallocated tensor, no ``.item()`` device syncs per step (losses are averaged
     lazily and logged at dump time), no weight gradients for the critic in the actor loss, and acting calls the
     actor directly under ``torch.inference_mode``.
-    Measured in one run on a shared 2-core Xeon (``HoneyBadger-TrackX-JTP-v0``, 256x256, batch 128, lr 5e-3,
-    policy_delay 3, UTD 1; learning phase only): 2.86x sb3_contrib's env steps per second with 2 torch threads
-    and 2.5x with 1 thread; on a quiet machine a step took 5.7 ms (2 threads) and 7.6 ms (1 thread) before the
-    hand-written critic update, within the 25 ms per step a 40 Hz loop allows on one core. Details:
-    ``benchmarks/CROSSQ_RESULTS.md``.
+    Measured on a shared 2-core Xeon (``HoneyBadger-TrackX-JTP-v0``, 256x256, batch 128, lr 5e-3, policy_delay 3,
+    UTD 1; learning phase only; two runs, each against sb3_contrib in the same process): 2.3x to 2.9x
+    sb3_contrib's env steps per second with 2 torch threads and 2.5x to 2.7x with 1 thread. On a quiet machine a
+    step took 5.7 ms (2 threads) and 7.6 ms (1 thread) before the hand-written critic update, within the 25 ms
+    per step a 40 Hz loop allows on one core. Details: ``benchmarks/CROSSQ_RESULTS.md``.
 
     Logged values: ``train/critic_loss``, ``train/ent_coef`` (means over the updates since the last log dump),
     ``train/actor_loss``, ``train/ent_coef_loss`` (means over the actor updates since the last dump),
