@@ -342,23 +342,35 @@ class CrossQ(OffPolicyAlgorithm):
         :return: ``0.5 * sum_i mean((Q_i(o, a) - y)^2)`` with ``y = r + gamma (1 - d) (min_i Q_i(o', a') -
             alpha log pi(a'|o'))``
         """
-        actor, critic = self.actor, self.critic
         batch_size = actions.shape[0]
+        x, next_log_prob = self._joint_critic_input(obs, actions, next_obs, noise)
+        all_q = self.critic.q_values(x, train=True)
+        current_q, next_q = all_q[:, :batch_size], all_q[:, batch_size:]
         with th.no_grad():
-            # a' ~ pi(o'), actor with running statistics
-            next_actions, next_log_prob = actor.action_log_prob(next_obs, train=False, noise=noise)
-        # ONE joint pass of (o, a) and (o', a'): the batch statistics are those of the mixture
+            target_q = _td_target(next_q, next_log_prob, rewards, not_dones, discounts, ent_coef)
+        return 0.5 * ((current_q - target_q) ** 2).mean(dim=(1, 2)).sum()
+
+    def _joint_critic_input(
+        self, obs: Any, actions: th.Tensor, next_obs: Any, noise: th.Tensor | None
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """The critic's input for ONE joint pass of (o, a) and (o', a' ~ pi(o')) (the batch statistics are those
+        of the mixture), with a' drawn from the actor with running statistics.
+
+        :param obs: Observations (tensor or dict of tensors)
+        :param actions: Actions in [-1, 1]
+        :param next_obs: Next observations
+        :param noise: Standard normal noise of a' ~ pi(o') (``None``: drawn inside)
+        :return: ``cat(features, actions)`` of the current rows then the next rows, ``(2B, features + A)``, and
+            ``log pi(a'|o')``, ``(B, 1)``
+        """
+        with th.no_grad():
+            next_actions, next_log_prob = self.actor.action_log_prob(next_obs, train=False, noise=noise)
         if isinstance(obs, dict):
             all_obs = {key: th.cat([obs[key], next_obs[key]]) for key in obs}
         else:
             all_obs = th.cat([obs, next_obs])
-        features = critic.features(all_obs)
-        all_q = critic.q_values(th.cat([features, th.cat([actions, next_actions])], dim=1), train=True)
-        current_q, next_q = all_q[:, :batch_size], all_q[:, batch_size:]
-        with th.no_grad():
-            next_v = next_q.min(dim=0).values - ent_coef * next_log_prob.unsqueeze(1)
-            target_q = rewards + not_dones * discounts * next_v
-        return 0.5 * ((current_q - target_q) ** 2).mean(dim=(1, 2)).sum()
+        features = self.critic.features(all_obs)
+        return th.cat([features, th.cat([actions, next_actions])], dim=1), next_log_prob.unsqueeze(1)
 
     def _actor_loss(self, obs: Any, ent_coef: th.Tensor, noise: th.Tensor | None) -> tuple[th.Tensor, th.Tensor]:
         """Actor loss (training-mode statistics of the actor; critic with running statistics, no critic gradient).
@@ -455,13 +467,10 @@ class CrossQ(OffPolicyAlgorithm):
         """
         critic = self.critic
         with th.no_grad():
-            next_actions, next_log_prob = self.actor.action_log_prob(next_obs, train=False, noise=noise)
-            next_log_prob = next_log_prob.unsqueeze(1)
-            x = th.cat([critic.features(th.cat([obs, next_obs])), th.cat([actions, next_actions])], dim=1)
+            x, next_log_prob = self._joint_critic_input(obs, actions, next_obs, noise)
 
             def target(next_q: th.Tensor) -> th.Tensor:
-                next_v = next_q.min(dim=0).values - ent_coef * next_log_prob
-                return rewards + not_dones * discounts * next_v
+                return _td_target(next_q, next_log_prob, rewards, not_dones, discounts, ent_coef)
 
             # Every gradient of the critic is overwritten: no zeroing needed (rebind as _zero_grad does)
             critic.flat_params.grad = critic.flat_grad  # type: ignore[union-attr]
@@ -572,6 +581,28 @@ class CrossQ(OffPolicyAlgorithm):
         else:
             saved_pytorch_variables = ["ent_coef_tensor"]
         return state_dicts, saved_pytorch_variables
+
+
+def _td_target(
+    next_q: th.Tensor,
+    next_log_prob: th.Tensor,
+    rewards: th.Tensor,
+    not_dones: th.Tensor,
+    discounts: float | th.Tensor,
+    ent_coef: th.Tensor,
+) -> th.Tensor:
+    """CrossQ's TD target ``y = r + gamma (1 - d) (min_i Q_i(o', a') - alpha log pi(a'|o'))``.
+
+    :param next_q: Q-values of the next rows, ``(n_critics, B, 1)``
+    :param next_log_prob: ``log pi(a'|o')``, ``(B, 1)``
+    :param rewards: Rewards ``(B, 1)``
+    :param not_dones: ``1 - done * (1 - timeout)``, ``(B, 1)``
+    :param discounts: Discount factor(s)
+    :param ent_coef: Entropy coefficient alpha
+    :return: The target, ``(B, 1)``
+    """
+    next_v = next_q.min(dim=0).values - ent_coef * next_log_prob
+    return rewards + not_dones * discounts * next_v
 
 
 def _zero_grad(net: th.nn.Module) -> None:
