@@ -27,14 +27,20 @@ from collections.abc import Callable
 import torch as th
 from torch import nn
 
-from sb3_crossq_loco.crossq.policies import BatchRenorm, CrossQCritic
+from sb3_crossq_loco.crossq.policies import (
+    BatchRenorm,
+    CrossQCritic,
+    batch_affine,
+    batch_input_grad_coef,
+    batch_scale_grad,
+)
 
 __all__ = ["critic_loss_and_grad", "supports_fused_critic"]
 
 
 def supports_fused_critic(critic: CrossQCritic) -> bool:
-    """Whether :func:`critic_loss_and_grad` can update ``critic``: normalisation layers, ReLU, flat observations,
-    flat parameter and gradient buffers.
+    """Whether :func:`critic_loss_and_grad` can update ``critic``: normalisation layers, ReLU, flat observations
+    (a ``FlattenExtractor``, which has no parameters), flat parameter and gradient buffers.
 
     :param critic: The critic ensemble
     :return: True if the hand-written update applies
@@ -44,7 +50,6 @@ def supports_fused_critic(critic: CrossQCritic) -> bool:
         and type(critic.activation) is nn.ReLU
         and critic._flat
         and getattr(critic, "flat_params", None) is not None
-        and len(list(critic.features_extractor.parameters())) == 0
     )
 
 
@@ -72,22 +77,9 @@ def _normalise(norm: BatchRenorm, h: th.Tensor, layer: _Layer) -> None:
     var = dev.mul_(dev).sum(dim=-2, keepdim=True).div_(h.shape[-2] - 1)
     renorm_active = norm._renorm_active
     norm.advance()
-    scale, bias, eps = norm.scale, norm.bias, norm.eps
-    if renorm_active:
-        running_std = th.sqrt(norm.ra_var + eps)
-        r = (th.sqrt(var + eps) / running_std).clamp_(1 / norm.rmax, norm.rmax)
-        d = ((mean - norm.ra_mean) / running_std).clamp_(-norm.dmax, norm.dmax)
-        std = var.sqrt()
-        ks = d / r * std
-        inv = th.rsqrt(var / r**2 + eps)
-        a = scale * inv
-        shift = bias + a * ks
-        layer.renorm = (r, std, ks)
-    else:
-        inv = th.rsqrt(var + eps)
-        a = scale * inv
-        shift = bias
-        layer.renorm = None
+    a, shift, inv, layer.renorm = batch_affine(
+        mean, var, norm.ra_mean, norm.ra_var, norm.scale, norm.bias, norm.eps, renorm_active, norm.rmax, norm.dmax
+    )
     norm.ra_mean.lerp_(mean, norm.momentum)
     norm.ra_var.lerp_(var, norm.momentum)
     layer.h, layer.a, layer.c, layer.mean, layer.inv = h, a, shift - mean * a, mean, inv
@@ -154,24 +146,14 @@ def critic_loss_and_grad(
         dbias = th.bmm(grad_sum, weight.transpose(1, 2))  # (n, 1, d_in)
         s_gh = (weight * prod).sum(dim=-1).unsqueeze(1)  # (n, 1, d_in)
         s_gxc = s_gh - layer.mean * dbias  # sum_m g_y (h - mean)
-        inv = layer.inv
-        if layer.renorm is not None:
-            r, std, ks = layer.renorm
-            dscale = (s_gxc + ks * dbias) * inv
-        else:
-            dscale = s_gxc * inv
+        dscale = batch_scale_grad(s_gxc, dbias, layer.inv, layer.renorm)
         assert norm.scale.grad is not None and norm.bias.grad is not None
         norm.scale.grad.copy_(dscale)
         norm.bias.grad.copy_(dbias)
         if i == 0:
             break  # the inputs need no gradient
-        # dh = a g_y + (h - mean) coef - a dbias / M  (the hand-written BatchRenorm backward), then ReLU's backward
-        scale = norm.scale
-        if layer.renorm is not None:
-            r, std, ks = layer.renorm
-            coef = (ks / std**2 * scale * dbias * inv - scale * dscale * inv**2 / r**2) / (m - 1)
-        else:
-            coef = -scale * dscale * inv**2 / (m - 1)
+        # dh = a g_y + (h - mean) coef - a dbias / M  (as the hand-written BatchRenorm backward), then ReLU's backward
+        coef = batch_input_grad_coef(dscale, dbias, norm.scale, layer.inv, layer.renorm, m)
         const = -layer.a * dbias / m - layer.mean * coef
         if layer.folded.shape[-1] == 1:  # output layer: an outer product
             dh = th.addcmul(const, grad, layer.folded.transpose(1, 2))

@@ -171,6 +171,94 @@ class BatchRenorm(nn.Module):
         )
 
 
+def batch_affine(
+    mean: th.Tensor,
+    var: th.Tensor,
+    ra_mean: th.Tensor,
+    ra_var: th.Tensor,
+    scale: th.Tensor,
+    bias: th.Tensor,
+    eps: float,
+    renorm_active: bool,
+    rmax: float,
+    dmax: float,
+) -> tuple[th.Tensor, th.Tensor, th.Tensor, tuple[th.Tensor, th.Tensor, th.Tensor] | None]:
+    """The per-feature affine map of training-mode batch (re)normalisation: ``y = a * (x - mean) + b``.
+
+    With renormalisation, ``r = clip(std_B / std_run, 1/r_max, r_max)`` and ``d = clip((mean_B - mean_run) /
+    std_run, -d_max, d_max)`` (from the running statistics *before* this batch's update), ``sigma = sqrt(v / r^2 +
+    eps)`` and ``b = bias + a * k sqrt(v)`` with ``k = d / r``; without it ``sigma = sqrt(v + eps)``, ``b = bias``.
+
+    :param mean: Batch mean
+    :param var: Unbiased batch variance ``v``
+    :param ra_mean: Running mean
+    :param ra_var: Running variance
+    :param scale: Affine scale
+    :param bias: Affine bias
+    :param eps: Added to the variance
+    :param renorm_active: Renormalise (after the warm-up)
+    :param rmax: Clip bound of ``r``
+    :param dmax: Clip bound of ``d``
+    :return: ``a = scale / sigma``, ``b``, ``1 / sigma`` and, when renormalising, ``(r, sqrt(v), k sqrt(v))``
+    """
+    if renorm_active:
+        running_std = th.sqrt(ra_var + eps)
+        r = (th.sqrt(var + eps) / running_std).clamp_(1 / rmax, rmax)
+        d = ((mean - ra_mean) / running_std).clamp_(-dmax, dmax)
+        std = var.sqrt()
+        ks = d / r * std
+        inv_sigma = th.rsqrt(var / r**2 + eps)
+        a = scale * inv_sigma
+        return a, bias + a * ks, inv_sigma, (r, std, ks)
+    inv_sigma = th.rsqrt(var + eps)
+    return scale * inv_sigma, bias, inv_sigma, None
+
+
+def batch_scale_grad(
+    s_gxc: th.Tensor,
+    dbias: th.Tensor,
+    inv_sigma: th.Tensor,
+    renorm: tuple[th.Tensor, th.Tensor, th.Tensor] | None,
+) -> th.Tensor:
+    """Gradient of the normalisation's scale (see :func:`batch_affine`).
+
+    :param s_gxc: ``sum_m g * (x - mean)``, ``g`` the gradient of the output
+    :param dbias: ``sum_m g`` (the bias gradient)
+    :param inv_sigma: ``1 / sigma``
+    :param renorm: ``(r, sqrt(v), k sqrt(v))`` when renormalising, else None
+    :return: ``dscale``
+    """
+    if renorm is not None:
+        return (s_gxc + renorm[2] * dbias) * inv_sigma
+    return s_gxc * inv_sigma
+
+
+def batch_input_grad_coef(
+    dscale: th.Tensor,
+    dbias: th.Tensor,
+    scale: th.Tensor,
+    inv_sigma: th.Tensor,
+    renorm: tuple[th.Tensor, th.Tensor, th.Tensor] | None,
+    m: int,
+) -> th.Tensor:
+    """The per-feature ``coef`` of the normalisation's input gradient ``dx = a (g - dbias / M) + (x - mean) coef``
+    (see :func:`batch_affine`; ``M`` the batch size).
+
+    :param dscale: Gradient of the scale (:func:`batch_scale_grad`)
+    :param dbias: Gradient of the bias
+    :param scale: Affine scale
+    :param inv_sigma: ``1 / sigma``
+    :param renorm: ``(r, sqrt(v), k sqrt(v))`` when renormalising, else None
+    :param m: Batch size
+    :return: ``coef``
+    """
+    s2 = scale * dscale
+    if renorm is not None:
+        r, std, ks = renorm
+        return (ks / std**2 * (scale * dbias) * inv_sigma - s2 * inv_sigma**2 / r**2) / (m - 1)
+    return -s2 * inv_sigma**2 / (m - 1)
+
+
 class _BatchRenormFunction(th.autograd.Function):
     """Training-mode batch (re)normalisation with a hand-written backward: 5 large tensor ops forward and at most
     5 backward, instead of the ~20 nodes autograd records for the same formula. Same arithmetic as
@@ -202,49 +290,29 @@ class _BatchRenormFunction(th.autograd.Function):
         mean = x.mean(dim=-2, keepdim=True)
         xc = x - mean
         var = (xc * xc).sum(dim=-2, keepdim=True) / (m - 1)
-        if renorm_active:
-            running_std = th.sqrt(ra_var + eps)
-            r = (th.sqrt(var + eps) / running_std).clamp_(1 / rmax, rmax)
-            d = ((mean - ra_mean) / running_std).clamp_(-dmax, dmax)
-            std = var.sqrt()
-            ks = d / r * std
-            inv_sigma = th.rsqrt(var / r**2 + eps)
-            a = scale * inv_sigma
-            b = bias + a * ks
-        else:
-            r = std = ks = None
-            inv_sigma = th.rsqrt(var + eps)
-            a = scale * inv_sigma
-            b = bias
+        a, b, inv_sigma, renorm = batch_affine(mean, var, ra_mean, ra_var, scale, bias, eps, renorm_active, rmax, dmax)
         y = th.addcmul(b, xc, a)
         # Running statistics (torch convention: new = old + momentum * (batch - old)), from the raw batch stats
         if mean.dim() != ra_mean.dim():
             mean, var = mean.squeeze(-2), var.squeeze(-2)
         ra_mean.lerp_(mean, momentum)
         ra_var.lerp_(var, momentum)
-        ctx.save_for_backward(xc, scale, a, inv_sigma, *((r, std, ks) if renorm_active else ()))
+        ctx.save_for_backward(xc, scale, a, inv_sigma, *(renorm or ()))
         ctx.renorm_active = renorm_active
         ctx.x_shape = x.shape
         return y
 
     @staticmethod
     def backward(ctx: Any, grad: th.Tensor) -> tuple[th.Tensor | None, ...]:  # type: ignore[override]
-        xc, scale, a, inv_sigma, *renorm = ctx.saved_tensors
+        xc, scale, a, inv_sigma, *saved = ctx.saved_tensors
+        renorm = tuple(saved) if ctx.renorm_active else None
         m = xc.shape[-2]
         dbias = grad.sum(dim=-2, keepdim=True)
         s_gxc = (grad * xc).sum(dim=-2, keepdim=True)
-        if ctx.renorm_active:
-            r, std, ks = renorm
-            dscale = (s_gxc + ks * dbias) * inv_sigma
-        else:
-            dscale = s_gxc * inv_sigma
+        dscale = batch_scale_grad(s_gxc, dbias, inv_sigma, renorm)
         dx = None
         if ctx.needs_input_grad[0]:
-            s1, s2 = scale * dbias, scale * dscale
-            if ctx.renorm_active:
-                coef = (ks / std**2 * s1 * inv_sigma - s2 * inv_sigma**2 / r**2) / (m - 1)
-            else:
-                coef = -s2 * inv_sigma**2 / (m - 1)
+            coef = batch_input_grad_coef(dscale, dbias, scale, inv_sigma, renorm, m)
             dx = th.addcmul(th.addcmul(-a * dbias / m, xc, coef), grad, a)
             if dx.shape != ctx.x_shape:  # input shared by all ensemble members
                 dx = dx.sum(dim=0, keepdim=True)
