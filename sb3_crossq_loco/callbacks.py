@@ -61,6 +61,7 @@ class LocomotionMetricsCallback(BaseCallback):
         infos: list[dict[str, Any]] = self.locals.get("infos", [])
         dones = self.locals.get("dones")
         record_mean = self.logger.record_mean
+        bins = None
         for info in infos:
             if info.get("fell", False):
                 self.falls += 1
@@ -77,12 +78,11 @@ class LocomotionMetricsCallback(BaseCallback):
                     record_mean("locomotion/tracking_error", float(np.hypot(error[0], error[1])))
             if "action_rate" in info:
                 record_mean("locomotion/action_rate", float(info["action_rate"]))
-        for info in infos:
-            bins = info.get("curriculum_open_bins")
-            if bins is not None:
-                self.logger.record("locomotion/curriculum_left", int(bins[0]))
-                self.logger.record("locomotion/curriculum_right", int(bins[1]))
-                break
+            if bins is None:
+                bins = info.get("curriculum_open_bins")
+        if bins is not None:
+            self.logger.record("locomotion/curriculum_left", int(bins[0]))
+            self.logger.record("locomotion/curriculum_right", int(bins[1]))
         if dones is not None:
             self.episodes += int(np.sum(dones))
         self.logger.record("locomotion/falls", self.falls)
