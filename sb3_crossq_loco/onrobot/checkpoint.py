@@ -91,15 +91,8 @@ def _crc32(path: Path) -> int:
     return crc
 
 
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def _fsync_file(path: Path) -> None:
+def _fsync(path: Path) -> None:
+    """Flush a file or a directory (its entries) to disk."""
     fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)
@@ -120,7 +113,7 @@ def atomic_write(path: Path, write: Callable[[Any], None]) -> None:
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
-    _fsync_dir(path.parent)
+    _fsync(path.parent)
 
 
 class CheckpointManager:
@@ -244,7 +237,7 @@ class CheckpointManager:
             shutil.rmtree(tmp)
         tmp.mkdir()
         extra = save_model(tmp / "model.zip")
-        _fsync_file(tmp / "model.zip")
+        _fsync(tmp / "model.zip")
         full_state = {
             "format": FORMAT,
             **state,
@@ -257,13 +250,13 @@ class CheckpointManager:
                        "chunks": chunks},
         }
         atomic_write(tmp / "state.json", lambda f: f.write(json.dumps(full_state, indent=1).encode()))
-        _fsync_dir(tmp)
+        _fsync(tmp)
         final = self.directory / f"step_{step:09d}-u{int(full_state.get('n_updates', 0)):09d}"
         if final.exists():  # the same steps and updates: the same checkpoint, already complete
             shutil.rmtree(tmp)
         else:
             os.replace(tmp, final)
-        _fsync_dir(self.directory)
+        _fsync(self.directory)
         self._chunks = chunks
         self.prune()
         self.last_write_seconds = time.perf_counter() - start_time
