@@ -55,6 +55,38 @@ def stand(env, steps, action=None):
     return infos, None
 
 
+class SpacesOnly(gym.Env):
+    """An env that only defines its spaces (for algorithm tests that feed fixed batches to the updates)."""
+
+    def __init__(self, obs_dim, act_dim):
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (act_dim,), np.float32)
+
+    def reset(self, seed=None, options=None):
+        return np.zeros(self.observation_space.shape, np.float32), {}
+
+    def step(self, action):
+        return np.zeros(self.observation_space.shape, np.float32), 0.0, False, False, {}
+
+
+def fixed_batches(n, batch, obs_dim, act_dim, seed=0, constant_feature=False):
+    """``n`` replay batches ``(obs, actions, next_obs, dones, rewards)`` from a seeded generator; with
+    ``constant_feature`` the first observation feature is 0.5 in every row (zero batch variance, as a command)."""
+    import torch as th
+
+    gen = th.Generator().manual_seed(seed)
+    batches = []
+    for _ in range(n):
+        obs = th.randn(batch, obs_dim, generator=gen) * 2 + 0.5
+        if constant_feature:
+            obs[:, 0] = 0.5
+        next_obs = obs + 0.1 * th.randn(batch, obs_dim, generator=gen)
+        actions = th.rand(batch, act_dim, generator=gen) * 2 - 1
+        rewards = th.randn(batch, 1, generator=gen)
+        dones = (th.rand(batch, 1, generator=gen) < 0.2).float()
+        batches.append((obs, actions, next_obs, dones, rewards))
+    return batches
+
 def sigkill_mid_run_and_resume(command, run_dir, every, cwd, extra_steps):
     """Start an on-robot trainer (``command``), SIGKILL it 2.5 checkpoint intervals in, check that its newest
     checkpoint is at most one interval behind, and resume from it in this process with the buffer as saved.

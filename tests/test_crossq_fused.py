@@ -1,9 +1,9 @@
 """The hand-written critic update (``sb3_crossq_loco.crossq.fused``) equals the autograd one."""
 
-import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from conftest import SpacesOnly, fixed_batches
 from stable_baselines3.common.logger import Logger
 
 from sb3_crossq_loco import CrossQ
@@ -12,37 +12,20 @@ from sb3_crossq_loco.crossq import fused
 OBS_DIM, ACT_DIM, BATCH = 9, 4, 48
 
 
-class SpacesOnly(gym.Env):
-    """An env that only defines its spaces (the updates are fed fixed batches)."""
-
-    observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
-    action_space = gym.spaces.Box(-1.0, 1.0, (ACT_DIM,), np.float32)
-
-    def reset(self, seed=None, options=None):
-        return np.zeros(OBS_DIM, np.float32), {}
-
-    def step(self, action):
-        return np.zeros(OBS_DIM, np.float32), 0.0, False, False, {}
+def spaces_only():
+    return SpacesOnly(OBS_DIM, ACT_DIM)
 
 
 def make_batches(n, seed=0):
-    gen = th.Generator().manual_seed(seed)
-    batches = []
-    for _ in range(n):
-        obs = th.randn(BATCH, OBS_DIM, generator=gen) * 2 + 0.5
-        obs[:, 0] = 0.5  # a constant feature: zero batch variance (as a velocity command)
-        next_obs = obs + 0.1 * th.randn(BATCH, OBS_DIM, generator=gen)
-        actions = th.rand(BATCH, ACT_DIM, generator=gen) * 2 - 1
-        rewards = th.randn(BATCH, 1, generator=gen)
-        not_dones = (th.rand(BATCH, 1, generator=gen) > 0.2).float()
-        batches.append((obs, actions, next_obs, rewards, not_dones))
-    return batches
+    """Batches ``(obs, actions, next_obs, rewards, not_dones)``, with a constant feature (as a velocity command)."""
+    batches = fixed_batches(n, BATCH, OBS_DIM, ACT_DIM, seed, constant_feature=True)
+    return [(obs, actions, next_obs, rewards, 1.0 - dones) for obs, actions, next_obs, dones, rewards in batches]
 
 
 def make_model(policy_kwargs, **kwargs):
     model = CrossQ(
         "MlpPolicy",
-        SpacesOnly(),
+        spaces_only(),
         learning_rate=3e-3,
         batch_size=BATCH,
         learning_starts=0,
@@ -163,7 +146,7 @@ class OwnLossCrossQ(CrossQ):
         (lambda: make_model(dict(net_arch=[32, 32]), use_fused_critic=False), False),
         (lambda: make_model(dict(net_arch=[32, 32]), use_compile=True), False),
         (
-            lambda: OwnLossCrossQ("MlpPolicy", SpacesOnly(), batch_size=BATCH, policy_kwargs=dict(net_arch=[32, 32])),
+            lambda: OwnLossCrossQ("MlpPolicy", spaces_only(), batch_size=BATCH, policy_kwargs=dict(net_arch=[32, 32])),
             False,
         ),
     ],
@@ -177,7 +160,7 @@ def test_fused_path_survives_save_and_load(tmp_path):
     model = make_model(dict(net_arch=[32, 32]))
     run(model, make_batches(2))
     model.save(tmp_path / "model.zip")
-    loaded = CrossQ.load(tmp_path / "model.zip", env=SpacesOnly())
+    loaded = CrossQ.load(tmp_path / "model.zip", env=spaces_only())
     loaded.set_logger(Logger(folder=None, output_formats=[]))
     assert loaded._fused_critic
     batches = make_batches(2, seed=1)

@@ -1,10 +1,9 @@
 """One CrossQ update of ``sb3_crossq_loco.CrossQ`` equals one of ``sb3_contrib.CrossQ`` (same weights, same batch)."""
 
-import gymnasium as gym
-import numpy as np
 import pytest
 import sb3_contrib
 import torch as th
+from conftest import SpacesOnly, fixed_batches
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
@@ -15,36 +14,18 @@ OBS_DIM, ACT_DIM, BATCH = 7, 3, 32
 N_UPDATES = 4  # > 1: Adam's first step does not depend on beta1 or on the gradient scale
 
 
-class SpacesOnly(gym.Env):
-    """An env that only defines its spaces (the updates are fed fixed batches)."""
-
-    observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
-    action_space = gym.spaces.Box(-1.0, 1.0, (ACT_DIM,), np.float32)
-
-    def reset(self, seed=None, options=None):
-        return np.zeros(OBS_DIM, np.float32), {}
-
-    def step(self, action):
-        return np.zeros(OBS_DIM, np.float32), 0.0, False, False, {}
+def spaces_only():
+    return SpacesOnly(OBS_DIM, ACT_DIM)
 
 
 def make_batches(n, seed=0):
-    gen = th.Generator().manual_seed(seed)
-    batches = []
-    for _ in range(n):
-        obs = th.randn(BATCH, OBS_DIM, generator=gen) * 2 + 0.5
-        next_obs = obs + 0.1 * th.randn(BATCH, OBS_DIM, generator=gen)
-        actions = th.rand(BATCH, ACT_DIM, generator=gen) * 2 - 1
-        rewards = th.randn(BATCH, 1, generator=gen)
-        dones = (th.rand(BATCH, 1, generator=gen) < 0.2).float()
-        batches.append((obs, actions, next_obs, dones, rewards))
-    return batches
+    return fixed_batches(n, BATCH, OBS_DIM, ACT_DIM, seed)
 
 
 def make_pair(policy_kwargs, ours_policy_kwargs=None, **kwargs):
     common = dict(learning_rate=3e-3, batch_size=BATCH, learning_starts=0, policy_delay=1, seed=0, **kwargs)
-    ref = sb3_contrib.CrossQ("MlpPolicy", SpacesOnly(), policy_kwargs=policy_kwargs, **common)
-    ours = CrossQ("MlpPolicy", SpacesOnly(), policy_kwargs=ours_policy_kwargs or policy_kwargs, **common)
+    ref = sb3_contrib.CrossQ("MlpPolicy", spaces_only(), policy_kwargs=policy_kwargs, **common)
+    ours = CrossQ("MlpPolicy", spaces_only(), policy_kwargs=ours_policy_kwargs or policy_kwargs, **common)
     ours.policy.load_sb3_contrib_state_dict(ref.policy.state_dict())
     for model in (ref, ours):
         model.set_logger(Logger(folder=None, output_formats=[]))
@@ -138,7 +119,7 @@ def test_parity_test_detects_missing_joint_pass():
     ref, _ = make_pair(kwargs)
     wrong = SeparatePassesCrossQ(
         "MlpPolicy",
-        SpacesOnly(),
+        spaces_only(),
         learning_rate=3e-3,
         batch_size=BATCH,
         learning_starts=0,
