@@ -19,8 +19,8 @@ from pathlib import Path
 from honeybadger_gym import constants as C
 
 KEYS = ("steps", "episodes", "falls", "safety_triggers", "interventions", "overruns", "timed_ticks",
-        "overrun_fraction", "updates", "utd", "update_seconds_mean", "tick_period", "loop_work", "elapsed",
-        "checkpoint_write_seconds", "checkpoint_bytes")
+        "overrun_fraction", "updates", "utd", "update_seconds_mean", "catch_ups", "catch_up_seconds", "tick_period",
+        "loop_work", "elapsed", "checkpoint_write_seconds", "checkpoint_bytes")
 
 
 def main() -> None:

@@ -304,3 +304,9 @@ ONROBOT_LEARNER_NICE: Final = 5
 #: how many checkpoints a session keeps.
 ONROBOT_CHECKPOINT_EVERY: Final = 1000
 ONROBOT_KEEP_CHECKPOINTS: Final = 3
+#: On-robot sessions: when the learner's updates take longer than a tick, it falls behind the loop; between two
+#: episodes the session waits for it (the robot in damping) for at most this long (s) per wait, and puts a robot
+#: that is still standing (the episode ran to its time limit) down only when more than this many updates (1 s of
+#: steps at UTD 1) are owed.
+ONROBOT_CATCH_UP_LIMIT: Final = 60.0
+ONROBOT_CATCH_UP_LAG: Final = 40

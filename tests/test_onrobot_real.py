@@ -1,10 +1,13 @@
 """On-robot sessions through the real-robot env (an in-process fake robot here; the digital twin over DDS below)."""
 
+import time
+
 import gymnasium as gym
 import numpy as np
 from test_real_env import FakeRobot
 
 import honeybadger_gym  # noqa: F401
+from sb3_crossq_loco import CrossQ
 from sb3_crossq_loco.onrobot import CheckpointManager, OnRobotSession
 
 SMALL = {"learning_starts": 40, "batch_size": 32, "policy_kwargs": {"net_arch": [64, 64]}}
@@ -24,3 +27,53 @@ def test_session_drives_the_real_env_and_leaves_the_robot_damped(tmp_path):
     assert summary["overruns"] <= 2 and summary["utd"] >= 0.95
     assert robot.last_is_damping()  # the session's damp() then close()
     assert CheckpointManager(tmp_path / "real" / "checkpoints").latest().step == 120
+
+
+def _slow_learner_session(tmp_path, monkeypatch, name, **session_kwargs):
+    """A session on the fake robot whose every update takes 40 ms (longer than the 25 ms tick: a slow laptop), with
+    40-step episodes that run to their time limit (the robot is standing when each ends)."""
+    robot = FakeRobot()
+    env = gym.make("HoneyBadger-Real-TrackX-CPG-v0", transport=robot, stand_up_duration=0.1, settle_duration=0.0,
+                   operator=lambda env, reason: None, max_episode_steps=40)
+    session = OnRobotSession("HoneyBadger-Real-TrackX-CPG-v0", env=env, log_dir=tmp_path / name, total_steps=160,
+                             hyperparams=SMALL, checkpoint_every=1000, console="none", log_formats=("csv",), seed=0,
+                             **session_kwargs)
+    train, damped_during_update = CrossQ.train, []
+
+    def slow_train(model, *args, **kwargs):
+        damped_during_update.append(env.unwrapped.damped)
+        time.sleep(0.04)
+        return train(model, *args, **kwargs)
+
+    monkeypatch.setattr(CrossQ, "train", slow_train)
+    return session, session.run(), damped_during_update, robot
+
+
+def test_a_learner_slower_than_the_tick_catches_up_between_episodes_with_the_robot_damped(tmp_path, monkeypatch):
+    session, summary, damped_during_update, robot = _slow_learner_session(tmp_path, monkeypatch, "catch_up",
+                                                                          catch_up_lag=5)
+    assert summary["episodes"] == 4 and summary["steps"] == summary["timed_ticks"] == 160
+    assert abs(summary["tick_period"]["mean"] - 0.025) < 0.002  # the loop itself was never slowed down
+    assert summary["updates"] == 120 and summary["utd"] == 1.0  # every owed update done by the end
+    # learning starts at the first episode's end (step 40); waits after the second and third (each owes ~15
+    # updates, more than the lag of 5) and at the end
+    assert summary["catch_ups"] == 3 and summary["catch_up_seconds"] > 1.0
+    assert 0 < sum(damped_during_update) < len(damped_during_update)  # some updates ran with the robot damped
+    assert robot.last_is_damping()
+    log = (tmp_path / "catch_up" / "progress.csv").read_text().splitlines()
+    assert "onrobot/catch_up_seconds" in log[0].split(",")
+
+
+def test_without_catch_up_a_slow_learner_lags_and_the_ratio_says_so(tmp_path, monkeypatch):
+    session, summary, damped_during_update, _ = _slow_learner_session(tmp_path, monkeypatch, "no_catch_up",
+                                                                      catch_up=0)
+    assert summary["catch_ups"] == 0 and summary["catch_up_seconds"] == 0.0
+    assert summary["utd"] < 0.85  # 40 ms updates in 25 ms ticks: about 0.6 of the owed updates
+    assert summary["utd"] == summary["updates"] / (160 - SMALL["learning_starts"])
+
+
+def test_a_standing_robot_is_not_put_down_for_a_small_lag(tmp_path, monkeypatch):
+    """With the default lag (40 updates), the ~15 updates owed after each 40-step episode are not worth putting a
+    standing robot down: only the session's end waits."""
+    session, summary, _, _ = _slow_learner_session(tmp_path, monkeypatch, "small_lag")
+    assert summary["catch_ups"] == 1 and summary["utd"] == 1.0

@@ -14,8 +14,9 @@ ENV_ID = "HoneyBadger-Real-TrackX-CPG-v0"
 def test_1000_steps_over_dds_never_miss_a_tick_and_keep_the_update_to_data_ratio(tmp_path, dds_domain):
     """The issue's figures: 1,000 steps through the real env and the twin with the config's networks
     (256 x 256, batch 128), fewer than 1% overrun ticks and an achieved UTD of at least 0.95. The stand-up after
-    each reset is shortened to 0.5 s (the robot's is 1.5 s): the test is quicker, and the learner has less time
-    to catch up during resets than on the robot."""
+    each reset is shortened to 0.5 s (the robot's is 1.5 s), so the test is quicker. On a loaded machine an update
+    can take longer than a tick (38 ms was seen in CI): the learner then falls behind within an episode and the
+    session waits for it between episodes, with the robot in damping (``catch_up``), never inside one."""
     with twin.running_twin(dds_domain, pose="crouch"):
         session = OnRobotSession(ENV_ID, log_dir=tmp_path / "twin", total_steps=1000,
                                  env_kwargs={"transport_kwargs": {"domain_id": dds_domain}, "operator": "auto",

@@ -328,7 +328,7 @@ def test_console_operator_says_why_and_waits_for_enter():
     assert make_operator("console") is console_operator
     env, robot, _ = make_env()
     robot.commands.clear()
-    with env._keep_damping(rate=100.0):  # the motors stay damped while the person works
+    with env.keep_damping(rate=100.0):  # the motors stay damped while the person works
         time.sleep(0.1)
     assert len(robot.commands) >= 5 and all(kind == "pd" for kind, _ in robot.commands)
     assert robot.last_is_damping()

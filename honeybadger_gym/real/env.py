@@ -202,8 +202,13 @@ class HoneyBadgerRealEnv(gym.Env):
         self.damped = True
 
     @contextmanager
-    def _keep_damping(self, rate: float = 20.0) -> Any:
-        """Keep sending damping from a thread while the main thread waits (for the operator, say)."""
+    def keep_damping(self, rate: float = 20.0) -> Any:
+        """A context manager that keeps sending damping from a thread while the caller waits (for the operator
+        during a reset, or for an on-robot session's learner to catch up between two episodes).
+
+        :param rate: damping commands per second (the robot's command watchdog must not expire between two)
+        :return: the context manager
+        """
         stop = threading.Event()
 
         def run() -> None:
@@ -307,7 +312,7 @@ class HoneyBadgerRealEnv(gym.Env):
         while attempts < self.stand_up_attempts:
             attempts += 1
             if reason != "timeout":
-                with self._keep_damping():
+                with self.keep_damping():
                     self.operator(self, reason)
                 intervention = True
                 self.operator_interventions += 1

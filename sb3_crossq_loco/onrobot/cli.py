@@ -50,6 +50,9 @@ def parser() -> argparse.ArgumentParser:
     train.add_argument("--learning-starts", type=int, default=None,
                        help="env steps before learning (default: the config's)")
     train.add_argument("--seed", type=int, default=None)
+    train.add_argument("--catch-up", type=float, default=None, metavar="SECONDS",
+                       help="when the learner falls behind the loop, wait for it between episodes (the robot in "
+                            f"damping) for at most this long (default {C.ONROBOT_CATCH_UP_LIMIT:g}; 0: never)")
     train.add_argument("-conf", "--conf-file", default=None, help="rl_zoo3 config (default: zoo_configs/crossq.yml)")
     train.add_argument("-params", "--hyperparams", nargs="+", action=StoreDict, default=None, metavar="KEY:VALUE",
                        help="override hyperparameters, e.g. -params batch_size:128 learning_rate:0.005")
@@ -97,7 +100,8 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     options: dict[str, Any] = {"console": args.console, "status_every": args.status_every,
                                "log_formats": tuple(f for f in args.log_formats.split(",") if f)}
     for name, value in (("total_steps", args.steps), ("checkpoint_every", args.checkpoint_every),
-                        ("keep_checkpoints", args.keep_checkpoints), ("utd", args.utd), ("seed", args.seed)):
+                        ("keep_checkpoints", args.keep_checkpoints), ("utd", args.utd), ("seed", args.seed),
+                        ("catch_up", args.catch_up)):
         if value is not None:
             options[name] = value
     env_kwargs = dict(args.env_kwargs or {})

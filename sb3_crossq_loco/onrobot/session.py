@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import signal
@@ -101,7 +102,8 @@ class OnRobotSession:
     ``onrobot/steps``, ``onrobot/episodes``, ``onrobot/falls``, ``onrobot/safety_triggers``,
     ``onrobot/interventions`` (resets where the operator put the robot back), ``onrobot/overruns`` (ticks that
     missed their deadline), ``onrobot/overrun_fraction``, ``onrobot/utd`` (achieved: updates /
-    (steps - learning_starts)), ``onrobot/updates``, ``onrobot/tick_period_mean`` and ``onrobot/tick_period_max``
+    (steps - learning_starts)), ``onrobot/updates``, ``onrobot/catch_up_seconds`` (s spent waiting for the learner
+    between episodes, see ``catch_up``), ``onrobot/tick_period_mean`` and ``onrobot/tick_period_max``
     (s, since the last dump), ``onrobot/loop_work_max`` (s, the loop's own work in a tick: acting, inserting,
     counting), ``onrobot/forward_velocity`` (m/s, the episode's mean), ``onrobot/elapsed`` (s), ``rollout/...``
     and CrossQ's ``train/...``. ``summary.json`` holds the session's figures at the end.
@@ -124,6 +126,12 @@ class OnRobotSession:
         or ``"auto"`` (rich on a terminal, plain otherwise)
     :param log_formats: SB3 logger formats (``"csv"``, ``"stdout"``, ``"tensorboard"``, ``"json"``, ``"log"``)
     :param status_every: seconds between two plain status lines
+    :param catch_up: on a machine whose updates take longer than a tick, the learner falls behind the loop; at an
+        episode's end (and the session's) the session then waits, with the robot in damping, until the learner
+        has done the updates it owes, for at most this many seconds per wait (``0``: never wait; the achieved UTD
+        is then what the machine gives). Waits are counted in the summary (``catch_ups``, ``catch_up_seconds``)
+    :param catch_up_lag: after an episode that ran to its time limit (the robot is standing), the robot is put down
+        for the learner only when it owes more than this many updates (after a fall it lies in damping anyway)
     :param env: an env to use instead of making ``env_id`` (tests, custom set-ups); the session closes it
     """
 
@@ -145,6 +153,8 @@ class OnRobotSession:
         console: str = "auto",
         log_formats: tuple[str, ...] = ("stdout", "csv"),
         status_every: float = 1.0,
+        catch_up: float = C.ONROBOT_CATCH_UP_LIMIT,
+        catch_up_lag: int = C.ONROBOT_CATCH_UP_LAG,
         env: gym.Env | None = None,
         _resume_from: Checkpoint | None = None,
         _resumed_init_from: str | None = None,
@@ -176,6 +186,11 @@ class OnRobotSession:
         self.seed = seed
         self.console_mode = console if console != "auto" else ("rich" if sys.stdout.isatty() else "plain")
         self.status_every = float(status_every)
+        if catch_up < 0 or catch_up_lag < 0:
+            raise ValueError(f"catch_up (s) and catch_up_lag (updates) must not be negative, got {catch_up} and "
+                             f"{catch_up_lag}")
+        self.catch_up = float(catch_up)
+        self.catch_up_lag = int(catch_up_lag)
         self.resumed_from = _resume_from
 
         root = Path("logs") / "onrobot"
@@ -220,6 +235,8 @@ class OnRobotSession:
         self._start_time = time.monotonic()
         self.utd_at_end: float | None = None
         self.loop_reniced = False
+        self.catch_ups = 0  # waits for the learner between episodes (this segment)
+        self.catch_up_seconds = 0.0
 
     # ------------------------------------------------------------------------------------------ set-up
     @classmethod
@@ -247,7 +264,7 @@ class OnRobotSession:
         saved = json.loads(session_file.read_text())
         kwargs: dict[str, Any] = {key: saved[key] for key in (
             "total_steps", "hyperparams", "env_kwargs", "config_file", "realtime", "utd", "checkpoint_every",
-            "keep_checkpoints", "seed", "status_every") if key in saved}
+            "keep_checkpoints", "seed", "status_every", "catch_up", "catch_up_lag") if key in saved}
         env_kwargs = {**(kwargs.get("env_kwargs") or {}), **(overrides.pop("env_kwargs", None) or {})}
         kwargs.update(overrides, env_kwargs=env_kwargs)
         return cls(saved["env_id"], log_dir=run_dir, _resume_from=checkpoint,
@@ -330,6 +347,7 @@ class OnRobotSession:
             "env_kwargs": plain(self.env_kwargs), "config_file": self.config_file, "realtime": self.realtime,
             "utd": self.utd, "checkpoint_every": self.checkpoint_every, "keep_checkpoints": self.checkpoints.keep,
             "seed": self.seed, "init_from": self._init_from_record, "status_every": self.status_every,
+            "catch_up": self.catch_up, "catch_up_lag": self.catch_up_lag,
         }
         atomic_write(self.log_dir / "session.json", lambda f: f.write(json.dumps(record, indent=1).encode()))
 
@@ -513,6 +531,8 @@ class OnRobotSession:
                 self._writer.log(steps, self._log_record(self._episode_velocity / max(episode_length, 1)))
                 episode_return, episode_length = 0.0, 0
                 if steps < self.total_steps and not self._stop_requested:
+                    if lockstep is False:
+                        self._catch_up(robot_down=terminated)
                     obs = self._reset()
                 last_return = None
             else:
@@ -520,7 +540,32 @@ class OnRobotSession:
                 last_return = time.perf_counter()
         if lockstep and not self._stop_requested:
             learner.wait_caught_up()
-        self.utd_at_end = learner.achieved_utd()
+        elif lockstep is False and not self._stop_requested:
+            self._catch_up(robot_down=True)  # the session is over: the robot goes to damping anyway
+
+    def _catch_up(self, robot_down: bool) -> None:
+        """Between two episodes (and at the session's end), let a learner that fell behind do the updates it owes,
+        with the robot in damping, for at most ``catch_up`` seconds. A robot that is standing (the episode ran to
+        its time limit) is put down only when more than ``catch_up_lag`` updates are owed; after a fall it is in
+        damping anyway and every owed update is done. A stop request (Ctrl-C) ends the wait.
+
+        :param robot_down: the robot is already in damping (a fall, a safety trigger, or the session's end)
+        """
+        learner = self.learner
+        assert learner is not None
+        owed = learner.target() - learner.updates
+        if self.catch_up <= 0 or owed <= 0 or (not robot_down and owed <= self.catch_up_lag):
+            return
+        keep_damping = getattr(self.env.unwrapped, "keep_damping", None)
+        self._status = "catching up"
+        start = time.monotonic()
+        deadline = start + self.catch_up
+        with keep_damping() if callable(keep_damping) else contextlib.nullcontext():
+            while not self._stop_requested and learner.error is None and time.monotonic() < deadline:
+                if learner.wait_caught_up(timeout=min(0.1, max(deadline - time.monotonic(), 0.0))):
+                    break
+        self.catch_ups += 1
+        self.catch_up_seconds += time.monotonic() - start
 
     def _checkpoint_state(self) -> dict[str, Any]:
         return {
@@ -550,6 +595,7 @@ class OnRobotSession:
         if self.learner is not None:
             values["onrobot/utd"] = self.learner.achieved_utd()
         values["onrobot/updates"] = int(self.model._n_updates)
+        values["onrobot/catch_up_seconds"] = self.catch_up_seconds
         if self._dump_periods:
             values["onrobot/tick_period_mean"] = float(np.mean(self._dump_periods))
             values["onrobot/tick_period_max"] = float(np.max(self._dump_periods))
@@ -585,10 +631,9 @@ class OnRobotSession:
                 damp()
             except Exception as damp_error:  # never skip saving because the robot link is gone
                 print(f"warning: damping failed: {damp_error}", file=sys.stderr)
-        if self.utd_at_end is None and self.learner is not None:
-            self.utd_at_end = self.learner.achieved_utd()
         if self.learner is not None:
             self.learner.stop()
+            self.utd_at_end = self.learner.achieved_utd()  # with the update that was running when the loop ended
         writer = self._writer
         checkpoint_error: BaseException | None = None
         if writer is not None:
@@ -651,6 +696,8 @@ class OnRobotSession:
                 "counters": self.resumed_from.state["counters"]},
             "init_from": self._init_from_record,
             "loop_reniced": self.loop_reniced,
+            "catch_ups": self.catch_ups,
+            "catch_up_seconds": self.catch_up_seconds,
         }
         if periods is not None:
             summary["tick_period"] = {"mean": float(periods.mean()), "std": float(periods.std()),
@@ -748,6 +795,10 @@ def _summary_text(summary: dict[str, Any]) -> str:
         f"updates {summary['updates']} (UTD {summary['utd'] or 0:.3f}, target {summary['utd_target']:g}); "
         f"overruns {summary['overruns']} of {summary['timed_ticks']} ticks",
     ]
+    if summary.get("catch_ups"):
+        lines.append(f"the learner fell behind: {summary['catch_ups']} waits for it between episodes, "
+                     f"{summary['catch_up_seconds']:.1f} s in all ({summary['update_seconds_mean'] * 1e3:.1f} ms "
+                     f"per update against a {1e3 / C.CONTROL_FREQUENCY:.0f} ms tick)")
     if period:
         lines.append(f"tick period mean {period['mean'] * 1e3:.2f} ms, p99 {period['p99'] * 1e3:.2f} ms, "
                      f"max {period['max'] * 1e3:.2f} ms")
