@@ -9,8 +9,8 @@ r"""rl-baselines3-zoo with this package's algorithms, the HoneyBadger envs and t
 
 (also installed as the ``sb3-crossq-zoo`` command). Every rl_zoo3 option works; what this adds:
 
-- ``crossq`` is :class:`sb3_crossq_loco.CrossQ` (rl_zoo3's own is sb3_contrib's), with an Optuna
-  sampler so that ``-optimize`` works; ``droq``, ``redq`` and ``aqe`` are added (the paper's baselines);
+- ``crossq`` is :class:`sb3_crossq_loco.CrossQ` (rl_zoo3's own is sb3_contrib's); ``droq``, ``redq`` and
+  ``aqe`` are added (the paper's baselines); each has an Optuna sampler, so that ``-optimize`` works;
 - ``honeybadger_gym`` is imported (``--gym-packages``), ``-conf`` defaults to the project's
   ``zoo_configs/<algo>.yml``, ``-f`` to ``logs`` for ``enjoy`` too, and ``train`` shows a progress bar;
 - after ``train`` (not ``-optimize``), the trained agent is evaluated (velocity reached, tracking error,
@@ -84,13 +84,135 @@ def convert_crossq_params(sampled: dict[str, Any]) -> dict[str, Any]:
     return params
 
 
+def _sample_ensemble_sac_params(trial: optuna.Trial) -> dict[str, Any]:
+    """What the three SAC-style baselines share: learning rate, batch, discount, polyak rate, update-to-data
+    ratio (``gradient_steps`` per env step: 2 to 20, the facts sheet's 5 and 20 among them) and network size.
+    """
+    return {
+        "learning_rate": trial.suggest_float("learning_rate", 1e-4, 3e-3, log=True),
+        "batch_size": trial.suggest_categorical("batch_size", [128, 256, 512]),
+        "one_minus_gamma": trial.suggest_float("one_minus_gamma", 0.002, 0.05, log=True),
+        "tau": trial.suggest_float("tau", 0.001, 0.02, log=True),
+        "gradient_steps": trial.suggest_categorical("gradient_steps", [2, 5, 10, 20]),
+        "net_arch": trial.suggest_categorical("net_arch", ["small", "medium", "big"]),
+    }
+
+
+def sample_droq_params(
+    trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict[str, Any]
+) -> dict[str, Any]:
+    """Optuna sampler of DroQ's hyperparameters (rl_zoo3's ``-optimize --algo droq``): the shared SAC figures
+    (learning rate around the paper's 1e-3, batch, gamma, tau, UTD, network size) and the critics'
+    dropout rate (around the paper's 0.01; layer normalisation stays on, it is what makes DroQ DroQ).
+
+    :param trial: the Optuna trial.
+    :param n_actions: the action dimension (unused).
+    :param n_envs: the number of envs (unused).
+    :param additional_args: rl_zoo3's extra arguments (unused).
+    :return: the hyperparameters, ready for ``DroQ(**kwargs)``.
+    """
+    sampled = _sample_ensemble_sac_params(trial)
+    sampled["dropout_rate"] = trial.suggest_float("dropout_rate", 1e-3, 0.1, log=True)
+    return convert_droq_params(sampled)
+
+
+def sample_redq_params(
+    trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict[str, Any]
+) -> dict[str, Any]:
+    """Optuna sampler of REDQ's hyperparameters (``-optimize --algo redq``): the shared SAC figures,
+    the ensemble size (the paper's 10, or 5) and the size of the random subset the target takes its minimum over
+    (the paper's 2, or 3).
+
+    :param trial: the Optuna trial.
+    :param n_actions: the action dimension (unused).
+    :param n_envs: the number of envs (unused).
+    :param additional_args: rl_zoo3's extra arguments (unused).
+    :return: the hyperparameters, ready for ``REDQ(**kwargs)``.
+    """
+    sampled = _sample_ensemble_sac_params(trial)
+    sampled["n_critics"] = trial.suggest_categorical("n_critics", [5, 10])
+    sampled["n_target_critics"] = trial.suggest_categorical("n_target_critics", [2, 3])
+    return convert_redq_params(sampled)
+
+
+def sample_aqe_params(
+    trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict[str, Any]
+) -> dict[str, Any]:
+    """Optuna sampler of AQE's hyperparameters (``-optimize --algo aqe``): the shared SAC figures, the
+    ensemble (5 or 10 networks of 1 or 2 heads; the paper's 10 x 2) and the share of the
+    highest target values dropped (0 to 30 %; the paper's 4 of 20).
+
+    :param trial: the Optuna trial.
+    :param n_actions: the action dimension (unused).
+    :param n_envs: the number of envs (unused).
+    :param additional_args: rl_zoo3's extra arguments (unused).
+    :return: the hyperparameters, ready for ``AQE(**kwargs)``.
+    """
+    sampled = _sample_ensemble_sac_params(trial)
+    sampled["n_critics"] = trial.suggest_categorical("n_critics", [5, 10])
+    sampled["n_heads"] = trial.suggest_categorical("n_heads", [1, 2])
+    sampled["drop_fraction"] = trial.suggest_categorical("drop_fraction", [0.0, 0.1, 0.2, 0.3])
+    return convert_aqe_params(sampled)
+
+
+def _convert_ensemble_sac_params(sampled: dict[str, Any], policy_keys: tuple[str, ...]) -> dict[str, Any]:
+    params = dict(sampled)
+    params["gamma"] = 1.0 - params.pop("one_minus_gamma")
+    params["train_freq"] = 1
+    policy_kwargs = {"net_arch": _NET_ARCHS[params.pop("net_arch")]}
+    for key in policy_keys:
+        policy_kwargs[key] = params.pop(key)
+    params["policy_kwargs"] = policy_kwargs
+    return params
+
+
+def convert_droq_params(sampled: dict[str, Any]) -> dict[str, Any]:
+    """Turn a trial's values from :func:`sample_droq_params` into DroQ keywords (``HYPERPARAMS_CONVERTER``).
+
+    :param sampled: the values as stored in the study.
+    :return: constructor keywords (2 critics with layer normalisation and the sampled dropout).
+    """
+    params = _convert_ensemble_sac_params(sampled, ("dropout_rate",))
+    params["policy_kwargs"].update(n_critics=2, layer_norm=True)
+    return params
+
+
+def convert_redq_params(sampled: dict[str, Any]) -> dict[str, Any]:
+    """Turn a trial's values from :func:`sample_redq_params` into REDQ keywords (``HYPERPARAMS_CONVERTER``).
+
+    :param sampled: the values as stored in the study.
+    :return: constructor keywords.
+    """
+    return _convert_ensemble_sac_params(sampled, ("n_critics",))
+
+
+def convert_aqe_params(sampled: dict[str, Any]) -> dict[str, Any]:
+    """Turn a trial's values from :func:`sample_aqe_params` into AQE keywords (``HYPERPARAMS_CONVERTER``):
+    ``n_dropped`` is the dropped share of the ``n_critics * n_heads`` target values, rounded.
+
+    :param sampled: the values as stored in the study.
+    :return: constructor keywords.
+    """
+    params = dict(sampled)
+    values = params["n_critics"] * params["n_heads"]
+    params["n_dropped"] = int(round(params.pop("drop_fraction") * values))
+    return _convert_ensemble_sac_params(params, ("n_critics", "n_heads"))
+
+
+#: rl_zoo3 samplers and converters of this package's algorithms (``-optimize``).
+SAMPLERS = {"crossq": sample_crossq_params, "droq": sample_droq_params, "redq": sample_redq_params,
+            "aqe": sample_aqe_params}
+CONVERTERS = {"crossq": convert_crossq_params, "droq": convert_droq_params, "redq": convert_redq_params,
+              "aqe": convert_aqe_params}
+
+
 def register() -> None:
     """Put this package's algorithms and samplers into rl_zoo3's tables (in place, idempotent)."""
     from rl_zoo3 import hyperparams_opt, utils
 
     utils.ALGOS.update(ALGORITHMS)
-    hyperparams_opt.HYPERPARAMS_SAMPLER["crossq"] = sample_crossq_params
-    hyperparams_opt.HYPERPARAMS_CONVERTER["crossq"] = convert_crossq_params
+    hyperparams_opt.HYPERPARAMS_SAMPLER.update(SAMPLERS)
+    hyperparams_opt.HYPERPARAMS_CONVERTER.update(CONVERTERS)
 
 
 def _value(argv: list[str], *flags: str, default: str | None = None) -> str | None:

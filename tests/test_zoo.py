@@ -129,3 +129,33 @@ def test_two_workers_share_one_study_through_a_journal_storage(tmp_path):
     complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
     assert len(complete) == 2, [t.state for t in study.trials]  # one trial from each worker, one study
     assert len({t.params["learning_rate"] for t in complete}) == 2
+
+
+@pytest.mark.parametrize("name", ["droq", "redq", "aqe"])
+def test_baseline_samplers_give_the_algorithms_their_defining_settings(name):
+    """``-optimize --algo droq|redq|aqe`` works: each sampler's keywords build the algorithm with what defines it
+    (DroQ: 2 layer-normalised critics with the sampled dropout; REDQ: the sampled ensemble and target subset; AQE:
+    the sampled share of the highest target values dropped), and the converter rl_zoo3 uses to load a study's
+    best trial gives the same keywords from the stored values."""
+    zoo.register()
+    from rl_zoo3 import hyperparams_opt, utils
+
+    assert hyperparams_opt.HYPERPARAMS_SAMPLER[name] is zoo.SAMPLERS[name]
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=1))
+    for _ in range(4):
+        trial = study.ask()
+        params = zoo.SAMPLERS[name](trial, 1, 1, {})
+        assert zoo.CONVERTERS[name](trial.params) == params
+        assert params["gamma"] == 1.0 - trial.params["one_minus_gamma"] and params["train_freq"] == 1
+        model = utils.ALGOS[name]("MlpPolicy", "Pendulum-v1", **params)
+        critic = model.policy.critic
+        assert model.gradient_steps == trial.params["gradient_steps"] and model.tau == trial.params["tau"]
+        if name == "droq":
+            assert critic.n_critics == 2 and critic.layer_norm and critic.dropout_rate == trial.params["dropout_rate"]
+        elif name == "redq":
+            assert critic.n_critics == trial.params["n_critics"]
+            assert model.n_target_critics == trial.params["n_target_critics"]
+        else:
+            values = trial.params["n_critics"] * trial.params["n_heads"]
+            assert (critic.n_critics, critic.n_heads) == (trial.params["n_critics"], trial.params["n_heads"])
+            assert model.n_dropped == round(trial.params["drop_fraction"] * values) < values
