@@ -1,4 +1,4 @@
-"""The hand-written critic update (``sb3_crossq_loco.crossq.fused``) equals the autograd one."""
+"""The hand-written critic and actor updates (``sb3_crossq_loco.crossq.fused``) equal the autograd ones."""
 
 import numpy as np
 import pytest
@@ -65,10 +65,11 @@ CONFIGS = {
 
 @pytest.mark.parametrize("name", list(CONFIGS))
 def test_fused_critic_update_equals_autograd(name):
-    """Same losses, parameters, running statistics and step counters after 6 updates (3 of them with the actor)."""
+    """Same losses, parameters, running statistics and step counters after 6 updates (3 of them with the actor),
+    both updates hand-written against both by autograd."""
     ours = make_model(CONFIGS[name])
-    ref = make_model(CONFIGS[name], use_fused_critic=False)
-    assert ours._fused_critic and not ref._fused_critic
+    ref = make_model(CONFIGS[name], use_fused_critic=False, use_fused_actor=False)
+    assert ours._fused_critic and ours._fused_actor and not ref._fused_critic and not ref._fused_actor
     ref.policy.load_state_dict(ours.policy.state_dict())
     batches = make_batches(6)
     for expected, actual in zip(run(ref, batches), run(ours, batches)):
@@ -79,6 +80,9 @@ def test_fused_critic_update_equals_autograd(name):
         == [n.n_updates for n in ref.critic.norms]
         == [6] * len(ours.critic.norms)
     )
+    # the actor's norms count its training-mode passes: one per actor update (3)
+    n_actor_norms = len(ours.actor.norms)
+    assert [n.n_updates for n in ours.actor.norms] == [n.n_updates for n in ref.actor.norms] == [3] * n_actor_norms
     if "renorm_warmup_steps" in CONFIGS[name]:
         assert all(n._renorm_active for n in ours.critic.norms)
 
@@ -109,6 +113,71 @@ def test_fused_gradient_matches_autograd_directly():
         assert (critic.flat_grad - expected_grad).abs().max().item() < 1e-5 * scale
         for key, value in critic.state_dict().items():
             assert th.allclose(value.double(), expected_state[key].double(), rtol=1e-5, atol=1e-6), key
+
+
+def _actor_case(warmup, equal_critics=False, low_clamp=False):
+    model = make_model(dict(net_arch=[32, 32], renorm_warmup_steps=warmup))
+    actor, critic = model.actor, model.critic
+    with th.no_grad():
+        actor.log_std.bias[:2] = 4.0  # above LOG_STD_MAX: clamped
+        if low_clamp:
+            actor.log_std.bias[2] = -25.0  # below LOG_STD_MIN
+        if equal_critics:
+            for param in critic.parameters():
+                param[1:] = param[:1]
+        for norm in critic.norms:  # running statistics away from their initial (0, 1)
+            norm.ra_mean.normal_(0, 0.3)
+            norm.ra_var.uniform_(0.5, 2.0)
+    return model
+
+
+def _actor_both_ways(model, call):
+    """The autograd loss, log-probabilities, gradients and state after it, then the hand-written ones from the
+    same starting state."""
+    actor, critic = model.actor, model.critic
+    obs, ent_coef = make_batches(1)[0][0], th.tensor(0.3)
+    noise = th.randn(BATCH, ACT_DIM, generator=th.Generator().manual_seed(call))
+    state = {k: v.clone() for k, v in actor.state_dict().items()}
+    loss, log_prob = model._actor_loss(obs, ent_coef, noise)
+    actor.flat_grad.zero_()
+    loss.backward()
+    expected = (loss.item(), log_prob.detach(), {n: p.grad.clone() for n, p in actor.named_parameters()},
+                {k: v.clone() for k, v in actor.state_dict().items()})
+    actor.load_state_dict(state)
+    with th.no_grad():
+        fused_loss, fused_log_prob = fused.actor_loss_and_grad(actor, critic, obs, ent_coef, noise)
+    return expected, (fused_loss.item(), fused_log_prob, {n: p.grad for n, p in actor.named_parameters()},
+                      actor.state_dict())
+
+
+@pytest.mark.parametrize("warmup,equal_critics", [(10**6, False), (1, False), (1, True)])
+def test_fused_actor_gradient_matches_autograd_directly(warmup, equal_critics):
+    """One call of actor_loss_and_grad: loss, log-probabilities, every actor gradient and the running statistics
+    as autograd's, in the batch-norm phase and with renormalisation, with log-stds above the clamp (their gradient
+    is zero) and with tied critics (the first one takes the gradient, as in ``min``)."""
+    model = _actor_case(warmup, equal_critics)
+    for call in range(3):  # with warm-up 1, the later calls renormalise
+        (loss, log_prob, grads, state), (f_loss, f_log_prob, f_grads, f_state) = _actor_both_ways(model, call)
+        assert f_loss == pytest.approx(loss, rel=1e-5, abs=1e-6)
+        assert th.allclose(f_log_prob, log_prob, rtol=1e-5, atol=1e-5)
+        for name, grad in grads.items():
+            assert (f_grads[name] - grad).abs().max().item() <= 1e-4 * grad.abs().max().item() + 1e-8, name
+        assert f_grads["log_std.weight"][:2].abs().max().item() == 0.0  # the clamped rows
+        for key, value in state.items():
+            assert th.allclose(f_state[key].double(), value.double(), rtol=1e-5, atol=1e-6), key
+        assert all(n._renorm_active == (warmup == 1 and call > 0) for n in model.actor.norms)
+
+
+def test_fused_actor_below_the_log_std_clamp():
+    """At the lower clamp (std = e^-20) float32 autograd adds two terms of size noise / std that cancel in exact
+    arithmetic (the Gaussian term of log pi does not depend on the mean) and leaves percent-level round-off in the
+    mean's gradient; the hand-written gradient leaves them out. The clamped row gets no log-std gradient, the
+    loss and log-probabilities agree, and the mean's gradient agrees to that round-off."""
+    model = _actor_case(10**6, low_clamp=True)
+    (loss, log_prob, grads, _), (f_loss, f_log_prob, f_grads, _) = _actor_both_ways(model, 0)
+    assert f_loss == pytest.approx(loss, rel=1e-5) and th.allclose(f_log_prob, log_prob, rtol=1e-5, atol=1e-5)
+    assert f_grads["log_std.weight"][:3].abs().max().item() == grads["log_std.weight"][:3].abs().max().item() == 0
+    assert (f_grads["mu.bias"] - grads["mu.bias"]).abs().max() <= 0.1 * grads["mu.bias"].abs().max()
 
 
 def test_equality_test_detects_a_wrong_variance(monkeypatch):

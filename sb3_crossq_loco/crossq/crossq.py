@@ -13,7 +13,12 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 
 from sb3_crossq_loco.crossq.buffers import TensorReplayBuffer
-from sb3_crossq_loco.crossq.fused import critic_loss_and_grad, supports_fused_critic
+from sb3_crossq_loco.crossq.fused import (
+    actor_loss_and_grad,
+    critic_loss_and_grad,
+    supports_fused_actor,
+    supports_fused_critic,
+)
 from sb3_crossq_loco.crossq.policies import NORMS, Actor, CrossQCritic, CrossQPolicy, MlpPolicy, MultiInputPolicy
 
 SelfCrossQ = TypeVar("SelfCrossQ", bound="CrossQ")
@@ -104,6 +109,11 @@ class CrossQ(OffPolicyAlgorithm):
         passes over memory) when the critic allows it (normalisation layers, ReLU, vector observations) and neither
         ``use_compile`` nor a subclass's own ``_critic_loss`` is in use; same arithmetic as the autograd path to
         float round-off. ``False`` always uses autograd.
+    :param use_fused_actor: Update the actor with the hand-written forward and backward of
+        :mod:`sb3_crossq_loco.crossq.fused` (no autograd graph; the critics' running statistics folded into their
+        linear layers) when the actor and the critic allow it (normalisation layers, ReLU, vector observations, no
+        gSDE) and neither ``use_compile`` nor a subclass's own ``_actor_loss`` is in use; same arithmetic as the
+        autograd path to float round-off. ``False`` always uses autograd.
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -146,6 +156,7 @@ class CrossQ(OffPolicyAlgorithm):
         n_threads: int | None = None,
         use_compile: bool = False,
         use_fused_critic: bool = True,
+        use_fused_actor: bool = True,
     ) -> None:
         kwargs = policy_kwargs or {}
         norm = kwargs.get("norm", "batch_renorm")
@@ -162,6 +173,7 @@ class CrossQ(OffPolicyAlgorithm):
         self.n_threads = n_threads
         self.use_compile = use_compile
         self.use_fused_critic = use_fused_critic
+        self.use_fused_actor = use_fused_actor
         super().__init__(
             policy,
             env,
@@ -397,6 +409,12 @@ class CrossQ(OffPolicyAlgorithm):
             and type(self)._critic_loss is CrossQ._critic_loss
             and supports_fused_critic(self.critic)
         )
+        self._fused_actor = (
+            self.use_fused_actor
+            and not self.use_compile
+            and type(self)._actor_loss is CrossQ._actor_loss
+            and supports_fused_actor(self.actor, self.critic)
+        )
         if self.use_compile and not self.use_sde:
             self._critic_loss_fn = th.compile(self._critic_loss, dynamic=False)  # type: ignore[assignment]
             self._actor_loss_fn = th.compile(self._actor_loss, dynamic=False)  # type: ignore[assignment]
@@ -516,6 +534,35 @@ class CrossQ(OffPolicyAlgorithm):
         """
         actor = self.actor
         noise = None if self.use_sde else th.randn(noise_shape, device=self.device)
+        if self._fused_actor:
+            assert noise is not None
+            with th.no_grad():  # the hand-written actor loss and its gradient, then the entropy coefficient's
+                actor.flat_params.grad = actor.flat_grad  # type: ignore[union-attr]  # every gradient is overwritten
+                actor_loss, log_prob = actor_loss_and_grad(actor, self.critic, obs, ent_coef, noise)
+                if self.ent_coef_optimizer is not None:
+                    assert self.log_ent_coef is not None
+                    # d/d log(alpha) of -mean(log(alpha) * (log pi + target entropy))
+                    ent_coef_loss = -(self.log_ent_coef * (log_prob + self.target_entropy)).mean()
+                    self.log_ent_coef.grad = -(log_prob + self.target_entropy).mean().reshape(1)
+                    _optimizer_step(self.ent_coef_optimizer)
+                else:
+                    ent_coef_loss = th.zeros((), device=self.device)
+        else:
+            actor_loss, ent_coef_loss = self._autograd_actor_backward(obs, ent_coef, noise)
+        _optimizer_step(actor.optimizer)
+        stats = th.stack([actor_loss.detach(), ent_coef_loss.detach()])
+        self._actor_stats = stats if self._actor_stats is None else self._actor_stats + stats
+        self._n_actor_stats += 1
+
+    def _autograd_actor_backward(
+        self, obs: Any, ent_coef: th.Tensor, noise: th.Tensor | None
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """The actor loss of :meth:`_actor_loss` (eager or compiled) and the entropy coefficient's loss, their
+        gradients, and the entropy coefficient's optimiser step.
+
+        :return: The actor loss and the entropy coefficient's loss
+        """
+        actor = self.actor
         actor_loss, log_prob = self._actor_loss_fn(obs, ent_coef, noise)
         if self._compiled:
             actor.advance_norms()
@@ -529,10 +576,7 @@ class CrossQ(OffPolicyAlgorithm):
         else:
             ent_coef_loss = th.zeros((), device=self.device)
             actor_loss.backward()
-        _optimizer_step(actor.optimizer)
-        stats = th.stack([actor_loss.detach(), ent_coef_loss.detach()])
-        self._actor_stats = stats if self._actor_stats is None else self._actor_stats + stats
-        self._n_actor_stats += 1
+        return actor_loss, ent_coef_loss
 
     def learn(
         self: SelfCrossQ,

@@ -28,6 +28,11 @@ import torch as th
 from torch import nn
 
 from sb3_crossq_loco.crossq.policies import (
+    _LOG_SQRT_2PI,
+    _TANH_EPS,
+    LOG_STD_MAX,
+    LOG_STD_MIN,
+    Actor,
     BatchRenorm,
     CrossQCritic,
     batch_affine,
@@ -35,7 +40,7 @@ from sb3_crossq_loco.crossq.policies import (
     batch_scale_grad,
 )
 
-__all__ = ["critic_loss_and_grad", "supports_fused_critic"]
+__all__ = ["actor_loss_and_grad", "critic_loss_and_grad", "supports_fused_actor", "supports_fused_critic"]
 
 
 def supports_fused_critic(critic: CrossQCritic) -> bool:
@@ -162,3 +167,148 @@ def critic_loss_and_grad(
         dh.addcmul_(layer.h, coef)
         grad = th.ops.aten.threshold_backward(dh, layer.h, 0)
     return loss
+
+
+def supports_fused_actor(actor: Actor, critic: CrossQCritic) -> bool:
+    """Whether :func:`actor_loss_and_grad` can update ``actor`` against ``critic``: both with normalisation layers
+    and ReLU, flat observations, flat parameter buffers, no gSDE.
+
+    :param actor: The actor
+    :param critic: The critic ensemble
+    :return: True if the hand-written update applies
+    """
+    return (
+        supports_fused_critic(critic)
+        and actor.norms is not None
+        and not actor.use_sde
+        and type(actor.activation) is nn.ReLU
+        and actor._flat
+        and getattr(actor, "flat_params", None) is not None
+    )
+
+
+def _actor_normalise(norm: BatchRenorm, h: th.Tensor) -> tuple[th.Tensor, _Layer, th.Tensor]:
+    """Training-mode (re)normalisation of a ``(B, d)`` actor activation, as ``_BatchRenormFunction.forward``
+    (the centred copy is kept: at 128 rows it is cheap, and the backward needs it).
+    """
+    layer = _Layer()
+    mean = h.mean(dim=-2, keepdim=True)
+    xc = h - mean
+    var = (xc * xc).sum(dim=-2, keepdim=True).div_(h.shape[-2] - 1)
+    renorm_active = norm._renorm_active
+    norm.advance()
+    a, shift, inv, layer.renorm = batch_affine(
+        mean, var, norm.ra_mean, norm.ra_var, norm.scale, norm.bias, norm.eps, renorm_active, norm.rmax, norm.dmax
+    )
+    y = th.addcmul(shift, xc, a)
+    norm.ra_mean.lerp_(mean.squeeze(-2), norm.momentum)
+    norm.ra_var.lerp_(var.squeeze(-2), norm.momentum)
+    layer.h, layer.a, layer.inv = h, a, inv
+    return y, layer, xc
+
+
+def _actor_norm_backward(norm: BatchRenorm, layer: _Layer, xc: th.Tensor, grad: th.Tensor, input_grad: bool
+                         ) -> th.Tensor | None:
+    """Write the normalisation's parameter gradients; return its input gradient (if ``input_grad``)."""
+    m = xc.shape[-2]
+    dbias = grad.sum(dim=-2, keepdim=True)
+    dscale = batch_scale_grad((grad * xc).sum(dim=-2, keepdim=True), dbias, layer.inv, layer.renorm)
+    assert norm.scale.grad is not None and norm.bias.grad is not None
+    norm.scale.grad.copy_(dscale.squeeze(-2))
+    norm.bias.grad.copy_(dbias.squeeze(-2))
+    if not input_grad:
+        return None
+    coef = batch_input_grad_coef(dscale, dbias, norm.scale, layer.inv, layer.renorm, m)
+    return th.addcmul(th.addcmul(-layer.a * dbias / m, xc, coef), grad, layer.a)
+
+
+def actor_loss_and_grad(
+    actor: Actor, critic: CrossQCritic, obs: th.Tensor, ent_coef: th.Tensor, noise: th.Tensor
+) -> tuple[th.Tensor, th.Tensor]:
+    """CrossQ's actor loss and its gradient written into the actor's parameter gradients: the actor with batch
+    statistics (its running statistics updated), the critics with their running statistics and no gradient.
+
+    Same result as ``CrossQ._actor_loss`` followed by ``backward()``. The critics' evaluation-mode normalisation is
+    folded into their linear layers (an affine map per feature); only the gradient with respect to the action is
+    propagated through them. Call under ``torch.no_grad()``; every actor gradient is overwritten.
+
+    :param actor: The actor (see :func:`supports_fused_actor`)
+    :param critic: The critic ensemble
+    :param obs: Observations ``(B, obs_dim)``
+    :param ent_coef: The entropy coefficient alpha (0-dim or ``(1,)``)
+    :param noise: Standard normal noise of ``a ~ pi(o)``, ``(B, action_dim)``
+    :return: The loss ``mean(alpha log pi(a|o) - min_i Q_i(o, a))`` (0-dim) and ``log pi(a|o)``, ``(B, 1)``
+    """
+    norms, linears = actor.norms, actor.linears
+    assert norms is not None and critic.norms is not None
+    b = obs.shape[0]
+    # ---- actor forward: norm, linear, ReLU per hidden layer, a last norm, the two heads
+    h = obs.float()
+    saved = []
+    for i, linear in enumerate(linears):
+        y, layer, xc = _actor_normalise(norms[i], h)
+        h = th.addmm(linear.bias, y, linear.weight.t()).relu_()
+        saved.append((y, layer, xc))
+    latent, last, last_xc = _actor_normalise(norms[-1], h)
+    mean_actions = th.addmm(actor.mu.bias, latent, actor.mu.weight.t())
+    raw_log_std = th.addmm(actor.log_std.bias, latent, actor.log_std.weight.t())
+    log_std = raw_log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
+    std = log_std.exp()
+    gaussian = mean_actions + noise * std
+    actions = th.tanh(gaussian)
+    one_minus_a2 = 1 - actions**2
+    log_prob = -((gaussian - mean_actions) ** 2) / (2 * std**2) - th.log(std) - _LOG_SQRT_2PI
+    log_prob = (log_prob.sum(dim=1) - th.log(one_minus_a2 + _TANH_EPS).sum(dim=1)).unsqueeze(1)
+
+    # ---- critics forward, running statistics folded: z = h @ (a^T * W) + (c @ W + bias)
+    x = th.cat([critic.features(obs), actions], dim=1).unsqueeze(0)
+    folded, hidden = [], []
+    n_layers = len(critic.linears)
+    q = x
+    for i, linear in enumerate(critic.linears):
+        norm = critic.norms[i]
+        a = norm.scale * th.rsqrt(norm.ra_var + norm.eps)
+        w = linear.weight * a.transpose(1, 2)
+        offset = th.baddbmm(linear.bias, norm.bias - norm.ra_mean * a, linear.weight)
+        q = th.baddbmm(offset, q if q.shape[0] == linear.n else q.expand(linear.n, -1, -1), w)
+        folded.append(w)
+        if i < n_layers - 1:
+            q.relu_()
+            hidden.append(q)
+    q_min, which = q.min(dim=0)  # (B, 1)
+    loss = (ent_coef * log_prob - q_min).mean()
+
+    # ---- backward through the critics to the action (-1/B on each row's lowest critic)
+    grad = th.zeros_like(q)
+    grad.scatter_(0, which.unsqueeze(0), -1.0 / b)
+    for i in reversed(range(1, n_layers)):
+        w = folded[i]
+        grad = th.bmm(grad, w.transpose(1, 2)) if w.shape[-1] > 1 else grad * w.transpose(1, 2)
+        grad = th.ops.aten.threshold_backward(grad, hidden[i - 1], 0)
+    n_features = x.shape[-1] - actions.shape[1]
+    d_actions = th.bmm(grad, folded[0][:, n_features:].transpose(1, 2)).sum(dim=0)  # (B, A)
+
+    # ---- backward through the squashed Gaussian: the Gaussian term of log pi does not depend on mu and log_std
+    # (gaussian - mean = noise * std); log pi = ... - log std - sum log(1 - a^2 + eps)
+    scale = ent_coef / b
+    d_actions.addcmul_(actions, 2 * scale / (one_minus_a2 + _TANH_EPS))
+    d_mean = d_actions * one_minus_a2
+    d_log_std = (d_mean * noise * std - scale) * ((raw_log_std >= LOG_STD_MIN) & (raw_log_std <= LOG_STD_MAX))
+    for head, g in ((actor.mu, d_mean), (actor.log_std, d_log_std)):
+        assert head.weight.grad is not None and head.bias.grad is not None
+        th.mm(g.t(), latent, out=head.weight.grad)
+        th.sum(g, dim=0, out=head.bias.grad)
+    d_latent = th.addmm(d_mean @ actor.mu.weight, d_log_std, actor.log_std.weight)
+
+    # ---- backward through the actor's body
+    grad = _actor_norm_backward(norms[-1], last, last_xc, d_latent, True)
+    for i in reversed(range(len(linears))):
+        y, layer, xc = saved[i]
+        linear = linears[i]
+        h_out = saved[i + 1][1].h if i + 1 < len(linears) else last.h
+        grad = th.ops.aten.threshold_backward(grad, h_out, 0)
+        assert linear.weight.grad is not None and linear.bias.grad is not None
+        th.mm(grad.t(), y, out=linear.weight.grad)
+        th.sum(grad, dim=0, out=linear.bias.grad)
+        grad = _actor_norm_backward(norms[i], layer, xc, grad @ linear.weight, i > 0)
+    return loss, log_prob
