@@ -52,7 +52,8 @@ def algorithms(
     :param learning_starts: Random steps before learning (identical for all)
     :param compiled: Also benchmark ``CrossQ(use_compile=True)``
     :param policy_delay: CrossQ's ``policy_delay`` (both implementations)
-    :param autograd: Also benchmark ``CrossQ(use_fused_critic=False)`` (the critic update through autograd)
+    :param autograd: Also benchmark ``CrossQ(use_fused_critic=False, use_fused_actor=False)`` (both updates through
+        autograd)
     :return: Name -> constructor
     """
     crossq = dict(learning_rate=5e-3, batch_size=128, learning_starts=learning_starts, policy_delay=policy_delay)
@@ -74,8 +75,9 @@ def algorithms(
         ),
     }
     if autograd:
-        algos["crossq (ours, autograd critic)"] = lambda seed: CrossQ(
-            "MlpPolicy", make_env(env_id), policy_kwargs=NET, seed=seed, use_fused_critic=False, **crossq
+        algos["crossq (ours, autograd)"] = lambda seed: CrossQ(
+            "MlpPolicy", make_env(env_id), policy_kwargs=NET, seed=seed, use_fused_critic=False,
+            use_fused_actor=False, **crossq
         )
     if compiled:
         algos["crossq (ours, compiled)"] = lambda seed: CrossQ(
@@ -133,7 +135,9 @@ def main() -> None:
     parser.add_argument("--warmup-steps", type=int, default=50, help="untimed learning steps before the first turn")
     parser.add_argument("--compile", action="store_true", help="also time CrossQ(use_compile=True)")
     parser.add_argument(
-        "--autograd", action="store_true", help="also time CrossQ(use_fused_critic=False): the autograd critic update"
+        "--autograd",
+        action="store_true",
+        help="also time CrossQ(use_fused_critic=False, use_fused_actor=False): both updates by autograd",
     )
     parser.add_argument("--policy-delay", type=int, default=3, help="CrossQ policy_delay (3: sb3_contrib's default)")
     parser.add_argument("--no-sac", action="store_true", help="skip SAC-20 (slow)")
