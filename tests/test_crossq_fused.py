@@ -22,8 +22,8 @@ def make_batches(n, seed=0):
     return [(obs, actions, next_obs, rewards, 1.0 - dones) for obs, actions, next_obs, dones, rewards in batches]
 
 
-def make_model(policy_kwargs, **kwargs):
-    model = CrossQ(
+def make_model(policy_kwargs, cls=CrossQ, **kwargs):
+    model = cls(
         "MlpPolicy",
         spaces_only(),
         learning_rate=3e-3,
@@ -206,23 +206,50 @@ class OwnLossCrossQ(CrossQ):
         return 2.0 * super()._critic_loss(*args, **kwargs)
 
 
+class OwnActorLossCrossQ(CrossQ):
+    """A subclass with its own actor loss: it must get the autograd actor update, which calls that loss."""
+
+    def _actor_loss(self, *args, **kwargs):
+        loss, log_prob = super()._actor_loss(*args, **kwargs)
+        return 2.0 * loss, log_prob
+
+
+def _subclass(cls):
+    return make_model(dict(net_arch=[32, 32]), cls=cls)
+
+
 @pytest.mark.parametrize(
-    "factory, expected",
+    "factory, critic, actor",
     [
-        (lambda: make_model(dict(net_arch=[32, 32])), True),
-        (lambda: make_model(dict(net_arch=[32, 32], activation_fn=th.nn.Tanh)), False),
-        (lambda: make_model(dict(net_arch=[32, 32], batch_norm=False)), False),
-        (lambda: make_model(dict(net_arch=[32, 32]), use_fused_critic=False), False),
-        (lambda: make_model(dict(net_arch=[32, 32]), use_compile=True), False),
-        (
-            lambda: OwnLossCrossQ("MlpPolicy", spaces_only(), batch_size=BATCH, policy_kwargs=dict(net_arch=[32, 32])),
-            False,
-        ),
+        (lambda: make_model(dict(net_arch=[32, 32])), True, True),
+        (lambda: make_model(dict(net_arch=[32, 32], activation_fn=th.nn.Tanh)), False, False),
+        (lambda: make_model(dict(net_arch=[32, 32], batch_norm=False)), False, False),
+        (lambda: make_model(dict(net_arch=[32, 32], actor_batch_norm=False)), True, False),
+        (lambda: make_model(dict(net_arch=[32, 32]), use_fused_critic=False), False, True),
+        (lambda: make_model(dict(net_arch=[32, 32]), use_fused_actor=False), True, False),
+        (lambda: make_model(dict(net_arch=[32, 32]), use_sde=True), True, False),
+        (lambda: make_model(dict(net_arch=[32, 32]), use_compile=True), False, False),
+        (lambda: _subclass(OwnLossCrossQ), False, True),
+        (lambda: _subclass(OwnActorLossCrossQ), True, False),
     ],
-    ids=["default", "tanh", "no_norm", "disabled", "compiled", "own_loss"],
+    ids=["default", "tanh", "no_norm", "no_actor_norm", "critic_disabled", "actor_disabled", "sde", "compiled",
+         "own_loss", "own_actor_loss"],
 )
-def test_fused_path_only_where_it_applies(factory, expected):
-    assert factory()._fused_critic is expected
+def test_fused_path_only_where_it_applies(factory, critic, actor):
+    model = factory()
+    assert (model._fused_critic, model._fused_actor) == (critic, actor)
+
+
+def test_a_subclass_actor_loss_is_the_one_trained():
+    """The doubled actor loss of a subclass reaches the logger: its autograd update ran, not the hand-written one."""
+    plain, doubled = make_model(dict(net_arch=[32, 32])), _subclass(OwnActorLossCrossQ)
+    doubled.policy.load_state_dict(plain.policy.state_dict())
+    batches = make_batches(2)
+    actor_losses = []
+    for model in (plain, doubled):
+        run(model, batches)
+        actor_losses.append(model.logger.name_to_value["train/actor_loss"])
+    assert actor_losses[1] == pytest.approx(2 * actor_losses[0], rel=1e-5)
 
 
 def test_fused_path_survives_save_and_load(tmp_path):
@@ -231,6 +258,6 @@ def test_fused_path_survives_save_and_load(tmp_path):
     model.save(tmp_path / "model.zip")
     loaded = CrossQ.load(tmp_path / "model.zip", env=spaces_only())
     loaded.set_logger(Logger(folder=None, output_formats=[]))
-    assert loaded._fused_critic
+    assert loaded._fused_critic and loaded._fused_actor
     batches = make_batches(2, seed=1)
     assert run(loaded, batches) == pytest.approx(run(model, batches), rel=1e-6)
