@@ -215,9 +215,13 @@ EPISODE_SECONDS_SIM: Final = 10.0
 EPISODE_SECONDS_ROBOT: Final = 20.0
 MAX_EPISODE_STEPS: Final = int(round(EPISODE_SECONDS_SIM * CONTROL_FREQUENCY))
 #: Omnidirectional curriculum (appendix): bins per half circle, and the fraction of the target
-#: velocity an episode must reach to open the next bin.
+#: velocity an episode must reach to open the next bin. "Reaches" is read as: the velocity along the
+#: command, averaged over a sliding window of CURRICULUM_WINDOW_S (1 s, four to five gait cycles, so
+#: that the trot's own speed ripple does not count), gets to the fraction at some point of the episode.
+#: (Until 2026-12-16 the whole episode's mean had to, start-up included: the bins hardly opened.)
 CURRICULUM_BINS_PER_HALF: Final = 4
 CURRICULUM_SUCCESS_FRACTION: Final = 0.95
+CURRICULUM_WINDOW_S: Final = 1.0
 
 # --------------------------------------------------------------------------------------------
 # Observation scales (our choice; each block is multiplied by its scale, none is clipped)

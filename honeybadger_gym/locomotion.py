@@ -237,9 +237,11 @@ class LocomotionCore:
             and np.all(C.NOMINAL_JOINT_POS + controller.scale <= C.JOINT_UPPER)))
         self._zero3 = np.zeros(3)
         self._inv_dt = 1.0 / control_dt
-        # the curriculum's bookkeeping: the sum of the true (vx, vy) over the episode
+        # the curriculum's bookkeeping: the best sliding-window mean of the velocity along the command
         self._track_velocity = task.curriculum is not None
-        self.velocity_sum = np.zeros(2)
+        self._window = np.zeros(max(1, int(round(C.CURRICULUM_WINDOW_S / control_dt))))
+        self._window_sum = 0.0
+        self.peak_speed_along = -math.inf
         self.episode_steps = 0
 
     # ---------------------------------------------------------------------------------- episode
@@ -259,12 +261,25 @@ class LocomotionCore:
         :return: the episode's command.
         """
         if self.episode_steps:
-            self.task.end_episode(self.command, self.velocity_sum, self.episode_steps)
+            self.task.end_episode(self.peak_speed_along, self.episode_steps)
         command = self.task.sample_command(rng, command)
         self.reset(command)
-        self.velocity_sum = np.zeros(2)
+        self._window[:] = 0.0
+        self._window_sum = 0.0
+        self.peak_speed_along = -math.inf
         self.episode_steps = 0
         return command
+
+    def _track_speed_along(self, velocity: np.ndarray) -> None:
+        """Update the episode's best ``CURRICULUM_WINDOW_S`` mean of the velocity along the command."""
+        speed = math.hypot(self.command[0], self.command[1])
+        along = (velocity[0] * self.command[0] + velocity[1] * self.command[1]) / speed if speed > 0 else 0.0
+        window = self._window
+        k = self.episode_steps % len(window)
+        self._window_sum += along - window[k]
+        window[k] = along
+        if self.episode_steps + 1 >= len(window):  # the window is full
+            self.peak_speed_along = max(self.peak_speed_along, self._window_sum / len(window))
 
     def finish_step(self, state: RobotState, observed: RobotState,
                     true_velocity: np.ndarray) -> tuple[np.ndarray, float, bool, dict]:
@@ -282,7 +297,7 @@ class LocomotionCore:
         reward, terms, fall, safety = self.evaluate(state)
         terminated = fall is not None or (safety is not None and self.terminate_on_safety)
         if self._track_velocity:
-            self.velocity_sum += true_velocity[:2]
+            self._track_speed_along(true_velocity)
         self.episode_steps += 1
         info = {"fell": fall is not None, "fall_cause": fall, "safety_trigger": safety, "reward_terms": terms,
                 "velocity": true_velocity}

@@ -21,8 +21,9 @@ class OmniCurriculum:
     into ``bins_per_half`` bins numbered from backward (bin 0, next to 180 deg) to forward. Training
     starts with the backward bin of each half open. An episode picks a half at random, an open bin of
     it at random, and a direction uniformly inside the bin; when an episode in a half's newest bin
-    walks at ``success_fraction`` of the commanded speed or better (mean velocity along the command
-    over the episode, episodes of at least ``min_steps``), the next bin towards forward opens.
+    reaches ``success_fraction`` of the commanded speed (its velocity along the command, averaged over
+    a sliding window of ``CURRICULUM_WINDOW_S``, gets there at some point; episodes of at least
+    ``min_steps``), the next bin towards forward opens.
 
     :param bins_per_half: number of bins in each half circle.
     :param success_fraction: fraction of the commanded speed an episode must reach (0.95 in the paper).
@@ -56,10 +57,10 @@ class OmniCurriculum:
         self.last = (half, index)
         return self.speed * np.array([math.cos(angle), math.sin(angle)])
 
-    def update(self, mean_speed_along: float, steps: int) -> bool:
+    def update(self, speed_along: float, steps: int) -> bool:
         """Report the last sampled episode's result.
 
-        :param mean_speed_along: mean velocity along the commanded direction (m/s).
+        :param speed_along: the episode's best sliding-window mean velocity along the command (m/s).
         :param steps: the episode's length.
         :return: whether a new bin opened.
         """
@@ -69,7 +70,7 @@ class OmniCurriculum:
         self.last = None
         frontier = self.open_bins[half] - 1
         if (index == frontier and steps >= self.min_steps and self.open_bins[half] < self.bins_per_half
-                and mean_speed_along >= self.success_fraction * self.speed):
+                and speed_along >= self.success_fraction * self.speed):
             self.open_bins[half] += 1
             return True
         return False
@@ -134,15 +135,13 @@ class Task:
             return rewards.max_velocity(vx, vy, self.target_velocity)
         return rewards.track_xy_velocity(vx, vy, command, self.target_velocity)
 
-    def end_episode(self, command: np.ndarray, velocity_sum: np.ndarray, steps: int) -> None:
+    def end_episode(self, peak_speed_along: float, steps: int) -> None:
         """Tell the curriculum how the episode went (a no-op without one).
 
-        :param command: the episode's command.
-        :param velocity_sum: the sum of the body-frame (vx, vy) over the episode's steps.
+        :param peak_speed_along: the episode's best sliding-window mean (``CURRICULUM_WINDOW_S``) of the
+            velocity along the command (m/s; ``-inf`` if the episode was shorter than the window).
         :param steps: the episode's length.
         """
         if self.curriculum is None or steps == 0:
             return
-        speed = float(np.linalg.norm(command))
-        along = float(velocity_sum @ command) / (speed * steps) if speed > 0 else 0.0
-        self.curriculum.update(along, steps)
+        self.curriculum.update(peak_speed_along, steps)

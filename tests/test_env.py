@@ -297,6 +297,36 @@ def test_step_info_reports_the_curriculum_open_bins(make_env):
     assert "curriculum_open_bins" not in plain.step(np.zeros(12))[4]
 
 
+def _episode_of_speeds(env, speeds_along, sideways=0.0):
+    """Feed an episode of true velocities (along the command, plus a perpendicular part) through the core's
+    curriculum bookkeeping, then start the next episode (which reports this one); return whether a bin opened."""
+    core = env.unwrapped.core
+    curriculum = core.task.curriculum
+    env.reset(seed=1)
+    command = core.command / np.linalg.norm(core.command)
+    normal = np.array([-command[1], command[0]])
+    before = dict(curriculum.open_bins)
+    for v in speeds_along:
+        core._track_speed_along(np.array([*(v * command + sideways * normal), 0.0]))
+        core.episode_steps += 1
+    core.start_episode(np.random.default_rng(0))
+    return curriculum.open_bins != before
+
+
+def test_the_curriculum_opens_a_bin_when_the_speed_reaches_95_percent_over_a_second(make_env):
+    """"Once an episode reaches 95 % of the target velocity": the velocity along the command, averaged over a
+    sliding 1 s window, must get to 0.475 m/s at some point; the start-up does not count against it, a spike
+    shorter than the window does not count for it, and sideways speed does not count at all."""
+    env = make_env("HoneyBadger-TrackXY-JTP-v0", wrapped=True, curriculum=True)
+    ramp = [*np.linspace(0.0, 0.5, 200), *([0.5] * 60)]  # the whole episode's mean is 0.31 m/s
+    assert np.mean(ramp) < 0.95 * 0.5
+    assert _episode_of_speeds(env, ramp)
+    spike = [0.2] * 100 + [1.0] * 10 + [0.2] * 100  # one step at 1.0 m/s, but 0.4 m/s at best over 1 s
+    assert not _episode_of_speeds(env, spike)
+    assert not _episode_of_speeds(env, [0.3] * 200, sideways=0.5)  # 0.58 m/s in all, 0.3 along the command
+    assert not _episode_of_speeds(env, [0.5] * 39 + [0.0])  # shorter than the curriculum's 80 steps
+
+
 # ------------------------------------------------------------------------------------------ episode ends
 def _set_trunk(env, quat=None, angular_velocity=None, height=None):
     if quat is not None:

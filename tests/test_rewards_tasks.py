@@ -98,10 +98,13 @@ def test_curriculum_starts_backward_and_opens_bins_towards_forward():
     assert cur.bin_range("right", 0) == pytest.approx((-math.pi, -3 * math.pi / 4))
 
 
-def test_task_end_episode_feeds_the_curriculum_the_speed_along_the_command():
+def test_task_end_episode_feeds_the_curriculum_the_episodes_best_speed_along_the_command():
     task = Task("track_xy", curriculum=True)
     rng = np.random.default_rng(1)
-    command = task.sample_command(rng)
-    steps = 400
-    task.end_episode(command, command * steps * 0.96, steps)  # walked at 96 % of the command
+    task.sample_command(rng)
+    task.end_episode(-math.inf, 400)  # shorter than the window: nothing to judge
+    assert sum(task.curriculum.open_bins.values()) == 2
+    task.sample_command(rng)
+    task.end_episode(0.96 * 0.5, 400)  # reached 96 % of the command
     assert sum(task.curriculum.open_bins.values()) == 3
+    Task("track_x").end_episode(0.5, 400)  # no curriculum: a no-op
