@@ -44,17 +44,18 @@ class CrossQ(OffPolicyAlgorithm):
     the same weights and batch, one update equals sb3_contrib's to float32 round-off (``tests/test_crossq_parity.py``).
 
     Why it is faster (same arithmetic): the critic ensemble is one batched network (``baddbmm`` over stacked
-    weights) whose update is written out by hand (:mod:`sb3_crossq_loco.crossq.fused`: normalisation folded into the
-    linear layers, fewer passes over memory), batch (re)normalisation with a hand-written backward in the actor,
-    parameters in one flat buffer per network stepped by one fused Adam kernel, replay samples gathered
-    with one ``index_select`` from a preallocated tensor, no ``.item()`` device syncs per step (losses are averaged
-    lazily and logged at dump time), no weight gradients for the critic in the actor loss, and acting calls the
-    actor directly under ``torch.inference_mode``.
-    Measured on a shared 2-core Xeon (``HoneyBadger-TrackX-JTP-v0``, 256x256, batch 128, lr 5e-3, policy_delay 3,
-    UTD 1; learning phase only; two runs, each against sb3_contrib in the same process): 2.3x to 2.9x
-    sb3_contrib's env steps per second with 2 torch threads and 2.5x to 2.7x with 1 thread. On a quiet machine a
-    step took 5.7 ms (2 threads) and 7.6 ms (1 thread) before the hand-written critic update, within the 25 ms
-    per step a 40 Hz loop allows on one core. Details: ``benchmarks/CROSSQ_RESULTS.md``.
+    weights); the critic and the actor updates are written out by hand (:mod:`sb3_crossq_loco.crossq.fused`:
+    normalisation folded into the linear layers, fewer passes over memory, no autograd graph in the actor update,
+    only the action's gradient through the critics); parameters live in one flat buffer per network stepped by one
+    fused Adam kernel; replay samples are gathered with one ``index_select`` from a preallocated tensor; no
+    ``.item()`` device syncs per step (losses are averaged lazily and logged at dump time); acting calls the actor
+    directly under ``torch.inference_mode``.
+    Measured (``benchmarks/crossq_speed.py``: ``HoneyBadger-TrackX-JTP-v0``, 256x256, batch 128, lr 5e-3,
+    policy_delay 3, UTD 1; learning phase only; against sb3_contrib in the same process), 2026-12-16 on a 2-core
+    AMD EPYC: 5.8 ms per env step with 2 torch threads (2.60x sb3_contrib's env steps per second) and 7.4 ms with
+    1 thread (2.12x), within the 25 ms per step a 40 Hz loop allows on one core; on a shared 2-core Xeon before
+    the hand-written actor update, 2.3x to 2.9x (2 threads) and 2.5x to 2.7x (1). Details:
+    ``benchmarks/CROSSQ_RESULTS.md``.
 
     Logged values: ``train/critic_loss``, ``train/ent_coef`` (means over the updates since the last log dump),
     ``train/actor_loss``, ``train/ent_coef_loss`` (means over the actor updates since the last dump),
