@@ -73,7 +73,7 @@ def test_without_catch_up_a_slow_learner_lags_and_the_ratio_says_so(tmp_path, mo
 
 
 def test_a_standing_robot_is_not_put_down_for_a_small_lag(tmp_path, monkeypatch):
-    """With the default lag (40 updates), the ~15 updates owed after each 40-step episode are not worth putting a
-    standing robot down: only the session's end waits."""
-    session, summary, _, _ = _slow_learner_session(tmp_path, monkeypatch, "small_lag")
+    """Below ``catch_up_lag`` owed updates (here 100; the ~15 to 30 owed after each 40-step episode) a standing
+    robot is not put down for the learner: only the session's end waits."""
+    session, summary, _, _ = _slow_learner_session(tmp_path, monkeypatch, "small_lag", catch_up_lag=100)
     assert summary["catch_ups"] == 1 and summary["utd"] == 1.0
