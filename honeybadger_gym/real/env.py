@@ -342,28 +342,48 @@ class HoneyBadgerRealEnv(gym.Env):
 
         :return: None when standing, else why it failed (the motors are then in damping).
         """
+        return self._move_to(C.NOMINAL_JOINT_POS, self.stand_up_duration, self.settle_duration)
+
+    def sit_down(self) -> str | None:
+        """Lower the robot onto its belly under position control (the stand-up in reverse: smoothstep from the
+        measured pose to the folded crouch pose over ``stand_up_duration``), then send damping. For a pause
+        between two episodes that ended standing (an on-robot session's learner catching up): the robot is not
+        simply dropped, and the next :meth:`reset` stands it up from the crouch without the operator.
+
+        :return: None when it sat down, else why it stopped early (the motors are in damping either way).
+        :raises RuntimeError: if the robot's state is stale (link lost?).
+        """
+        reason = self._move_to(C.CROUCH_JOINT_POS, self.stand_up_duration, 0.0)
+        self.damp()
+        return reason
+
+    def _move_to(self, pose: np.ndarray, move_duration: float, hold_duration: float) -> str | None:
+        """Interpolate the joint targets from the measured pose to ``pose`` (smoothstep), then hold it.
+
+        :return: None when there, else why it failed (the motors are then in damping).
+        """
         ticker = Ticker(self.control_dt)
         state, stale = self._read()
         if state is None:
             self.damp()
-            raise RuntimeError(f"the robot's state is stale before standing up ({stale}): link lost?")
+            raise RuntimeError(f"the robot's state is stale before moving to a pose ({stale}): link lost?")
         if not state.is_finite():
             self.damp()
             return "safety:nan"
         start = np.minimum(np.maximum(state.joint_pos, C.JOINT_LOWER), C.JOINT_UPPER)
-        n_move = max(1, int(math.ceil(self.stand_up_duration / self.control_dt)))
-        n_hold = int(math.ceil(self.settle_duration / self.control_dt))
+        n_move = max(1, int(math.ceil(move_duration / self.control_dt)))
+        n_hold = int(math.ceil(hold_duration / self.control_dt))
         for k in range(1, n_move + n_hold + 1):
             s = min(k / n_move, 1.0)
             alpha = s * s * (3.0 - 2.0 * s)  # smoothstep: no jerk at either end
-            self._send(start + alpha * (C.NOMINAL_JOINT_POS - start))
+            self._send(start + alpha * (pose - start))
             ticker.wait()
             state, stale = self._read()
             if state is None:
                 self.damp()
-                raise RuntimeError(f"the robot's state went stale while standing up ({stale}): link lost?")
+                raise RuntimeError(f"the robot's state went stale while moving to a pose ({stale}): link lost?")
             cause = self.core.safety_trigger(state)
-            # the joint-limit margin does not apply while folded legs unfold: only NaN, tilt, speed, torque
+            # the joint-limit margin does not apply while legs fold or unfold: only NaN, tilt, speed, torque
             if cause is not None and not cause.startswith("joint_limit"):
                 self.damp()
                 return f"safety:{cause}"

@@ -114,7 +114,8 @@ class CrossQ(OffPolicyAlgorithm):
         :mod:`sb3_crossq_loco.crossq.fused` (no autograd graph; the critics' running statistics folded into their
         linear layers) when the actor and the critic allow it (normalisation layers, ReLU, vector observations, no
         gSDE) and neither ``use_compile`` nor a subclass's own ``_actor_loss`` is in use; same arithmetic as the
-        autograd path to float round-off. ``False`` always uses autograd.
+        autograd path to float round-off (at the lower log-std clamp, closer to the exact gradient than float32
+        autograd: :mod:`sb3_crossq_loco.crossq.fused`). ``False`` always uses autograd.
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {

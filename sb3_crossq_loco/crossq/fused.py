@@ -1,5 +1,12 @@
-"""The critic update of :class:`sb3_crossq_loco.CrossQ` written out by hand: forward and backward of the whole
-critic ensemble in one function, with the normalisation folded into the linear layers.
+"""The critic and actor updates of :class:`sb3_crossq_loco.CrossQ` written out by hand.
+
+:func:`critic_loss_and_grad`: forward and backward of the whole critic ensemble in one function, with the
+normalisation folded into the linear layers (below). :func:`actor_loss_and_grad`: the actor loss's forward and
+backward without an autograd graph, the critics' running statistics folded into their linear layers and only the
+action's gradient taken through them. The squashed Gaussian's gradient is taken in closed form: its Gaussian term
+does not depend on the mean or the log-std (``gaussian - mean = noise * std``), which autograd finds only after
+adding two terms of size ``noise / std`` that cancel; at the lower log-std clamp (std = e^-20) that leaves
+percent-level float32 round-off in autograd's gradient of the mean and none here.
 
 Why: on the CPUs this package targets, an update at batch 2 x 128 and width 256 is bound by memory traffic, not by
 arithmetic. Every element-wise pass over a ``(n_critics, 256, 256)`` activation streams 0.5 MB through a cache
@@ -17,9 +24,10 @@ backward, ReLU, gradient accumulation) makes about twice as many passes as neede
 - skips the input gradient of the first layer (the observations and actions need none);
 - writes every gradient straight into the flat gradient buffer (no zeroing, no accumulation).
 
-Same arithmetic as the autograd path (``CrossQ._critic_loss``) up to float round-off:
-``tests/test_crossq_fused.py`` checks loss, gradients and running statistics against it, for batch normalisation and
-batch renormalisation, and ``tests/test_crossq_parity.py`` checks a whole update against sb3_contrib.
+Same arithmetic as the autograd paths (``CrossQ._critic_loss``, ``CrossQ._actor_loss``) up to float round-off
+(except autograd's round-off at the lower log-std clamp, above): ``tests/test_crossq_fused.py`` checks losses,
+gradients and running statistics against them, for batch normalisation and batch renormalisation, and
+``tests/test_crossq_parity.py`` checks whole updates against sb3_contrib.
 """
 
 from collections.abc import Callable

@@ -129,9 +129,12 @@ class OnRobotSession:
     :param catch_up: on a machine whose updates take longer than a tick, the learner falls behind the loop; at an
         episode's end (and the session's) the session then waits, with the robot in damping, until the learner
         has done the updates it owes, for at most this many seconds per wait (``0``: never wait; the achieved UTD
-        is then what the machine gives). Waits are counted in the summary (``catch_ups``, ``catch_up_seconds``)
-    :param catch_up_lag: after an episode that ran to its time limit (the robot is standing), the robot is put down
-        for the learner only when it owes more than this many updates (after a fall it lies in damping anyway)
+        is then what the machine gives). Waits of this segment (since the start or the resume) are counted in the
+        summary (``catch_ups``, ``catch_up_seconds``)
+    :param catch_up_lag: after an episode that ran to its time limit (the robot is standing) the session waits only
+        when more than this many updates are owed, and first sits the robot down under position control (the real
+        env's ``sit_down()``), never dropping it; after a fall (the robot lies in damping anyway) and at the
+        session's end it waits whenever any are owed
     :param env: an env to use instead of making ``env_id`` (tests, custom set-ups); the session closes it
     """
 
@@ -471,6 +474,7 @@ class OnRobotSession:
         warmup_random = self.warmup_random
         lockstep: bool | None = None if not self.realtime else False
         episode_return, episode_length = 0.0, 0
+        terminated = False
         obs = self._reset()
         last_return = None
         while counters["steps"] < self.total_steps and not self._stop_requested:
@@ -530,9 +534,10 @@ class OnRobotSession:
                 self._episode_lengths.append(episode_length)
                 self._writer.log(steps, self._log_record(self._episode_velocity / max(episode_length, 1)))
                 episode_return, episode_length = 0.0, 0
-                if steps < self.total_steps and not self._stop_requested:
-                    if lockstep is False:
-                        self._catch_up(robot_down=terminated)
+                if steps < self.total_steps and not self._stop_requested and lockstep is False:
+                    # after a fall the robot lies in damping anyway: every owed update; a standing one only for a lag
+                    self._catch_up(standing=not terminated, lag=0 if terminated else self.catch_up_lag)
+                if steps < self.total_steps and not self._stop_requested and learner.error is None:
                     obs = self._reset()
                 last_return = None
             else:
@@ -540,25 +545,35 @@ class OnRobotSession:
                 last_return = time.perf_counter()
         if lockstep and not self._stop_requested:
             learner.wait_caught_up()
-        elif lockstep is False and not self._stop_requested:
-            self._catch_up(robot_down=True)  # the session is over: the robot goes to damping anyway
+        elif lockstep is False and not self._stop_requested and counters["steps"] >= self.total_steps:
+            self._catch_up(standing=not terminated, lag=0)  # the session is over: every owed update
 
-    def _catch_up(self, robot_down: bool) -> None:
+    def _catch_up(self, standing: bool, lag: int) -> None:
         """Between two episodes (and at the session's end), let a learner that fell behind do the updates it owes,
-        with the robot in damping, for at most ``catch_up`` seconds. A robot that is standing (the episode ran to
-        its time limit) is put down only when more than ``catch_up_lag`` updates are owed; after a fall it is in
-        damping anyway and every owed update is done. A stop request (Ctrl-C) ends the wait.
+        with the robot in damping, for at most ``catch_up`` seconds. Nothing happens unless more than ``lag``
+        updates are owed. A robot that is still standing (the episode ran to its time limit) is first sat down
+        under position control (``env.unwrapped.sit_down()``, the stand-up in reverse), never dropped; the next
+        reset stands it up again. A stop request (Ctrl-C) or a learner error ends the wait.
 
-        :param robot_down: the robot is already in damping (a fall, a safety trigger, or the session's end)
+        :param standing: the robot is standing (the episode ended at its time limit, or the session's last
+            episode was still running)
+        :param lag: owed updates that are tolerated without waiting
         """
         learner = self.learner
         assert learner is not None
         owed = learner.target() - learner.updates
-        if self.catch_up <= 0 or owed <= 0 or (not robot_down and owed <= self.catch_up_lag):
+        if self.catch_up <= 0 or owed <= max(lag, 0):
             return
-        keep_damping = getattr(self.env.unwrapped, "keep_damping", None)
+        env = self.env.unwrapped
         self._status = "catching up"
         start = time.monotonic()
+        sit_down = getattr(env, "sit_down", None)
+        if standing and callable(sit_down):
+            reason = sit_down()
+            if reason is not None:
+                print(f"warning: sitting the robot down for the learner stopped early ({reason}); the motors are "
+                      f"in damping", file=sys.stderr)
+        keep_damping = getattr(env, "keep_damping", None)
         deadline = start + self.catch_up
         with keep_damping() if callable(keep_damping) else contextlib.nullcontext():
             while not self._stop_requested and learner.error is None and time.monotonic() < deadline:
