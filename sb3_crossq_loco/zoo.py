@@ -188,14 +188,14 @@ def convert_redq_params(sampled: dict[str, Any]) -> dict[str, Any]:
 
 def convert_aqe_params(sampled: dict[str, Any]) -> dict[str, Any]:
     """Turn a trial's values from :func:`sample_aqe_params` into AQE keywords (``HYPERPARAMS_CONVERTER``):
-    ``n_dropped`` is the dropped share of the ``n_critics * n_heads`` target values, rounded.
+    ``n_dropped`` is the dropped share of the ``n_critics * n_heads`` target values, rounded half up.
 
     :param sampled: the values as stored in the study.
     :return: constructor keywords.
     """
     params = dict(sampled)
     values = params["n_critics"] * params["n_heads"]
-    params["n_dropped"] = int(round(params.pop("drop_fraction") * values))
+    params["n_dropped"] = int(params.pop("drop_fraction") * values + 0.5)  # rounded half up (0.5 of 5 -> 1)
     return _convert_ensemble_sac_params(params, ("n_critics", "n_heads"))
 
 

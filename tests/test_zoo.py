@@ -158,4 +158,9 @@ def test_baseline_samplers_give_the_algorithms_their_defining_settings(name):
         else:
             values = trial.params["n_critics"] * trial.params["n_heads"]
             assert (critic.n_critics, critic.n_heads) == (trial.params["n_critics"], trial.params["n_heads"])
-            assert model.n_dropped == round(trial.params["drop_fraction"] * values) < values
+            assert model.n_dropped == int(trial.params["drop_fraction"] * values + 0.5) < values
+    fixed = optuna.trial.FixedTrial({"learning_rate": 3e-4, "batch_size": 256, "one_minus_gamma": 0.01, "tau": 0.005,
+                                     "gradient_steps": 5, "net_arch": "medium", "n_critics": 5, "n_heads": 1,
+                                     "drop_fraction": 0.1})
+    if name == "aqe":
+        assert zoo.sample_aqe_params(fixed, 1, 1, {})["n_dropped"] == 1  # 0.1 of 5 values: half a value, rounded up
