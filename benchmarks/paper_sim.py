@@ -19,6 +19,7 @@ falls, safety triggers and the squared action-rate norm ||a_t - a_{t-1}||^2.
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import math
 import statistics
@@ -173,7 +174,8 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
     if learning_starts is not None:
         kwargs["learning_starts"] = learning_starts
     monitor = out / f"{env_id}_s{seed}"
-    env = Monitor(gym.make(env_id, **env_kwargs), str(monitor), info_keywords=("fell", "safety_trigger"))
+    keywords = ("fell", "safety_trigger") + (("curriculum_open_bins",) if env_kwargs.get("curriculum") else ())
+    env = Monitor(gym.make(env_id, **env_kwargs), str(monitor), info_keywords=keywords)
     model = CrossQ("MlpPolicy", env, seed=seed, n_threads=n_threads, **kwargs)
     start = time.perf_counter()
     model.learn(steps or config_steps)
@@ -191,9 +193,28 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
                    train_seconds=seconds,
                    training_episodes=len(episodes), falls_during_training=sum(bool(e.get("fell")) for e in episodes),
                    safety_during_training=_safety_count(f"{monitor}.monitor.csv"), episodes_log=episodes)
+    if env_kwargs.get("curriculum"):
+        summary["curriculum_opened"] = _curriculum_openings(f"{monitor}.monitor.csv")
     (out / "runs").mkdir(exist_ok=True)
     (out / "runs" / f"{env_id}_s{seed}.json").write_text(json.dumps(summary))
     return summary
+
+
+def _curriculum_openings(path: str) -> list[tuple[int, int, int]]:
+    """When the curriculum's bins opened: ``(env step, left bins, right bins)`` at the end of each training episode
+    whose count differs from the previous one's (the Monitor CSV's ``curriculum_open_bins`` column).
+    """
+    with open(path, encoding="utf-8") as f:
+        f.readline()
+        rows = list(csv.DictReader(f))
+    openings, step, last = [], 0, (1, 1)
+    for row in rows:
+        step += int(row["l"])
+        bins = tuple(int(b) for b in row["curriculum_open_bins"].strip("()[] ").split(","))
+        if bins != last:
+            openings.append((step, *bins))
+            last = bins
+    return openings
 
 
 def _safety_count(path: str) -> int:
@@ -249,6 +270,10 @@ def write_report(results: dict[str, list[dict[str, Any]]], out: Path) -> Path:
                                   + ("" if c["steps"] == MAX_EPISODE_STEPS else f" (ended at step {c['steps']})")
                                   for c in r["per_command"])
                 lines += ["", f"`{env_id}` seed {r['seed']}, tracking error per command (v_x, v_y) in m/s: {cells}."]
+            if "curriculum_opened" in r:
+                opened = ", ".join(f"step {s}: ({left}, {right})" for s, left, right in r["curriculum_opened"])
+                lines += ["", f"`{env_id}` seed {r['seed']}, curriculum bins open (left, right; 1 to 4 each) after "
+                              f"training episodes: {opened or 'none beyond the first (1, 1)'}."]
     path = out / "sim_results.md"
     path.write_text("\n".join(lines) + "\n")
     return path

@@ -74,3 +74,13 @@ def test_yaw_drift_counts_whole_turns():
     wobble = [0.05 * math.sin(2 * math.pi * 2 * dt * k) for k in range(401)]
     assert paper_sim.turned(wobble) == pytest.approx(wobble[-1] - wobble[0], abs=1e-12)
     assert paper_sim.turned([1.0]) == 0.0
+
+
+def test_curriculum_openings_are_read_from_the_monitor_file(tmp_path):
+    """The steps at which the curriculum's bins opened, from the Monitor's ``curriculum_open_bins`` column."""
+    paper_sim = _paper_sim_module()
+    path = tmp_path / "run.monitor.csv"
+    path.write_text('#{"t_start": 0}\nr,l,t,fell,safety_trigger,curriculum_open_bins\n'
+                    "1.0,400,1.0,False,,\"(1, 1)\"\n2.0,400,2.0,False,,\"(1, 2)\"\n"
+                    "3.0,200,3.0,True,,\"(1, 2)\"\n4.0,400,4.0,False,,\"(2, 2)\"\n")
+    assert paper_sim._curriculum_openings(str(path)) == [(800, 1, 2), (1400, 2, 2)]
