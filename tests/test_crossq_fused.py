@@ -261,3 +261,18 @@ def test_fused_path_survives_save_and_load(tmp_path):
     assert loaded._fused_critic and loaded._fused_actor
     batches = make_batches(2, seed=1)
     assert run(loaded, batches) == pytest.approx(run(model, batches), rel=1e-6)
+
+
+@pytest.mark.parametrize("fused_updates", [True, False])
+def test_module_zero_grad_does_not_cut_the_gradients_loose(fused_updates):
+    """``Module.zero_grad()`` sets every parameter's ``.grad`` to None; the next update still trains (the
+    gradients are bound back to the flat buffer the optimizer steps), exactly as without it."""
+    flags = dict(use_fused_critic=fused_updates, use_fused_actor=fused_updates)
+    ours, ref = make_model(CONFIGS["batch_norm_phase"], **flags), make_model(CONFIGS["batch_norm_phase"], **flags)
+    ref.policy.load_state_dict(ours.policy.state_dict())
+    ours.policy.zero_grad()
+    assert ours.actor.mu.weight.grad is None and ours.critic.linears[0].weight.grad is None
+    batches = make_batches(4)
+    assert run(ours, batches) == pytest.approx(run(ref, batches), rel=1e-6)
+    assert max_state_error(ref, ours) == 0.0
+    assert (ours.actor.mu.weight - make_model(CONFIGS["batch_norm_phase"]).actor.mu.weight).abs().max() > 0

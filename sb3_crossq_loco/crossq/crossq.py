@@ -493,7 +493,7 @@ class CrossQ(OffPolicyAlgorithm):
                 return _td_target(next_q, next_log_prob, rewards, not_dones, discounts, ent_coef)
 
             # Every gradient of the critic is overwritten: no zeroing needed (rebind as _zero_grad does)
-            critic.flat_params.grad = critic.flat_grad  # type: ignore[union-attr]
+            CrossQPolicy.bind_flat_grads(critic)
             return critic_loss_and_grad(critic, x, actions.shape[0], target)
 
     def _autograd_critic_update(
@@ -539,7 +539,7 @@ class CrossQ(OffPolicyAlgorithm):
         if self._fused_actor:
             assert noise is not None
             with th.no_grad():  # the hand-written actor loss and its gradient, then the entropy coefficient's
-                actor.flat_params.grad = actor.flat_grad  # type: ignore[union-attr]  # every gradient is overwritten
+                CrossQPolicy.bind_flat_grads(actor)  # every gradient is overwritten: no zeroing needed
                 actor_loss, log_prob = actor_loss_and_grad(actor, self.critic, obs, ent_coef, noise)
                 if self.ent_coef_optimizer is not None:
                     assert self.log_ent_coef is not None
@@ -657,8 +657,8 @@ def _zero_grad(net: th.nn.Module) -> None:
     if flat is None:
         net.optimizer.zero_grad(set_to_none=True)  # type: ignore[operator, union-attr]
     else:
-        # Rebind in case someone set the gradient to None (e.g. optimizer.zero_grad())
-        flat.grad = net.flat_grad  # type: ignore[assignment]
+        # Rebind in case someone set gradients to None (optimizer.zero_grad(), Module.zero_grad())
+        CrossQPolicy.bind_flat_grads(net)
         net.flat_grad.zero_()  # type: ignore[operator, union-attr]
 
 

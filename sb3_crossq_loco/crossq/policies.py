@@ -895,16 +895,36 @@ class CrossQPolicy(BasePolicy):
                 continue
             flat = nn.Parameter(th.cat([p.detach().reshape(-1) for p in params]))
             flat.grad = th.zeros_like(flat)
-            offset = 0
+            offset, views = 0, []
             for param in params:
                 n = param.numel()
                 param.data = flat.data[offset : offset + n].view_as(param)
                 param.grad = flat.grad[offset : offset + n].view_as(param)
+                views.append((param, param.grad))
                 offset += n
             # Plain attributes, not registered: the flat buffer must not appear in parameters() or state_dict()
             object.__setattr__(net, "flat_params", flat)
             object.__setattr__(net, "flat_grad", flat.grad)
+            object.__setattr__(net, "_grad_views", views)
             net.optimizer = self._make_optimizer([flat], net.optimizer.param_groups[0]["lr"])
+
+    @staticmethod
+    def bind_flat_grads(net: nn.Module) -> None:
+        """Point every parameter's ``.grad`` of a flattened ``net`` back at its view of the flat gradient buffer
+        (``Module.zero_grad()`` sets them to None; autograd would then write fresh tensors the optimizer never
+        sees, and the hand-written updates would have nowhere to write). A few identity checks; a no-op for a
+        network that is not flattened.
+
+        :param net: the actor or the critic
+        """
+        flat = getattr(net, "flat_params", None)
+        if flat is None:
+            return
+        if flat.grad is not net.flat_grad:
+            flat.grad = net.flat_grad
+        for param, view in net._grad_views:
+            if param.grad is not view:
+                param.grad = view
 
     def _apply(self, fn: Any, recurse: bool = True) -> "CrossQPolicy":
         """Keep the flat buffers of :meth:`flatten_parameters` through ``.to()``, ``.double()`` and the like.
@@ -919,6 +939,7 @@ class CrossQPolicy(BasePolicy):
             states[id(net)] = net.optimizer.state_dict()
             object.__setattr__(net, "flat_params", None)
             object.__setattr__(net, "flat_grad", None)
+            object.__setattr__(net, "_grad_views", [])
         super()._apply(fn, recurse)
         if flat_nets:
             for net in flat_nets:  # fresh, separate gradients: flatten_parameters makes views of a new buffer
