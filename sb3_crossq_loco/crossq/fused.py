@@ -45,6 +45,8 @@ from sb3_crossq_loco.crossq.policies import (
     CrossQCritic,
     batch_affine,
     batch_input_grad_coef,
+    batch_norm_grads,
+    batch_norm_train,
     batch_scale_grad,
 )
 
@@ -196,38 +198,28 @@ def supports_fused_actor(actor: Actor, critic: CrossQCritic) -> bool:
 
 
 def _actor_normalise(norm: BatchRenorm, h: th.Tensor) -> tuple[th.Tensor, _Layer, th.Tensor]:
-    """Training-mode (re)normalisation of a ``(B, d)`` actor activation, as ``_BatchRenormFunction.forward``
-    (the centred copy is kept: at 128 rows it is cheap, and the backward needs it).
+    """Training-mode (re)normalisation of a ``(B, d)`` actor activation, as ``BatchRenorm.forward`` (the centred
+    copy is kept: at 128 rows it is cheap, and the backward needs it).
     """
     layer = _Layer()
-    mean = h.mean(dim=-2, keepdim=True)
-    xc = h - mean
-    var = (xc * xc).sum(dim=-2, keepdim=True).div_(h.shape[-2] - 1)
     renorm_active = norm._renorm_active
     norm.advance()
-    a, shift, inv, layer.renorm = batch_affine(
-        mean, var, norm.ra_mean, norm.ra_var, norm.scale, norm.bias, norm.eps, renorm_active, norm.rmax, norm.dmax
+    y, xc, layer.a, layer.inv, layer.renorm = batch_norm_train(
+        h, norm.scale, norm.bias, norm.ra_mean, norm.ra_var, norm.momentum, norm.eps, renorm_active, norm.rmax,
+        norm.dmax,
     )
-    y = th.addcmul(shift, xc, a)
-    norm.ra_mean.lerp_(mean.squeeze(-2), norm.momentum)
-    norm.ra_var.lerp_(var.squeeze(-2), norm.momentum)
-    layer.h, layer.a, layer.inv = h, a, inv
+    layer.h = h
     return y, layer, xc
 
 
 def _actor_norm_backward(norm: BatchRenorm, layer: _Layer, xc: th.Tensor, grad: th.Tensor, input_grad: bool
                          ) -> th.Tensor | None:
     """Write the normalisation's parameter gradients; return its input gradient (if ``input_grad``)."""
-    m = xc.shape[-2]
-    dbias = grad.sum(dim=-2, keepdim=True)
-    dscale = batch_scale_grad((grad * xc).sum(dim=-2, keepdim=True), dbias, layer.inv, layer.renorm)
+    dx, dscale, dbias = batch_norm_grads(grad, xc, norm.scale, layer.a, layer.inv, layer.renorm, input_grad)
     assert norm.scale.grad is not None and norm.bias.grad is not None
     norm.scale.grad.copy_(dscale.squeeze(-2))
     norm.bias.grad.copy_(dbias.squeeze(-2))
-    if not input_grad:
-        return None
-    coef = batch_input_grad_coef(dscale, dbias, norm.scale, layer.inv, layer.renorm, m)
-    return th.addcmul(th.addcmul(-layer.a * dbias / m, xc, coef), grad, layer.a)
+    return dx
 
 
 def actor_loss_and_grad(

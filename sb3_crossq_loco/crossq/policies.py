@@ -259,6 +259,79 @@ def batch_input_grad_coef(
     return -s2 * inv_sigma**2 / (m - 1)
 
 
+def batch_norm_train(
+    x: th.Tensor,
+    scale: th.Tensor,
+    bias: th.Tensor,
+    ra_mean: th.Tensor,
+    ra_var: th.Tensor,
+    momentum: float,
+    eps: float,
+    renorm_active: bool,
+    rmax: float,
+    dmax: float,
+) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor, tuple[th.Tensor, th.Tensor, th.Tensor] | None]:
+    """Training-mode batch (re)normalisation over dimension -2 (unbiased batch variance), updating the running
+    statistics in place; no autograd of its own (see :class:`_BatchRenormFunction`).
+
+    :param x: Input ``(batch, features)`` or ``(members or 1, batch, features)``
+    :param scale: Affine scale
+    :param bias: Affine bias
+    :param ra_mean: Running mean (updated)
+    :param ra_var: Running variance (updated)
+    :param momentum: Rate of the running statistics' moving average
+    :param eps: Added to the variance
+    :param renorm_active: Renormalise (after the warm-up)
+    :param rmax: Clip bound of ``r``
+    :param dmax: Clip bound of ``d``
+    :return: The output ``y = a * xc + b``, the centred input ``xc``, ``a``, ``1 / sigma`` and the renorm factors
+        of :func:`batch_affine` (what :func:`batch_norm_grads` needs)
+    """
+    m = x.shape[-2]
+    mean = x.mean(dim=-2, keepdim=True)
+    xc = x - mean
+    var = (xc * xc).sum(dim=-2, keepdim=True) / (m - 1)
+    a, b, inv_sigma, renorm = batch_affine(mean, var, ra_mean, ra_var, scale, bias, eps, renorm_active, rmax, dmax)
+    y = th.addcmul(b, xc, a)
+    # Running statistics (torch convention: new = old + momentum * (batch - old)), from the raw batch stats
+    if mean.dim() != ra_mean.dim():
+        mean, var = mean.squeeze(-2), var.squeeze(-2)
+    ra_mean.lerp_(mean, momentum)
+    ra_var.lerp_(var, momentum)
+    return y, xc, a, inv_sigma, renorm
+
+
+def batch_norm_grads(
+    grad: th.Tensor,
+    xc: th.Tensor,
+    scale: th.Tensor,
+    a: th.Tensor,
+    inv_sigma: th.Tensor,
+    renorm: tuple[th.Tensor, th.Tensor, th.Tensor] | None,
+    input_grad: bool = True,
+) -> tuple[th.Tensor | None, th.Tensor, th.Tensor]:
+    """Backward of :func:`batch_norm_train`.
+
+    :param grad: Gradient of the output
+    :param xc: Centred input (from :func:`batch_norm_train`)
+    :param scale: Affine scale
+    :param a: ``scale / sigma``
+    :param inv_sigma: ``1 / sigma``
+    :param renorm: Renorm factors, or None
+    :param input_grad: Also compute the input gradient
+    :return: ``dx`` (None unless ``input_grad``; the shape of ``grad``), ``dscale`` and ``dbias`` (kept dimensions)
+    """
+    m = xc.shape[-2]
+    dbias = grad.sum(dim=-2, keepdim=True)
+    s_gxc = (grad * xc).sum(dim=-2, keepdim=True)
+    dscale = batch_scale_grad(s_gxc, dbias, inv_sigma, renorm)
+    dx = None
+    if input_grad:
+        coef = batch_input_grad_coef(dscale, dbias, scale, inv_sigma, renorm, m)
+        dx = th.addcmul(th.addcmul(-a * dbias / m, xc, coef), grad, a)
+    return dx, dscale, dbias
+
+
 class _BatchRenormFunction(th.autograd.Function):
     """Training-mode batch (re)normalisation with a hand-written backward: 5 large tensor ops forward and at most
     5 backward, instead of the ~20 nodes autograd records for the same formula. Same arithmetic as
@@ -286,17 +359,9 @@ class _BatchRenormFunction(th.autograd.Function):
         rmax: float,
         dmax: float,
     ) -> th.Tensor:
-        m = x.shape[-2]
-        mean = x.mean(dim=-2, keepdim=True)
-        xc = x - mean
-        var = (xc * xc).sum(dim=-2, keepdim=True) / (m - 1)
-        a, b, inv_sigma, renorm = batch_affine(mean, var, ra_mean, ra_var, scale, bias, eps, renorm_active, rmax, dmax)
-        y = th.addcmul(b, xc, a)
-        # Running statistics (torch convention: new = old + momentum * (batch - old)), from the raw batch stats
-        if mean.dim() != ra_mean.dim():
-            mean, var = mean.squeeze(-2), var.squeeze(-2)
-        ra_mean.lerp_(mean, momentum)
-        ra_var.lerp_(var, momentum)
+        y, xc, a, inv_sigma, renorm = batch_norm_train(
+            x, scale, bias, ra_mean, ra_var, momentum, eps, renorm_active, rmax, dmax
+        )
         ctx.save_for_backward(xc, scale, a, inv_sigma, *(renorm or ()))
         ctx.renorm_active = renorm_active
         ctx.x_shape = x.shape
@@ -306,16 +371,9 @@ class _BatchRenormFunction(th.autograd.Function):
     def backward(ctx: Any, grad: th.Tensor) -> tuple[th.Tensor | None, ...]:  # type: ignore[override]
         xc, scale, a, inv_sigma, *saved = ctx.saved_tensors
         renorm = tuple(saved) if ctx.renorm_active else None
-        m = xc.shape[-2]
-        dbias = grad.sum(dim=-2, keepdim=True)
-        s_gxc = (grad * xc).sum(dim=-2, keepdim=True)
-        dscale = batch_scale_grad(s_gxc, dbias, inv_sigma, renorm)
-        dx = None
-        if ctx.needs_input_grad[0]:
-            coef = batch_input_grad_coef(dscale, dbias, scale, inv_sigma, renorm, m)
-            dx = th.addcmul(th.addcmul(-a * dbias / m, xc, coef), grad, a)
-            if dx.shape != ctx.x_shape:  # input shared by all ensemble members
-                dx = dx.sum(dim=0, keepdim=True)
+        dx, dscale, dbias = batch_norm_grads(grad, xc, scale, a, inv_sigma, renorm, ctx.needs_input_grad[0])
+        if dx is not None and dx.shape != ctx.x_shape:  # input shared by all ensemble members
+            dx = dx.sum(dim=0, keepdim=True)
         dscale = dscale.reshape(scale.shape) if ctx.needs_input_grad[1] else None
         dbias = dbias.reshape(scale.shape) if ctx.needs_input_grad[2] else None
         return dx, dscale, dbias, None, None, None, None, None, None, None
