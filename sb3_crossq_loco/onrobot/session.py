@@ -236,7 +236,6 @@ class OnRobotSession:
         self._episode_velocity = 0.0
         self._status = "starting"
         self._start_time = time.monotonic()
-        self.utd_at_end: float | None = None
         self.loop_reniced = False
         self.catch_ups = 0  # waits for the learner between episodes (this segment)
         self.catch_up_seconds = 0.0
@@ -562,7 +561,7 @@ class OnRobotSession:
         learner = self.learner
         assert learner is not None
         owed = learner.target() - learner.updates
-        if self.catch_up <= 0 or owed <= max(lag, 0):
+        if self.catch_up <= 0 or owed <= lag:
             return
         env = self.env.unwrapped
         self._status = "catching up"
@@ -648,7 +647,6 @@ class OnRobotSession:
                 print(f"warning: damping failed: {damp_error}", file=sys.stderr)
         if self.learner is not None:
             self.learner.stop()
-            self.utd_at_end = self.learner.achieved_utd()  # with the update that was running when the loop ended
         writer = self._writer
         checkpoint_error: BaseException | None = None
         if writer is not None:
@@ -696,7 +694,8 @@ class OnRobotSession:
             "updates": int(self.model._n_updates),
             "learning_starts": int(self.model.learning_starts),
             "utd_target": self.utd,
-            "utd": self.utd_at_end,
+            # after the learner stopped: with the update that was running when the loop ended
+            "utd": learner.achieved_utd() if learner is not None else None,
             "update_seconds_mean": (learner.update_time / max(learner.updates_this_segment(), 1)
                                     if learner is not None else None),
             "overrun_fraction": counters["overruns"] / counters["timed_ticks"] if counters["timed_ticks"] else None,
