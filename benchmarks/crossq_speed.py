@@ -2,7 +2,11 @@
 per env step (SAC-20), all with 256x256 actor and critic and 2 critics, the paper's hyperparameters (CrossQ: batch
 128, lr 5e-3, policy_delay 3, UTD 1; SAC-20: batch 256, lr 3e-3), in ONE process.
 
-Only the learning phase is timed: every model first collects ``--learning-starts`` random steps (untimed), then the
+"crossq (ours)" is what ``learn()`` runs by default for 10,000 updates or more (``use_compile="auto"``: the updates
+compiled by ``torch.compile``), "crossq (ours, eager)" what it runs for shorter calls (the same updates, eagerly).
+
+Only the learning phase is timed: every model first collects ``--learning-starts`` random steps and does
+``--warmup-steps`` updates (untimed; the compilation happens there, and its time is printed), then the
 algorithms take turns (the order rotates every repetition) at ``learn(--steps, reset_num_timesteps=False)``; the
 script prints the median over ``--repeats`` turns and the ratios to sb3_contrib's CrossQ, for each torch thread count
 in ``--threads``. One core's 40 Hz budget is 25 ms per env step, learning included.
@@ -44,21 +48,27 @@ def make_env(env_id: str) -> gym.Env:
 
 
 def algorithms(
-    env_id: str, learning_starts: int, compiled: bool, policy_delay: int = 3, autograd: bool = False
+    env_id: str, learning_starts: int, policy_delay: int = 3, autograd: bool = False
 ) -> dict[str, Callable[[int], BaseAlgorithm]]:
     """Constructors of the compared algorithms (``seed -> model``).
 
     :param env_id: Gymnasium id
     :param learning_starts: Random steps before learning (identical for all)
-    :param compiled: Also benchmark ``CrossQ(use_compile=True)``
     :param policy_delay: CrossQ's ``policy_delay`` (both implementations)
-    :param autograd: Also benchmark ``CrossQ(use_fused_critic=False, use_fused_actor=False)`` (both updates through
-        autograd)
+    :param autograd: Also benchmark ``CrossQ(use_compile=False, use_fused_critic=False, use_fused_actor=False)``
+        (both updates through autograd, eagerly)
     :return: Name -> constructor
     """
     crossq = dict(learning_rate=5e-3, batch_size=128, learning_starts=learning_starts, policy_delay=policy_delay)
     algos: dict[str, Callable[[int], BaseAlgorithm]] = {
-        "crossq (ours)": lambda seed: CrossQ("MlpPolicy", make_env(env_id), policy_kwargs=NET, seed=seed, **crossq),
+        # What learn() of 10,000 updates or more runs by default (use_compile="auto"): the compiled updates
+        "crossq (ours)": lambda seed: CrossQ(
+            "MlpPolicy", make_env(env_id), policy_kwargs=NET, seed=seed, use_compile=True, **crossq
+        ),
+        # What shorter learn() calls run by default: the same updates, eagerly
+        "crossq (ours, eager)": lambda seed: CrossQ(
+            "MlpPolicy", make_env(env_id), policy_kwargs=NET, seed=seed, use_compile=False, **crossq
+        ),
         "sb3_contrib CrossQ": lambda seed: sb3_contrib.CrossQ(
             "MlpPolicy", make_env(env_id), policy_kwargs=NET, seed=seed, **crossq
         ),
@@ -76,12 +86,8 @@ def algorithms(
     }
     if autograd:
         algos["crossq (ours, autograd)"] = lambda seed: CrossQ(
-            "MlpPolicy", make_env(env_id), policy_kwargs=NET, seed=seed, use_fused_critic=False,
+            "MlpPolicy", make_env(env_id), policy_kwargs=NET, seed=seed, use_compile=False, use_fused_critic=False,
             use_fused_actor=False, **crossq
-        )
-    if compiled:
-        algos["crossq (ours, compiled)"] = lambda seed: CrossQ(
-            "MlpPolicy", make_env(env_id), policy_kwargs=NET, seed=seed, use_compile=True, **crossq
         )
     return algos
 
@@ -95,12 +101,17 @@ def bench(args: argparse.Namespace, threads: int) -> dict[str, Any]:
     """
     th.set_num_threads(threads)
     models = {}
-    makers = algorithms(args.env, args.learning_starts, args.compile, args.policy_delay, args.autograd)
+    makers = algorithms(args.env, args.learning_starts, args.policy_delay, args.autograd)
     if args.no_sac:
         makers.pop("SAC-20")
     for name, make in makers.items():
         model = make(0)
-        model.learn(args.learning_starts + args.warmup_steps)  # random phase, then a few untimed updates
+        model.learn(args.learning_starts)  # the random phase
+        start = time.perf_counter()
+        model.learn(args.warmup_steps, reset_num_timesteps=False)  # a few untimed updates (and the compilation)
+        seconds = time.perf_counter() - start
+        print(f"  [{threads} thread(s)] {name}: {args.warmup_steps} warm-up steps in {seconds:.1f} s"
+              + (" (compilation included)" if getattr(model, "_compiled", False) else ""), flush=True)
         models[name] = model
     names = list(models)
     times: dict[str, list[float]] = {name: [] for name in names}
@@ -133,7 +144,6 @@ def main() -> None:
     parser.add_argument("--threads", default="2,1", help="comma-separated torch thread counts")
     parser.add_argument("--learning-starts", type=int, default=1000, help="random steps before learning (untimed)")
     parser.add_argument("--warmup-steps", type=int, default=50, help="untimed learning steps before the first turn")
-    parser.add_argument("--compile", action="store_true", help="also time CrossQ(use_compile=True)")
     parser.add_argument(
         "--autograd",
         action="store_true",

@@ -306,6 +306,34 @@ def test_compile_failure_falls_back_to_eager(monkeypatch):
     assert not model.use_compile and model._n_updates == 20
 
 
+def test_auto_compile_only_for_long_learn_runs(monkeypatch):
+    """``use_compile="auto"`` compiles at a ``learn()`` call that brings at least ``COMPILE_AUTO_MIN_UPDATES``
+    updates (counted after the random phase, per ``train_freq`` and ``gradient_steps``), never for a shorter one."""
+    import sb3_crossq_loco.crossq.crossq as crossq_module
+
+    compiled = []
+    monkeypatch.setattr(th, "compile", lambda fn, **kwargs: compiled.append(fn) or fn)
+    monkeypatch.setattr(crossq_module, "COMPILE_AUTO_MIN_UPDATES", 150)
+    short = CrossQ("MlpPolicy", "Pendulum-v1", **FAST)  # 100 random steps
+    assert short.use_compile == "auto" and not short._compiled
+    short.learn(240)  # 140 updates
+    assert not short._compiled and not compiled
+    long = CrossQ("MlpPolicy", "Pendulum-v1", **FAST)
+    long.learn(250)  # 150 updates
+    assert long._compiled and len(compiled) == 2 and long._n_updates == 150
+    assert long.use_compile == "auto"  # what is saved: a loaded model decides again
+    sparse = CrossQ("MlpPolicy", "Pendulum-v1", train_freq=4, gradient_steps=2, **FAST)
+    assert sparse._planned_updates(300) == 150 and CrossQ("MlpPolicy", "Pendulum-v1", gradient_steps=-1, **FAST
+                                                          )._planned_updates(300) == 300
+    short.learn(160, reset_num_timesteps=False)  # the random phase is over: 160 updates
+    assert short._compiled and short._n_updates == 300
+    never = CrossQ("MlpPolicy", "Pendulum-v1", use_compile=False, **FAST)
+    never.learn(300)
+    assert not never._compiled and len(compiled) == 4
+    with pytest.raises(ValueError, match="use_compile"):
+        CrossQ("MlpPolicy", "Pendulum-v1", use_compile="yes")
+
+
 def test_gsde_runs():
     model = CrossQ("MlpPolicy", "Pendulum-v1", use_sde=True, **FAST)
     model.learn(150)

@@ -228,7 +228,7 @@ def _subclass(cls):
         (lambda: make_model(dict(net_arch=[32, 32]), use_fused_critic=False), False, True),
         (lambda: make_model(dict(net_arch=[32, 32]), use_fused_actor=False), True, False),
         (lambda: make_model(dict(net_arch=[32, 32]), use_sde=True), True, False),
-        (lambda: make_model(dict(net_arch=[32, 32]), use_compile=True), False, False),
+        (lambda: make_model(dict(net_arch=[32, 32]), use_compile=True), True, True),
         (lambda: _subclass(OwnLossCrossQ), False, True),
         (lambda: _subclass(OwnActorLossCrossQ), True, False),
     ],
@@ -276,3 +276,21 @@ def test_module_zero_grad_does_not_cut_the_gradients_loose(fused_updates):
     assert run(ours, batches) == pytest.approx(run(ref, batches), rel=1e-6)
     assert max_state_error(ref, ours) == 0.0
     assert (ours.actor.mu.weight - make_model(CONFIGS["batch_norm_phase"]).actor.mu.weight).abs().max() > 0
+
+
+def test_compiled_updates_equal_the_eager_ones():
+    """``use_compile=True`` compiles the hand-written updates: same losses, parameters, running statistics and step
+    counters as eager mode over 6 updates, through the start of renormalisation (a second compiled graph)."""
+    config = CONFIGS["batch_renorm_active"]
+    compiled, eager = make_model(config, use_compile=True), make_model(config, use_compile=False)
+    assert compiled._compiled and compiled._fused_critic and compiled._fused_actor and not eager._compiled
+    eager.policy.load_state_dict(compiled.policy.state_dict())
+    batches = make_batches(6)
+    for expected, actual in zip(run(eager, batches), run(compiled, batches)):
+        assert actual == pytest.approx(expected, rel=1e-5)
+    assert compiled._compiled  # no fallback to eager happened
+    assert max_state_error(eager, compiled) < 1e-5
+    for net in ("critic", "actor"):
+        steps = [n.n_updates for n in getattr(compiled, net).norms]
+        assert steps == [n.n_updates for n in getattr(eager, net).norms] == [6 if net == "critic" else 3] * len(steps)
+    assert all(n._renorm_active for n in compiled.critic.norms)

@@ -10,7 +10,7 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule, TrainFrequencyUnit
 
 from sb3_crossq_loco.crossq.buffers import TensorReplayBuffer
 from sb3_crossq_loco.crossq.fused import (
@@ -20,6 +20,9 @@ from sb3_crossq_loco.crossq.fused import (
     supports_fused_critic,
 )
 from sb3_crossq_loco.crossq.policies import NORMS, Actor, CrossQCritic, CrossQPolicy, MlpPolicy, MultiInputPolicy
+
+COMPILE_AUTO_MIN_UPDATES = 10_000
+"""With ``use_compile="auto"``, a :meth:`CrossQ.learn` call that will do at least this many updates compiles them."""
 
 SelfCrossQ = TypeVar("SelfCrossQ", bound="CrossQ")
 
@@ -101,10 +104,15 @@ class CrossQ(OffPolicyAlgorithm):
     :param _init_setup_model: Whether or not to build the network at the creation of the instance
     :param n_threads: If given, ``torch.set_num_threads(n_threads)`` at construction (a process-wide setting);
         ``None`` leaves the torch default
-    :param use_compile: Run the critic and actor losses (forward and backward) through ``torch.compile``
-        (inductor). Off by default: on a 2-core CPU it saved only ~10 % per update and costs tens of seconds of
-        compilation; falls back to eager mode with a warning if compilation fails. The random draws are made
-        eagerly either way, so compiled and eager runs differ only by float round-off. Not used with gSDE.
+    :param use_compile: Run the updates through ``torch.compile`` (inductor): the hand-written critic and actor
+        updates where they apply (see ``use_fused_critic``, ``use_fused_actor``: about a quarter less time per update
+        on a 2-core CPU, benchmarks/CROSSQ_RESULTS.md), else the autograd losses with their backward. ``"auto"``
+        (default) compiles at the first :meth:`learn` call that will do at least ``COMPILE_AUTO_MIN_UPDATES``
+        (10,000) updates, where the compilation (about 20 s on a 2-core CPU the first time, a few seconds once
+        torch's on-disk cache holds it) pays; shorter runs and direct :meth:`train` calls stay eager. ``True``
+        compiles from the first update, ``False`` never. Falls back to eager mode with a warning if compilation
+        fails. The random draws are made eagerly either way, so compiled and eager runs differ only by float
+        round-off. Not used with gSDE.
     :param use_fused_critic: Update the critic with the hand-written forward and backward of
         :mod:`sb3_crossq_loco.crossq.fused` (normalisation folded into the linear layers, about a quarter fewer
         passes over memory) when the critic allows it (normalisation layers, ReLU, vector observations) and neither
@@ -156,7 +164,7 @@ class CrossQ(OffPolicyAlgorithm):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
         n_threads: int | None = None,
-        use_compile: bool = False,
+        use_compile: bool | str = "auto",
         use_fused_critic: bool = True,
         use_fused_actor: bool = True,
     ) -> None:
@@ -170,6 +178,8 @@ class CrossQ(OffPolicyAlgorithm):
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
         if policy_delay < 1:
             raise ValueError(f"policy_delay must be >= 1, got {policy_delay}")
+        if use_compile not in (True, False, "auto"):
+            raise ValueError(f"use_compile must be True, False or 'auto', got {use_compile!r}")
         if n_threads is not None:
             th.set_num_threads(n_threads)
         self.n_threads = n_threads
@@ -367,24 +377,8 @@ class CrossQ(OffPolicyAlgorithm):
     def _joint_critic_input(
         self, obs: Any, actions: th.Tensor, next_obs: Any, noise: th.Tensor | None
     ) -> tuple[th.Tensor, th.Tensor]:
-        """The critic's input for ONE joint pass of (o, a) and (o', a' ~ pi(o')) (the batch statistics are those
-        of the mixture), with a' drawn from the actor with running statistics.
-
-        :param obs: Observations (tensor or dict of tensors)
-        :param actions: Actions in [-1, 1]
-        :param next_obs: Next observations
-        :param noise: Standard normal noise of a' ~ pi(o') (``None``: drawn inside)
-        :return: ``cat(features, actions)`` of the current rows then the next rows, ``(2B, features + A)``, and
-            ``log pi(a'|o')``, ``(B, 1)``
-        """
-        with th.no_grad():
-            next_actions, next_log_prob = self.actor.action_log_prob(next_obs, train=False, noise=noise)
-        if isinstance(obs, dict):
-            all_obs = {key: th.cat([obs[key], next_obs[key]]) for key in obs}
-        else:
-            all_obs = th.cat([obs, next_obs])
-        features = self.critic.features(all_obs)
-        return th.cat([features, th.cat([actions, next_actions])], dim=1), next_log_prob.unsqueeze(1)
+        """The critic's input for ONE joint pass of (o, a) and (o', a' ~ pi(o')): :func:`_joint_critic_input`."""
+        return _joint_critic_input(self.actor, self.critic, obs, actions, next_obs, noise)
 
     def _actor_loss(self, obs: Any, ent_coef: th.Tensor, noise: th.Tensor | None) -> tuple[th.Tensor, th.Tensor]:
         """Actor loss (training-mode statistics of the actor; critic with running statistics, no critic gradient).
@@ -400,27 +394,50 @@ class CrossQ(OffPolicyAlgorithm):
         q_pi = critic.q_values(th.cat([critic.features(obs), actions_pi], dim=1), train=False, detach_params=True)
         return (ent_coef * log_prob - q_pi.min(dim=0).values).mean(), log_prob
 
-    def _setup_compile(self) -> None:
-        """Wrap the two loss functions with ``torch.compile`` (if ``use_compile``), else use them eagerly."""
+    def _setup_compile(self, compile_now: bool | None = None) -> None:
+        """Choose the update paths (hand-written or autograd) and wrap them with ``torch.compile`` if asked.
+
+        :param compile_now: Compile; ``None``: if ``use_compile is True``
+        """
+        if compile_now is None:
+            compile_now = self.use_compile is True
         self._critic_loss_fn = self._critic_loss
         self._actor_loss_fn = self._actor_loss
+        self._fused_critic_fn = _fused_critic_pass
+        self._fused_actor_fn = actor_loss_and_grad
         self._compiled = False
         self._fused_critic = (
             self.use_fused_critic
-            and not self.use_compile
             and type(self)._critic_loss is CrossQ._critic_loss
             and supports_fused_critic(self.critic)
         )
         self._fused_actor = (
             self.use_fused_actor
-            and not self.use_compile
             and type(self)._actor_loss is CrossQ._actor_loss
             and supports_fused_actor(self.actor, self.critic)
         )
-        if self.use_compile and not self.use_sde:
-            self._critic_loss_fn = th.compile(self._critic_loss, dynamic=False)  # type: ignore[assignment]
-            self._actor_loss_fn = th.compile(self._actor_loss, dynamic=False)  # type: ignore[assignment]
+        if compile_now and not self.use_sde:
+            if self._fused_critic:
+                self._fused_critic_fn = th.compile(_fused_critic_pass, dynamic=False)
+            else:
+                self._critic_loss_fn = th.compile(self._critic_loss, dynamic=False)  # type: ignore[assignment]
+            if self._fused_actor:
+                self._fused_actor_fn = th.compile(actor_loss_and_grad, dynamic=False)
+            else:
+                self._actor_loss_fn = th.compile(self._actor_loss, dynamic=False)  # type: ignore[assignment]
             self._compiled = True
+
+    def _call_update(self, name: str, *args: Any) -> Any:
+        """Call the update function held in attribute ``name``; if compiled and it fails (``torch.compile`` can fail
+        at the first call), fall back to eager mode and call it again.
+        """
+        try:
+            return getattr(self, name)(*args)
+        except Exception as error:  # never lose the run to the compiler
+            if not self._compiled:
+                raise
+            self._compile_failed(error)
+            return getattr(self, name)(*args)
 
     def _compile_failed(self, error: Exception) -> None:
         warnings.warn(
@@ -481,20 +498,20 @@ class CrossQ(OffPolicyAlgorithm):
         noise: th.Tensor | None,
     ) -> th.Tensor:
         """The critic loss and its gradient by :func:`sb3_crossq_loco.crossq.fused.critic_loss_and_grad` (same
-        maths as :meth:`_critic_loss` and its backward).
+        maths as :meth:`_critic_loss` and its backward), eager or compiled.
 
         :return: The critic loss (the gradients are in the critic's parameters)
         """
-        critic = self.critic
         with th.no_grad():
-            x, next_log_prob = self._joint_critic_input(obs, actions, next_obs, noise)
-
-            def target(next_q: th.Tensor) -> th.Tensor:
-                return _td_target(next_q, next_log_prob, rewards, not_dones, discounts, ent_coef)
-
             # Every gradient of the critic is overwritten: no zeroing needed (rebind as _zero_grad does)
-            CrossQPolicy.bind_flat_grads(critic)
-            return critic_loss_and_grad(critic, x, actions.shape[0], target)
+            CrossQPolicy.bind_flat_grads(self.critic)
+            loss = self._call_update(
+                "_fused_critic_fn", self.actor, self.critic, obs, actions, next_obs, rewards, not_dones, discounts,
+                ent_coef, noise,
+            )
+            if self._compiled:
+                self.critic.advance_norms()
+        return loss
 
     def _autograd_critic_update(
         self,
@@ -540,7 +557,9 @@ class CrossQ(OffPolicyAlgorithm):
             assert noise is not None
             with th.no_grad():  # the hand-written actor loss and its gradient, then the entropy coefficient's
                 CrossQPolicy.bind_flat_grads(actor)  # every gradient is overwritten: no zeroing needed
-                actor_loss, log_prob = actor_loss_and_grad(actor, self.critic, obs, ent_coef, noise)
+                actor_loss, log_prob = self._call_update("_fused_actor_fn", actor, self.critic, obs, ent_coef, noise)
+                if self._compiled:
+                    actor.advance_norms()
                 if self.ent_coef_optimizer is not None:
                     assert self.log_ent_coef is not None
                     # d/d log(alpha) of -mean(log(alpha) * (log pi + target entropy))
@@ -599,6 +618,13 @@ class CrossQ(OffPolicyAlgorithm):
         :param progress_bar: Display a progress bar (needs tqdm and rich)
         :return: The trained model
         """
+        if self.use_compile == "auto" and not self._compiled and not self.use_sde:
+            random_steps = max(self.learning_starts - (0 if reset_num_timesteps else self.num_timesteps), 0)
+            if self._planned_updates(total_timesteps - random_steps) >= COMPILE_AUTO_MIN_UPDATES:
+                if self.verbose >= 1:
+                    print("CrossQ: compiling the updates with torch.compile (use_compile='auto'; about 20 s the first "
+                          "time on a 2-core CPU, a few seconds from torch's cache after; use_compile=False to skip)")
+                self._setup_compile(compile_now=True)
         return super().learn(
             total_timesteps=total_timesteps,
             callback=callback,
@@ -607,6 +633,18 @@ class CrossQ(OffPolicyAlgorithm):
             reset_num_timesteps=reset_num_timesteps,
             progress_bar=progress_bar,
         )
+
+    def _planned_updates(self, learning_steps: int) -> float:
+        """About how many updates ``learning_steps`` env steps (over all envs) after the random phase will bring
+        (with ``train_freq`` in episodes: one per env step).
+
+        :param learning_steps: Env steps of the learning phase
+        :return: The number of updates
+        """
+        collected = (self.n_envs or 1) * self.train_freq.frequency  # env steps per collection
+        if self.gradient_steps < 0 or self.train_freq.unit != TrainFrequencyUnit.STEP:
+            return float(max(learning_steps, 0))
+        return max(learning_steps, 0) / collected * self.gradient_steps
 
     def _excluded_save_params(self) -> list[str]:
         return [
@@ -617,6 +655,8 @@ class CrossQ(OffPolicyAlgorithm):
             "_actor_stats",
             "_critic_loss_fn",
             "_actor_loss_fn",
+            "_fused_critic_fn",
+            "_fused_actor_fn",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
@@ -627,6 +667,57 @@ class CrossQ(OffPolicyAlgorithm):
         else:
             saved_pytorch_variables = ["ent_coef_tensor"]
         return state_dicts, saved_pytorch_variables
+
+
+def _joint_critic_input(
+    actor: Actor, critic: CrossQCritic, obs: Any, actions: th.Tensor, next_obs: Any, noise: th.Tensor | None
+) -> tuple[th.Tensor, th.Tensor]:
+    """The critic's input for ONE joint pass of (o, a) and (o', a' ~ pi(o')) (the batch statistics are those of the
+    mixture), with a' drawn from the actor with running statistics.
+
+    :param actor: The actor
+    :param critic: The critic ensemble
+    :param obs: Observations (tensor or dict of tensors)
+    :param actions: Actions in [-1, 1]
+    :param next_obs: Next observations
+    :param noise: Standard normal noise of a' ~ pi(o') (``None``: drawn inside)
+    :return: ``cat(features, actions)`` of the current rows then the next rows, ``(2B, features + A)``, and
+        ``log pi(a'|o')``, ``(B, 1)``
+    """
+    with th.no_grad():
+        next_actions, next_log_prob = actor.action_log_prob(next_obs, train=False, noise=noise)
+    if isinstance(obs, dict):
+        all_obs = {key: th.cat([obs[key], next_obs[key]]) for key in obs}
+    else:
+        all_obs = th.cat([obs, next_obs])
+    features = critic.features(all_obs)
+    return th.cat([features, th.cat([actions, next_actions])], dim=1), next_log_prob.unsqueeze(1)
+
+
+def _fused_critic_pass(
+    actor: Actor,
+    critic: CrossQCritic,
+    obs: th.Tensor,
+    actions: th.Tensor,
+    next_obs: th.Tensor,
+    rewards: th.Tensor,
+    not_dones: th.Tensor,
+    discounts: float | th.Tensor,
+    ent_coef: th.Tensor,
+    noise: th.Tensor | None,
+) -> th.Tensor:
+    """The joint input and :func:`sb3_crossq_loco.crossq.fused.critic_loss_and_grad`: what ``use_compile`` compiles
+    (a function of the networks, not of the model, so that models of the same shapes share the compiled code). Call
+    under ``torch.no_grad()`` with the critic's flat gradients bound.
+
+    :return: The critic loss (the gradients are in the critic's parameters)
+    """
+    x, next_log_prob = _joint_critic_input(actor, critic, obs, actions, next_obs, noise)
+
+    def target(next_q: th.Tensor) -> th.Tensor:
+        return _td_target(next_q, next_log_prob, rewards, not_dones, discounts, ent_coef)
+
+    return critic_loss_and_grad(critic, x, actions.shape[0], target)
 
 
 def _td_target(

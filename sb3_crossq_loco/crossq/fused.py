@@ -91,7 +91,8 @@ def _normalise(norm: BatchRenorm, h: th.Tensor, layer: _Layer) -> None:
     dev = h - mean
     var = dev.mul_(dev).sum(dim=-2, keepdim=True).div_(h.shape[-2] - 1)
     renorm_active = norm._renorm_active
-    norm.advance()
+    if not th.compiler.is_compiling():  # inside torch.compile the caller advances the counters (no Python int)
+        norm.advance()
     a, shift, inv, layer.renorm = batch_affine(
         mean, var, norm.ra_mean, norm.ra_var, norm.scale, norm.bias, norm.eps, renorm_active, norm.rmax, norm.dmax
     )
@@ -109,7 +110,8 @@ def critic_loss_and_grad(
     """CrossQ's critic loss on one joint batch, and its gradient written into the critic's parameter gradients.
 
     Same result as ``CrossQ._critic_loss`` followed by ``backward()`` (training-mode statistics, running statistics
-    updated). Call under ``torch.no_grad()``; the gradients of every critic parameter are overwritten.
+    updated). Call under ``torch.no_grad()``; the gradients of every critic parameter are overwritten. Traced by
+    ``torch.compile``, the normalisation layers' step counters are left alone: call ``critic.advance_norms()`` after.
 
     :param critic: The critic ensemble (see :func:`supports_fused_critic`)
     :param x: Joint input ``(M, features + actions)``: the first ``n_current`` rows are the current ``(o, a)``, the
@@ -142,8 +144,7 @@ def critic_loss_and_grad(
     # ---- loss and its gradient with respect to q (zero for the next rows: the target is detached)
     diff = q[:, :n_current] - target_fn(q[:, n_current:])
     loss = 0.5 * diff.square().mean(dim=(1, 2)).sum()
-    grad = th.zeros_like(q)
-    th.mul(diff, 1.0 / n_current, out=grad[:, :n_current])
+    grad = th.cat([diff * (1.0 / n_current), th.zeros_like(q[:, n_current:])], dim=1)
 
     # ---- backward
     for i in reversed(range(n_layers)):
@@ -203,7 +204,8 @@ def _actor_normalise(norm: BatchRenorm, h: th.Tensor) -> tuple[th.Tensor, _Layer
     """
     layer = _Layer()
     renorm_active = norm._renorm_active
-    norm.advance()
+    if not th.compiler.is_compiling():  # inside torch.compile the caller advances the counters (no Python int)
+        norm.advance()
     y, xc, layer.a, layer.inv, layer.renorm = batch_norm_train(
         h, norm.scale, norm.bias, norm.ra_mean, norm.ra_var, norm.momentum, norm.eps, renorm_active, norm.rmax,
         norm.dmax,
@@ -230,7 +232,8 @@ def actor_loss_and_grad(
 
     Same result as ``CrossQ._actor_loss`` followed by ``backward()``. The critics' evaluation-mode normalisation is
     folded into their linear layers (an affine map per feature); only the gradient with respect to the action is
-    propagated through them. Call under ``torch.no_grad()``; every actor gradient is overwritten.
+    propagated through them. Call under ``torch.no_grad()``; every actor gradient is overwritten. Traced by
+    ``torch.compile``, the actor's normalisation step counters are left alone: call ``actor.advance_norms()`` after.
 
     :param actor: The actor (see :func:`supports_fused_actor`)
     :param critic: The critic ensemble
