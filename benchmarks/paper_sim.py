@@ -226,6 +226,9 @@ def _safety_count(path: str) -> int:
         return sum(row.get("safety_trigger", "") not in ("", "None") for row in csv.DictReader(f))
 
 
+NOTES_MARKER = "<!-- notes: paper_sim.py rewrites the report above this line and keeps what follows -->"
+
+
 def load_runs(out: Path) -> dict[str, list[dict[str, Any]]]:
     """Every run kept in ``<out>/runs``, by env, in the order of the registered env ids."""
     results: dict[str, list[dict[str, Any]]] = {}
@@ -238,7 +241,11 @@ def load_runs(out: Path) -> dict[str, list[dict[str, Any]]]:
 
 
 def write_report(results: dict[str, list[dict[str, Any]]], out: Path) -> Path:
-    """The markdown table (medians over seeds, with each seed's figure) and one learning-curve PNG per env."""
+    """The markdown table (medians over seeds, with each seed's figure) and one learning-curve PNG per env.
+
+    An existing report's text from the line ``NOTES_MARKER`` on (the analysis written by hand) is kept below the
+    new table.
+    """
     lines = ["# CrossQ on the HoneyBadger envs: simulation results", "",
              "Produced by `python benchmarks/paper_sim.py` (medians over seeds, each seed's figure in brackets; "
              "eval: deterministic policy, 3 episodes of 10 s, TrackXY: the 8 compass directions at 0.5 m/s; "
@@ -275,7 +282,12 @@ def write_report(results: dict[str, list[dict[str, Any]]], out: Path) -> Path:
                 lines += ["", f"`{env_id}` seed {r['seed']}, curriculum bins open (left, right; 1 to 4 each) after "
                               f"training episodes: {opened or 'none beyond the first (1, 1)'}."]
     path = out / "sim_results.md"
-    path.write_text("\n".join(lines) + "\n")
+    notes = ""
+    if path.exists():  # the hand-written analysis below the marker survives a rerun
+        old = path.read_text()
+        if NOTES_MARKER in old:
+            notes = "\n" + old[old.index(NOTES_MARKER):]
+    path.write_text("\n".join(lines) + "\n" + notes)
     return path
 
 

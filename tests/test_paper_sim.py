@@ -30,6 +30,12 @@ def test_paper_sim_smoke(tmp_path):
                            capture_output=True, text=True, timeout=120, check=False)
     assert again.returncode == 0, again.stderr[-2000:]
     assert (tmp_path / "sim_results.md").read_text() == report
+    # the hand-written notes below the marker survive a rewrite; what is above it is replaced
+    module = _paper_sim_module()
+    notes = f"{module.NOTES_MARKER}\n\n## Why\n\nBecause.\n"
+    (tmp_path / "sim_results.md").write_text("# an old table\n\n" + notes)
+    module.write_report(module.load_runs(tmp_path), tmp_path)
+    assert (tmp_path / "sim_results.md").read_text() == report + "\n" + notes
 
 
 def _paper_sim_module():
