@@ -303,7 +303,8 @@ def test_compile_failure_falls_back_to_eager(monkeypatch):
         warnings.simplefilter("always")
         model.learn(120)
     assert any("falls back to eager" in str(w.message) for w in caught)
-    assert not model.use_compile and model._n_updates == 20
+    assert not model._compiled and model._n_updates == 20
+    assert model.use_compile is True and model._compile_broken  # what is saved: a loaded model tries again
 
 
 def test_auto_compile_only_for_long_learn_runs(monkeypatch):
@@ -323,8 +324,10 @@ def test_auto_compile_only_for_long_learn_runs(monkeypatch):
     assert long._compiled and len(compiled) == 2 and long._n_updates == 150
     assert long.use_compile == "auto"  # what is saved: a loaded model decides again
     sparse = CrossQ("MlpPolicy", "Pendulum-v1", train_freq=4, gradient_steps=2, **FAST)
-    assert sparse._planned_updates(300) == 150 and CrossQ("MlpPolicy", "Pendulum-v1", gradient_steps=-1, **FAST
-                                                          )._planned_updates(300) == 300
+    assert sparse._planned_updates(300) == 150
+    assert CrossQ("MlpPolicy", "Pendulum-v1", gradient_steps=-1, **FAST)._planned_updates(300) == 300
+    per_episode = CrossQ("MlpPolicy", "Pendulum-v1", train_freq=(1, "episode"), **FAST)
+    assert per_episode._planned_updates(10**6) == 0  # unknown: never compiled by "auto"
     short.learn(160, reset_num_timesteps=False)  # the random phase is over: 160 updates
     assert short._compiled and short._n_updates == 300
     never = CrossQ("MlpPolicy", "Pendulum-v1", use_compile=False, **FAST)

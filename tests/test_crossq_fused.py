@@ -106,8 +106,11 @@ def test_fused_gradient_matches_autograd_directly():
         expected_grad = critic.flat_grad.clone()
         expected_state = {k: v.clone() for k, v in critic.state_dict().items()}
         critic.load_state_dict(state)
+        steps = critic.norm_steps()
         with th.no_grad():
             fused_loss = fused.critic_loss_and_grad(critic, x, BATCH, target)
+        assert critic.norm_steps() == steps  # the caller advances the counters
+        critic.advance_norms()
         assert fused_loss.item() == pytest.approx(loss.item(), rel=1e-6)
         scale = expected_grad.abs().max().item()
         assert (critic.flat_grad - expected_grad).abs().max().item() < 1e-5 * scale
@@ -144,8 +147,11 @@ def _actor_both_ways(model, call):
     expected = (loss.item(), log_prob.detach(), {n: p.grad.clone() for n, p in actor.named_parameters()},
                 {k: v.clone() for k, v in actor.state_dict().items()})
     actor.load_state_dict(state)
+    steps = actor.norm_steps()
     with th.no_grad():
         fused_loss, fused_log_prob = fused.actor_loss_and_grad(actor, critic, obs, ent_coef, noise)
+    assert actor.norm_steps() == steps  # the caller advances the counters
+    actor.advance_norms()
     return expected, (fused_loss.item(), fused_log_prob, {n: p.grad for n, p in actor.named_parameters()},
                       actor.state_dict())
 
@@ -294,3 +300,19 @@ def test_compiled_updates_equal_the_eager_ones():
         steps = [n.n_updates for n in getattr(compiled, net).norms]
         assert steps == [n.n_updates for n in getattr(eager, net).norms] == [6 if net == "critic" else 3] * len(steps)
     assert all(n._renorm_active for n in compiled.critic.norms)
+
+
+def test_step_counters_count_once_when_dynamo_runs_the_compiled_update_eagerly():
+    """Dynamo may run a compiled function eagerly without an error (``set_stance("force_eager")``,
+    ``TORCH_COMPILE_DISABLE``): the normalisation step counters still count each pass once, and the updates are
+    the eager ones."""
+    config = CONFIGS["batch_renorm_active"]
+    compiled, eager = make_model(config, use_compile=True), make_model(config, use_compile=False)
+    eager.policy.load_state_dict(compiled.policy.state_dict())
+    batches = make_batches(4)
+    with th.compiler.set_stance("force_eager"):
+        assert run(compiled, batches) == run(eager, batches)
+    assert compiled._compiled
+    assert compiled.critic.norm_steps() == eager.critic.norm_steps() == [4, 4, 4]
+    assert compiled.actor.norm_steps() == eager.actor.norm_steps() == [2, 2, 2]
+    assert max_state_error(eager, compiled) == 0.0

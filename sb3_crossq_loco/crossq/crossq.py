@@ -55,10 +55,9 @@ class CrossQ(OffPolicyAlgorithm):
     directly under ``torch.inference_mode``.
     Measured (``benchmarks/crossq_speed.py``: ``HoneyBadger-TrackX-JTP-v0``, 256x256, batch 128, lr 5e-3,
     policy_delay 3, UTD 1; learning phase only; against sb3_contrib in the same process), 2026-12-16 on a 2-core
-    AMD EPYC: 5.8 ms per env step with 2 torch threads (2.60x sb3_contrib's env steps per second) and 7.4 ms with
-    1 thread (2.12x), within the 25 ms per step a 40 Hz loop allows on one core; on a shared 2-core Xeon before
-    the hand-written actor update, 2.3x to 2.9x (2 threads) and 2.5x to 2.7x (1). Details:
-    ``benchmarks/CROSSQ_RESULTS.md``.
+    AMD EPYC, with the updates compiled (``use_compile``): 4.7 ms per env step with 2 torch threads (3.34x
+    sb3_contrib's env steps per second) and 6.3 ms with 1 thread (2.59x), within the 25 ms per step a 40 Hz loop
+    allows on one core; eagerly 6.4 ms (2.47x) and 7.7 ms (2.12x). Details: ``benchmarks/CROSSQ_RESULTS.md``.
 
     Logged values: ``train/critic_loss``, ``train/ent_coef`` (means over the updates since the last log dump),
     ``train/actor_loss``, ``train/ent_coef_loss`` (means over the actor updates since the last dump),
@@ -108,21 +107,22 @@ class CrossQ(OffPolicyAlgorithm):
         updates where they apply (see ``use_fused_critic``, ``use_fused_actor``: about a quarter less time per update
         on a 2-core CPU, benchmarks/CROSSQ_RESULTS.md), else the autograd losses with their backward. ``"auto"``
         (default) compiles at the first :meth:`learn` call that will do at least ``COMPILE_AUTO_MIN_UPDATES``
-        (10,000) updates, where the compilation (about 20 s on a 2-core CPU the first time, a few seconds once
-        torch's on-disk cache holds it) pays; shorter runs and direct :meth:`train` calls stay eager. ``True``
-        compiles from the first update, ``False`` never. Falls back to eager mode with a warning if compilation
-        fails. The random draws are made eagerly either way, so compiled and eager runs differ only by float
-        round-off. Not used with gSDE.
+        (10,000) updates, where the compilation (20 to 25 s on a 2-core CPU the first time, 4 to 7 s once torch's
+        on-disk cache holds it) pays; until then, shorter runs and direct :meth:`train` calls stay eager (once
+        compiled, a model stays compiled). ``True`` compiles from the first update, ``False`` never. If compilation
+        fails (no C++ compiler, dynamo's recompile limit), the model warns and goes on eagerly (a saved and loaded
+        model tries again). The random draws are made eagerly either way, so compiled and eager runs differ only by
+        float round-off. Not used with gSDE.
     :param use_fused_critic: Update the critic with the hand-written forward and backward of
         :mod:`sb3_crossq_loco.crossq.fused` (normalisation folded into the linear layers, about a quarter fewer
-        passes over memory) when the critic allows it (normalisation layers, ReLU, vector observations) and neither
-        ``use_compile`` nor a subclass's own ``_critic_loss`` is in use; same arithmetic as the autograd path to
-        float round-off. ``False`` always uses autograd.
+        passes over memory) when the critic allows it (normalisation layers, ReLU, vector observations) and no
+        subclass's own ``_critic_loss`` is in use; same arithmetic as the autograd path to float round-off; what
+        ``use_compile`` compiles when it applies. ``False`` always uses autograd.
     :param use_fused_actor: Update the actor with the hand-written forward and backward of
         :mod:`sb3_crossq_loco.crossq.fused` (no autograd graph; the critics' running statistics folded into their
         linear layers) when the actor and the critic allow it (normalisation layers, ReLU, vector observations, no
-        gSDE) and neither ``use_compile`` nor a subclass's own ``_actor_loss`` is in use; same arithmetic as the
-        autograd path to float round-off (at the lower log-std clamp, closer to the exact gradient than float32
+        gSDE) and no subclass's own ``_actor_loss`` is in use (what ``use_compile`` then compiles); same arithmetic
+        as the autograd path to float round-off (at the lower log-std clamp, closer to the exact gradient than float32
         autograd: :mod:`sb3_crossq_loco.crossq.fused`). ``False`` always uses autograd.
     """
 
@@ -184,6 +184,8 @@ class CrossQ(OffPolicyAlgorithm):
             th.set_num_threads(n_threads)
         self.n_threads = n_threads
         self.use_compile = use_compile
+        self._compile_broken = False
+        self._gamma_tensor: tuple[float, th.Tensor] | None = None
         self.use_fused_critic = use_fused_critic
         self.use_fused_actor = use_fused_actor
         super().__init__(
@@ -401,6 +403,7 @@ class CrossQ(OffPolicyAlgorithm):
         """
         if compile_now is None:
             compile_now = self.use_compile is True
+        compile_now = compile_now and not self._compile_broken
         self._critic_loss_fn = self._critic_loss
         self._actor_loss_fn = self._actor_loss
         self._fused_critic_fn = _fused_critic_pass
@@ -418,11 +421,13 @@ class CrossQ(OffPolicyAlgorithm):
         )
         if compile_now and not self.use_sde:
             if self._fused_critic:
-                self._fused_critic_fn = th.compile(_fused_critic_pass, dynamic=False)
+                # fullgraph: a graph break or dynamo's recompile limit raises (and falls back to eager with a warning)
+                # instead of running parts eagerly without a word
+                self._fused_critic_fn = th.compile(_fused_critic_pass, dynamic=False, fullgraph=True)
             else:
                 self._critic_loss_fn = th.compile(self._critic_loss, dynamic=False)  # type: ignore[assignment]
             if self._fused_actor:
-                self._fused_actor_fn = th.compile(actor_loss_and_grad, dynamic=False)
+                self._fused_actor_fn = th.compile(actor_loss_and_grad, dynamic=False, fullgraph=True)
             else:
                 self._actor_loss_fn = th.compile(self._actor_loss, dynamic=False)  # type: ignore[assignment]
             self._compiled = True
@@ -443,7 +448,7 @@ class CrossQ(OffPolicyAlgorithm):
         warnings.warn(
             f"torch.compile failed ({type(error).__name__}: {error}); CrossQ falls back to eager mode", stacklevel=2
         )
-        self.use_compile = False
+        self._compile_broken = True  # on this machine, for this model; not saved (a loaded model tries again)
         self._setup_compile()
 
     def _update(
@@ -505,13 +510,23 @@ class CrossQ(OffPolicyAlgorithm):
         with th.no_grad():
             # Every gradient of the critic is overwritten: no zeroing needed (rebind as _zero_grad does)
             CrossQPolicy.bind_flat_grads(self.critic)
+            if not isinstance(discounts, th.Tensor):
+                discounts = self._discount_tensor(discounts)
             loss = self._call_update(
                 "_fused_critic_fn", self.actor, self.critic, obs, actions, next_obs, rewards, not_dones, discounts,
                 ent_coef, noise,
             )
-            if self._compiled:
-                self.critic.advance_norms()
+            self.critic.advance_norms()  # the hand-written update leaves the step counters to its caller
         return loss
+
+    def _discount_tensor(self, gamma: float) -> th.Tensor:
+        """``gamma`` as a 0-dim tensor, made once: a compiled update then takes it as an input instead of baking in
+        (and guarding on) its value, so models that differ only in gamma share the compiled code.
+        """
+        cached = self._gamma_tensor
+        if cached is None or cached[0] != gamma:
+            self._gamma_tensor = cached = (gamma, th.tensor(gamma, dtype=th.float32, device=self.device))
+        return cached[1]
 
     def _autograd_critic_update(
         self,
@@ -529,6 +544,7 @@ class CrossQ(OffPolicyAlgorithm):
         :return: The critic loss (the gradients are in the critic's parameters)
         """
         critic = self.critic
+        steps = critic.norm_steps()
         try:
             critic_loss = self._critic_loss_fn(obs, actions, next_obs, rewards, not_dones, discounts, ent_coef, noise)
             _zero_grad(critic)
@@ -540,8 +556,8 @@ class CrossQ(OffPolicyAlgorithm):
             critic_loss = self._critic_loss_fn(obs, actions, next_obs, rewards, not_dones, discounts, ent_coef, noise)
             _zero_grad(critic)
             critic_loss.backward()
-        if self._compiled:
-            critic.advance_norms()
+        if self._compiled:  # a compiled forward does not count itself (unless dynamo ran it eagerly)
+            critic.advance_norms(since=steps)
         return critic_loss
 
     def _actor_update(self, obs: Any, ent_coef: th.Tensor, noise_shape: th.Size) -> None:
@@ -558,8 +574,7 @@ class CrossQ(OffPolicyAlgorithm):
             with th.no_grad():  # the hand-written actor loss and its gradient, then the entropy coefficient's
                 CrossQPolicy.bind_flat_grads(actor)  # every gradient is overwritten: no zeroing needed
                 actor_loss, log_prob = self._call_update("_fused_actor_fn", actor, self.critic, obs, ent_coef, noise)
-                if self._compiled:
-                    actor.advance_norms()
+                actor.advance_norms()  # the hand-written update leaves the step counters to its caller
                 if self.ent_coef_optimizer is not None:
                     assert self.log_ent_coef is not None
                     # d/d log(alpha) of -mean(log(alpha) * (log pi + target entropy))
@@ -584,9 +599,10 @@ class CrossQ(OffPolicyAlgorithm):
         :return: The actor loss and the entropy coefficient's loss
         """
         actor = self.actor
+        steps = actor.norm_steps()
         actor_loss, log_prob = self._actor_loss_fn(obs, ent_coef, noise)
-        if self._compiled:
-            actor.advance_norms()
+        if self._compiled:  # a compiled forward does not count itself (unless dynamo ran it eagerly)
+            actor.advance_norms(since=steps)
         _zero_grad(actor)
         if self.ent_coef_optimizer is not None:
             ent_coef_loss = -(self.log_ent_coef * (log_prob.detach() + self.target_entropy)).mean()  # type: ignore[operator]
@@ -618,7 +634,7 @@ class CrossQ(OffPolicyAlgorithm):
         :param progress_bar: Display a progress bar (needs tqdm and rich)
         :return: The trained model
         """
-        if self.use_compile == "auto" and not self._compiled and not self.use_sde:
+        if self.use_compile == "auto" and not self._compiled and not self._compile_broken and not self.use_sde:
             random_steps = max(self.learning_starts - (0 if reset_num_timesteps else self.num_timesteps), 0)
             if self._planned_updates(total_timesteps - random_steps) >= COMPILE_AUTO_MIN_UPDATES:
                 if self.verbose >= 1:
@@ -636,14 +652,16 @@ class CrossQ(OffPolicyAlgorithm):
 
     def _planned_updates(self, learning_steps: int) -> float:
         """About how many updates ``learning_steps`` env steps (over all envs) after the random phase will bring
-        (with ``train_freq`` in episodes: one per env step).
+        (with ``train_freq`` in episodes, unknown unless ``gradient_steps=-1``: counted as none).
 
         :param learning_steps: Env steps of the learning phase
         :return: The number of updates
         """
         collected = (self.n_envs or 1) * self.train_freq.frequency  # env steps per collection
-        if self.gradient_steps < 0 or self.train_freq.unit != TrainFrequencyUnit.STEP:
+        if self.gradient_steps < 0:
             return float(max(learning_steps, 0))
+        if self.train_freq.unit != TrainFrequencyUnit.STEP:
+            return 0.0
         return max(learning_steps, 0) / collected * self.gradient_steps
 
     def _excluded_save_params(self) -> list[str]:
@@ -657,6 +675,8 @@ class CrossQ(OffPolicyAlgorithm):
             "_actor_loss_fn",
             "_fused_critic_fn",
             "_fused_actor_fn",
+            "_compile_broken",
+            "_gamma_tensor",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:

@@ -91,8 +91,7 @@ def _normalise(norm: BatchRenorm, h: th.Tensor, layer: _Layer) -> None:
     dev = h - mean
     var = dev.mul_(dev).sum(dim=-2, keepdim=True).div_(h.shape[-2] - 1)
     renorm_active = norm._renorm_active
-    if not th.compiler.is_compiling():  # inside torch.compile the caller advances the counters (no Python int)
-        norm.advance()
+    # the step counter is advanced by the caller (no Python int changes inside a torch.compile-d trace)
     a, shift, inv, layer.renorm = batch_affine(
         mean, var, norm.ra_mean, norm.ra_var, norm.scale, norm.bias, norm.eps, renorm_active, norm.rmax, norm.dmax
     )
@@ -110,8 +109,8 @@ def critic_loss_and_grad(
     """CrossQ's critic loss on one joint batch, and its gradient written into the critic's parameter gradients.
 
     Same result as ``CrossQ._critic_loss`` followed by ``backward()`` (training-mode statistics, running statistics
-    updated). Call under ``torch.no_grad()``; the gradients of every critic parameter are overwritten. Traced by
-    ``torch.compile``, the normalisation layers' step counters are left alone: call ``critic.advance_norms()`` after.
+    updated, but not their step counters: call ``critic.advance_norms()`` after). Call under ``torch.no_grad()``; the
+    gradients of every critic parameter are overwritten.
 
     :param critic: The critic ensemble (see :func:`supports_fused_critic`)
     :param x: Joint input ``(M, features + actions)``: the first ``n_current`` rows are the current ``(o, a)``, the
@@ -204,8 +203,7 @@ def _actor_normalise(norm: BatchRenorm, h: th.Tensor) -> tuple[th.Tensor, _Layer
     """
     layer = _Layer()
     renorm_active = norm._renorm_active
-    if not th.compiler.is_compiling():  # inside torch.compile the caller advances the counters (no Python int)
-        norm.advance()
+    # the step counter is advanced by the caller (no Python int changes inside a torch.compile-d trace)
     y, xc, layer.a, layer.inv, layer.renorm = batch_norm_train(
         h, norm.scale, norm.bias, norm.ra_mean, norm.ra_var, norm.momentum, norm.eps, renorm_active, norm.rmax,
         norm.dmax,
@@ -232,8 +230,8 @@ def actor_loss_and_grad(
 
     Same result as ``CrossQ._actor_loss`` followed by ``backward()``. The critics' evaluation-mode normalisation is
     folded into their linear layers (an affine map per feature); only the gradient with respect to the action is
-    propagated through them. Call under ``torch.no_grad()``; every actor gradient is overwritten. Traced by
-    ``torch.compile``, the actor's normalisation step counters are left alone: call ``actor.advance_norms()`` after.
+    propagated through them. The actor's normalisation step counters are not advanced: call ``actor.advance_norms()``
+    after. Call under ``torch.no_grad()``; every actor gradient is overwritten.
 
     :param actor: The actor (see :func:`supports_fused_actor`)
     :param critic: The critic ensemble

@@ -171,6 +171,15 @@ class BatchRenorm(nn.Module):
         )
 
 
+def _advance_norms(norms: nn.ModuleList | None, since: list[int] | None) -> None:
+    """Advance the step counter of each layer in ``norms`` (only those still at ``since[i]`` if given)."""
+    if norms is None:
+        return
+    for i, module in enumerate(norms):
+        if since is None or module.n_updates == since[i]:
+            module.advance()
+
+
 def batch_affine(
     mean: th.Tensor,
     var: th.Tensor,
@@ -580,11 +589,17 @@ class Actor(BasePolicy):
             for module in self.norms:
                 module.train(mode)
 
-    def advance_norms(self) -> None:
-        """Count one training-mode pass in every normalisation layer (after a ``torch.compile``-d pass)."""
-        if self.norms is not None:
-            for module in self.norms:
-                module.advance()
+    def norm_steps(self) -> list[int]:
+        """The step counters of the normalisation layers (see :meth:`advance_norms`)."""
+        return [] if self.norms is None else [module.n_updates for module in self.norms]
+
+    def advance_norms(self, since: list[int] | None = None) -> None:
+        """Count one training-mode pass in the normalisation layers, after a pass that does not count itself.
+
+        :param since: Counters read before the pass (:meth:`norm_steps`). If given, only layers whose counter has
+            not moved since are advanced (a ``torch.compile``-d forward run eagerly by dynamo counts itself)
+        """
+        _advance_norms(self.norms, since)
 
     def latent(self, obs: PyTorchObs, train: bool | None = None) -> th.Tensor:
         """Last hidden activations (after the final normalisation layer).
@@ -745,11 +760,17 @@ class CrossQCritic(BaseModel):
             for module in self.norms:
                 module.train(mode)
 
-    def advance_norms(self) -> None:
-        """Count one training-mode pass in every normalisation layer (after a ``torch.compile``-d pass)."""
-        if self.norms is not None:
-            for module in self.norms:
-                module.advance()
+    def norm_steps(self) -> list[int]:
+        """The step counters of the normalisation layers (see :meth:`advance_norms`)."""
+        return [] if self.norms is None else [module.n_updates for module in self.norms]
+
+    def advance_norms(self, since: list[int] | None = None) -> None:
+        """Count one training-mode pass in the normalisation layers, after a pass that does not count itself.
+
+        :param since: Counters read before the pass (:meth:`norm_steps`). If given, only layers whose counter has
+            not moved since are advanced (a ``torch.compile``-d forward run eagerly by dynamo counts itself)
+        """
+        _advance_norms(self.norms, since)
 
     def features(self, obs: PyTorchObs) -> th.Tensor:
         """Features of an observation batch (no gradient to a shared features extractor).
