@@ -243,8 +243,9 @@ def load_runs(out: Path) -> dict[str, list[dict[str, Any]]]:
 def write_report(results: dict[str, list[dict[str, Any]]], out: Path) -> Path:
     """The markdown table (medians over seeds, with each seed's figure) and one learning-curve PNG per env.
 
-    An existing report's text from the line ``NOTES_MARKER`` on (the analysis written by hand) is kept below the
-    new table.
+    The report ends with the line ``NOTES_MARKER``; what an existing report has from that line on (the analysis
+    written by hand) is kept below the new table. An existing report without the marker is copied to
+    ``sim_results.md.bak`` first.
     """
     lines = ["# CrossQ on the HoneyBadger envs: simulation results", "",
              "Produced by `python benchmarks/paper_sim.py` (medians over seeds, each seed's figure in brackets; "
@@ -282,12 +283,16 @@ def write_report(results: dict[str, list[dict[str, Any]]], out: Path) -> Path:
                 lines += ["", f"`{env_id}` seed {r['seed']}, curriculum bins open (left, right; 1 to 4 each) after "
                               f"training episodes: {opened or 'none beyond the first (1, 1)'}."]
     path = out / "sim_results.md"
-    notes = ""
+    notes = NOTES_MARKER + "\n"
     if path.exists():  # the hand-written analysis below the marker survives a rerun
         old = path.read_text()
         if NOTES_MARKER in old:
-            notes = "\n" + old[old.index(NOTES_MARKER):]
-    path.write_text("\n".join(lines) + "\n" + notes)
+            notes = old[old.index(NOTES_MARKER):]
+        else:  # a report without the marker: nothing of it is lost
+            backup = path.with_suffix(".md.bak")
+            backup.write_text(old)
+            print(f"{path} had no notes marker: the old report is kept as {backup}")
+    path.write_text("\n".join(lines) + "\n\n" + notes)
     return path
 
 

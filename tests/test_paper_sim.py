@@ -30,12 +30,18 @@ def test_paper_sim_smoke(tmp_path):
                            capture_output=True, text=True, timeout=120, check=False)
     assert again.returncode == 0, again.stderr[-2000:]
     assert (tmp_path / "sim_results.md").read_text() == report
-    # the hand-written notes below the marker survive a rewrite; what is above it is replaced
+    # the report ends with the marker; hand-written notes below it survive a rewrite, what is above it is replaced
     module = _paper_sim_module()
+    assert report.endswith(f"\n\n{module.NOTES_MARKER}\n")
     notes = f"{module.NOTES_MARKER}\n\n## Why\n\nBecause.\n"
     (tmp_path / "sim_results.md").write_text("# an old table\n\n" + notes)
     module.write_report(module.load_runs(tmp_path), tmp_path)
-    assert (tmp_path / "sim_results.md").read_text() == report + "\n" + notes
+    assert (tmp_path / "sim_results.md").read_text() == report.removesuffix(module.NOTES_MARKER + "\n") + notes
+    # a report without the marker is kept whole beside the new one
+    (tmp_path / "sim_results.md").write_text("# a hand-made report\n")
+    module.write_report(module.load_runs(tmp_path), tmp_path)
+    assert (tmp_path / "sim_results.md.bak").read_text() == "# a hand-made report\n"
+    assert (tmp_path / "sim_results.md").read_text() == report
 
 
 def _paper_sim_module():
