@@ -190,7 +190,8 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
     summary = evaluate(model, env_id, eval_kwargs, 10_000 + seed, commands)
     summary.update(seed=seed, env_overrides=env_overrides or {}, algo_overrides=algo_overrides or {},
                    train_steps=steps or config_steps,
-                   train_seconds=seconds,
+                   train_seconds=seconds, compiled_updates=bool(getattr(model, "_compiled", False)),
+                   code=_code_version(),
                    training_episodes=len(episodes), falls_during_training=sum(bool(e.get("fell")) for e in episodes),
                    safety_during_training=_safety_count(f"{monitor}.monitor.csv"), episodes_log=episodes)
     if env_kwargs.get("curriculum"):
@@ -198,6 +199,20 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
     (out / "runs").mkdir(exist_ok=True)
     (out / "runs" / f"{env_id}_s{seed}.json").write_text(json.dumps(summary))
     return summary
+
+
+def _code_version() -> str | None:
+    """The checkout's commit (with ``+changes`` if its tracked files differ), or None outside a git checkout."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+    try:
+        commit = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True,
+                                text=True, check=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "diff", "--quiet", "HEAD"], check=False, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return commit + ("+changes" if dirty.returncode else "")
 
 
 def _curriculum_openings(path: str) -> list[tuple[int, int, int]]:

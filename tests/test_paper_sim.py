@@ -24,6 +24,8 @@ def test_paper_sim_smoke(tmp_path):
     run = json.loads((tmp_path / "runs" / f"{ENV}_s0.json").read_text())
     assert len(run["per_command"]) == 8 and run["yaw_drift_deg"] >= 0.0
     assert run["train_steps"] == 150 and run["falls_during_training"] <= run["training_episodes"]
+    assert run["compiled_updates"] is False  # 50 updates: "auto" stays eager
+    assert run["code"] is None or len(run["code"].split("+")[0]) >= 7  # the commit the run was made with
     # the report is rebuilt from the kept runs alone
     (tmp_path / "sim_results.md").unlink()
     again = subprocess.run([sys.executable, str(SCRIPT), "--report-only", "--out", str(tmp_path)],
