@@ -242,7 +242,7 @@ def table(results: list[dict]) -> str:
 
 
 def summary_from_progress(algo: str, env_id: str, seed: int, progress: dict[str, np.ndarray],
-                          monitor: Path | None = None) -> dict:
+                          monitor: Path | None = None, learning_starts: int | None = None) -> dict:
     """A run's summary read back from its logs (for ``--report-only``: runs stopped early count too).
 
     :param algo: A key of :data:`ALGORITHMS`
@@ -250,6 +250,8 @@ def summary_from_progress(algo: str, env_id: str, seed: int, progress: dict[str,
     :param seed: The seed
     :param progress: The run's :func:`read_progress` columns
     :param monitor: The run's ``train.monitor.csv`` (its last 5 episodes give the final return), if any
+    :param learning_starts: The run's random warm-up steps (``None``: the config's). The time per step after it is
+        taken from the first log dump at or after it (dumps come at episode ends), so it is approximate
     :return: The run's summary, as :func:`train_one` gives it
     """
     steps = float(progress["steps"][-1]) if len(progress["steps"]) else float("nan")
@@ -262,11 +264,20 @@ def summary_from_progress(algo: str, env_id: str, seed: int, progress: dict[str,
             final = float(np.mean(rewards[-5:]))
     falls = progress["falls"][~np.isnan(progress["falls"])]
     cpu = progress["cpu"][~np.isnan(progress["cpu"])]
+    kwargs = hyperparameters(algo, env_id)[0]
+    if learning_starts is None:
+        learning_starts = int(kwargs.get("learning_starts", 100))
+    ms_learning = float("nan")
+    after = np.flatnonzero((progress["steps"] >= learning_starts) & ~np.isnan(progress["wall"]))
+    if len(after) and progress["steps"][-1] > progress["steps"][after[0]]:
+        first = after[0]
+        ms_learning = 1e3 * float(progress["wall"][-1] - progress["wall"][first]) / float(
+            progress["steps"][-1] - progress["steps"][first])
     return {"algo": algo, "seed": seed, "seconds": seconds, "ms_per_step": 1e3 * seconds / steps,
-            "ms_per_learning_step": float("nan"), "falls": float(falls[-1]) if len(falls) else float("nan"),
+            "ms_per_learning_step": ms_learning, "falls": float(falls[-1]) if len(falls) else float("nan"),
             "episodes": 0, "final_return": final, "steps": steps,
             "cpu_ms_per_step": 1e3 * float(cpu[-1]) / steps if len(cpu) else float("nan"),
-            "gradient_steps": hyperparameters(algo, env_id)[0].get("gradient_steps", 1)}
+            "gradient_steps": kwargs.get("gradient_steps", 1)}
 
 
 def time_to_reach(curves: dict[str, list[dict[str, np.ndarray]]], threshold: float,
@@ -325,7 +336,8 @@ def main() -> None:
                 if not len(progress["steps"]):
                     print(f"{algo} seed {seed}: no finished episode logged yet, left out")
                     continue
-                results.append(summary_from_progress(algo, args.env, seed, progress, run_dir / "train.monitor.csv"))
+                results.append(summary_from_progress(algo, args.env, seed, progress, run_dir / "train.monitor.csv",
+                                                     args.learning_starts))
                 curves.setdefault(algo, []).append(progress)
                 continue
             result = train_one(algo, args.env, seed, algo_steps.get(algo, args.steps), run_dir,

@@ -42,7 +42,7 @@ def test_compare_smoke_run(tmp_path):
     (out / "comparison.md").unlink()
     report = subprocess.run(
         [sys.executable, str(EXAMPLE), "--report-only", "--algos", "crossq", "droq", "sac", "--seeds", "0",
-         "--clock", "cpu", "--out", str(out)],
+         "--clock", "cpu", "--learning-starts", "200", "--out", str(out)],
         capture_output=True, text=True, timeout=200, check=False, env={"OMP_NUM_THREADS": "1", "PATH": ""},
     )
     assert report.returncode == 0, report.stderr[-3000:]
@@ -50,3 +50,7 @@ def test_compare_smoke_run(tmp_path):
     table = (out / "comparison.md").read_text()
     assert "| CrossQ | 1 | 1 | 300 |" in table and "| DroQ | 20 | 1 | 300 |" in table
     assert "Time (cpu) to a return of" in table
+    # the time per step after the warm-up comes from the dumps at steps 200 and 300 (it was NaN before)
+    droq_row = next(line for line in table.splitlines() if line.startswith("| DroQ |")).split(" | ")
+    crossq_row = next(line for line in table.splitlines() if line.startswith("| CrossQ |")).split(" | ")
+    assert float(droq_row[6]) > 0 and float(crossq_row[6]) > 0
