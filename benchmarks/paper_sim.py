@@ -177,6 +177,7 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
     keywords = ("fell", "safety_trigger") + (("curriculum_open_bins",) if env_kwargs.get("curriculum") else ())
     env = Monitor(gym.make(env_id, **env_kwargs), str(monitor), info_keywords=keywords)
     model = CrossQ("MlpPolicy", env, seed=seed, n_threads=n_threads, **kwargs)
+    code = _code_version()  # the code this process runs (read before the run, which takes minutes)
     start = time.perf_counter()
     model.learn(steps or config_steps)
     seconds = time.perf_counter() - start
@@ -191,7 +192,7 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
     summary.update(seed=seed, env_overrides=env_overrides or {}, algo_overrides=algo_overrides or {},
                    train_steps=steps or config_steps,
                    train_seconds=seconds, compiled_updates=bool(getattr(model, "_compiled", False)),
-                   code=_code_version(),
+                   code=code,
                    training_episodes=len(episodes), falls_during_training=sum(bool(e.get("fell")) for e in episodes),
                    safety_during_training=_safety_count(f"{monitor}.monitor.csv"), episodes_log=episodes)
     if env_kwargs.get("curriculum"):
@@ -202,17 +203,29 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
 
 
 def _code_version() -> str | None:
-    """The checkout's commit (with ``+changes`` if its tracked files differ), or None outside a git checkout."""
+    """The checkout's commit, with ``+changes`` if its code (the packages, the benchmarks, the configs) differs
+    from it; None if this file is not in a git checkout of its own.
+    """
     import subprocess
 
     root = Path(__file__).resolve().parents[1]
+
+    def git(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True, check=False,
+                              timeout=10)
+
     try:
-        commit = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True,
-                                text=True, check=True, timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(root), "diff", "--quiet", "HEAD"], check=False, timeout=10)
+        top = git("rev-parse", "--show-toplevel")
+        if top.returncode != 0 or Path(top.stdout.strip()).resolve() != root:
+            return None  # not a checkout, or the tree sits inside another repository
+        commit = git("rev-parse", "--short", "HEAD").stdout.strip()
+        dirty = git("diff", "--quiet", "HEAD", "--", "sb3_crossq_loco", "honeybadger_gym", "benchmarks",
+                    "zoo_configs").returncode
     except (OSError, subprocess.SubprocessError):
         return None
-    return commit + ("+changes" if dirty.returncode else "")
+    if not commit or dirty not in (0, 1):
+        return None
+    return commit + ("+changes" if dirty else "")
 
 
 def _curriculum_openings(path: str) -> list[tuple[int, int, int]]:

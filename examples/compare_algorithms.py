@@ -269,10 +269,10 @@ def summary_from_progress(algo: str, env_id: str, seed: int, progress: dict[str,
         learning_starts = int(kwargs.get("learning_starts", 100))
     ms_learning = float("nan")
     after = np.flatnonzero((progress["steps"] >= learning_starts) & ~np.isnan(progress["wall"]))
-    if len(after) and progress["steps"][-1] > progress["steps"][after[0]]:
-        first = after[0]
-        ms_learning = 1e3 * float(progress["wall"][-1] - progress["wall"][first]) / float(
-            progress["steps"][-1] - progress["steps"][first])
+    if len(after) > 1:  # from the first dump after the warm-up to the last one with a wall-clock time
+        first, last = after[0], after[-1]
+        ms_learning = 1e3 * float(progress["wall"][last] - progress["wall"][first]) / float(
+            progress["steps"][last] - progress["steps"][first])
     return {"algo": algo, "seed": seed, "seconds": seconds, "ms_per_step": 1e3 * seconds / steps,
             "ms_per_learning_step": ms_learning, "falls": float(falls[-1]) if len(falls) else float("nan"),
             "episodes": 0, "final_return": final, "steps": steps,

@@ -307,6 +307,30 @@ def test_compile_failure_falls_back_to_eager(monkeypatch):
     assert model.use_compile is True and model._compile_broken  # what is saved: a loaded model tries again
 
 
+def test_a_failing_compiled_actor_loss_falls_back_to_eager(monkeypatch):
+    """The autograd actor update (here: ``use_fused_actor=False``) falls back to eager mode as the critic's does,
+    with every normalisation counter counted once."""
+    def compile_all_but_the_actor_loss(fn, **kwargs):
+        if getattr(fn, "__name__", "") != "_actor_loss":
+            return fn
+
+        def raise_error(*args, **kw):
+            raise RuntimeError("no compiler for the actor")
+
+        return raise_error
+
+    monkeypatch.setattr(th, "compile", compile_all_but_the_actor_loss)
+    model = CrossQ("MlpPolicy", "Pendulum-v1", use_compile=True, use_fused_actor=False, policy_delay=1, **FAST)
+    assert model._compiled and model._fused_critic and not model._fused_actor
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        model.learn(120)
+    assert any("falls back to eager" in str(w.message) for w in caught)
+    assert not model._compiled and model._n_updates == 20
+    assert model.actor.norm_steps() == [20] * len(model.actor.norms)
+    assert model.critic.norm_steps() == [20] * len(model.critic.norms)
+
+
 def test_auto_compile_only_for_long_learn_runs(monkeypatch):
     """``use_compile="auto"`` compiles at a ``learn()`` call that brings at least ``COMPILE_AUTO_MIN_UPDATES``
     updates (counted after the random phase, per ``train_freq`` and ``gradient_steps``), never for a shorter one."""

@@ -598,6 +598,13 @@ class CrossQ(OffPolicyAlgorithm):
 
         :return: The actor loss and the entropy coefficient's loss
         """
+        # a compiled loss (or its backward, compiled at its first call) that fails falls back to eager mode
+        return self._call_update("_autograd_actor_pass", obs, ent_coef, noise)
+
+    def _autograd_actor_pass(
+        self, obs: Any, ent_coef: th.Tensor, noise: th.Tensor | None
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """What :meth:`_autograd_actor_backward` does, once (eager or compiled)."""
         actor = self.actor
         steps = actor.norm_steps()
         actor_loss, log_prob = self._actor_loss_fn(obs, ent_coef, noise)
