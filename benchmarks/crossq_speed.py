@@ -15,10 +15,12 @@ Usage::
 
     python benchmarks/crossq_speed.py                       # HoneyBadger-TrackX-JTP-v0, threads 2 and 1
     python benchmarks/crossq_speed.py --env Pendulum-v1 --steps 300 --repeats 3
+    python benchmarks/crossq_speed.py --threads 2 --no-sac --sbx  # and SBX's JAX CrossQ (pip install sbx-rl jax)
 """
 
 import argparse
 import json
+import os
 import statistics
 import time
 from collections.abc import Callable
@@ -48,7 +50,7 @@ def make_env(env_id: str) -> gym.Env:
 
 
 def algorithms(
-    env_id: str, learning_starts: int, policy_delay: int = 3, autograd: bool = False
+    env_id: str, learning_starts: int, policy_delay: int = 3, autograd: bool = False, sbx: bool = False
 ) -> dict[str, Callable[[int], BaseAlgorithm]]:
     """Constructors of the compared algorithms (``seed -> model``).
 
@@ -57,6 +59,8 @@ def algorithms(
     :param policy_delay: CrossQ's ``policy_delay`` (both implementations)
     :param autograd: Also benchmark ``CrossQ(use_compile=False, use_fused_critic=False, use_fused_actor=False)``
         (both updates through autograd, eagerly)
+    :param sbx: Also benchmark SBX's JAX CrossQ (``pip install sbx-rl "jax[cpu]"``) with the same settings and
+        networks (256x256 actor and critics, batch renormalisation in both, as ours)
     :return: Name -> constructor
     """
     crossq = dict(learning_rate=5e-3, batch_size=128, learning_starts=learning_starts, policy_delay=policy_delay)
@@ -84,6 +88,13 @@ def algorithms(
             seed=seed,
         ),
     }
+    if sbx:
+        import sbx as sbx_module  # optional: JAX
+
+        algos["SBX CrossQ (JAX)"] = lambda seed: sbx_module.CrossQ(
+            "MlpPolicy", make_env(env_id), policy_kwargs=dict(net_arch=dict(pi=[256, 256], qf=[256, 256])),
+            seed=seed, **crossq
+        )
     if autograd:
         algos["crossq (ours, autograd)"] = lambda seed: CrossQ(
             "MlpPolicy", make_env(env_id), policy_kwargs=NET, seed=seed, use_compile=False, use_fused_critic=False,
@@ -101,7 +112,9 @@ def bench(args: argparse.Namespace, threads: int) -> dict[str, Any]:
     """
     th.set_num_threads(threads)
     models = {}
-    makers = algorithms(args.env, args.learning_starts, args.policy_delay, args.autograd)
+    # JAX takes every core whatever torch's thread count: SBX only in the turns with as many threads as cores
+    sbx = args.sbx and threads == (os.cpu_count() or threads)
+    makers = algorithms(args.env, args.learning_starts, args.policy_delay, args.autograd, sbx)
     if args.no_sac:
         makers.pop("SAC-20")
     for name, make in makers.items():
@@ -151,6 +164,8 @@ def main() -> None:
     )
     parser.add_argument("--policy-delay", type=int, default=3, help="CrossQ policy_delay (3: sb3_contrib's default)")
     parser.add_argument("--no-sac", action="store_true", help="skip SAC-20 (slow)")
+    parser.add_argument("--sbx", action="store_true",
+                        help="also time SBX's JAX CrossQ (needs sbx-rl and jax; only with as many threads as cores)")
     parser.add_argument("--json", default=None, help="write the results to this file")
     args = parser.parse_args()
     if args.sac_steps is None:
