@@ -171,13 +171,35 @@ class BatchRenorm(nn.Module):
         )
 
 
-def _advance_norms(norms: nn.ModuleList | None, since: list[int] | None) -> None:
-    """Advance the step counter of each layer in ``norms`` (only those still at ``since[i]`` if given)."""
-    if norms is None:
-        return
-    for i, module in enumerate(norms):
-        if since is None or module.n_updates == since[i]:
-            module.advance()
+class _NormLayers:
+    """What the actor and the critic ensemble do with their normalisation layers ``self.norms`` (None without)."""
+
+    norms: nn.ModuleList | None
+
+    def set_bn_training_mode(self, mode: bool) -> None:
+        """Set the mode of the normalisation layers only (training: batch statistics, updated running statistics).
+
+        :param mode: Training mode or not
+        """
+        if self.norms is not None:
+            for module in self.norms:
+                module.train(mode)
+
+    def norm_steps(self) -> list[int]:
+        """The step counters of the normalisation layers (see :meth:`advance_norms`)."""
+        return [] if self.norms is None else [module.n_updates for module in self.norms]
+
+    def advance_norms(self, since: list[int] | None = None) -> None:
+        """Count one training-mode pass in the normalisation layers, after a pass that does not count itself.
+
+        :param since: Counters read before the pass (:meth:`norm_steps`). If given, only layers whose counter has
+            not moved since are advanced (a ``torch.compile``-d forward run eagerly by dynamo counts itself)
+        """
+        if self.norms is None:
+            return
+        for i, module in enumerate(self.norms):
+            if since is None or module.n_updates == since[i]:
+                module.advance()
 
 
 def batch_affine(
@@ -439,7 +461,7 @@ def _is_flat(features_extractor: nn.Module, observation_space: spaces.Space) -> 
     )
 
 
-class Actor(BasePolicy):
+class Actor(_NormLayers, BasePolicy):
     """Squashed-Gaussian actor of CrossQ: an MLP (optionally with a normalisation layer before every linear layer and
     after the last hidden layer, as in sb3_contrib) with a mean head and a log-std head, ``tanh`` squashing.
 
@@ -580,27 +602,6 @@ class Actor(BasePolicy):
         assert isinstance(self.action_dist, StateDependentNoiseDistribution), msg
         self.action_dist.sample_weights(self.log_std, batch_size=batch_size)
 
-    def set_bn_training_mode(self, mode: bool) -> None:
-        """Set the mode of the normalisation layers only (training: batch statistics, updated running statistics).
-
-        :param mode: Training mode or not
-        """
-        if self.norms is not None:
-            for module in self.norms:
-                module.train(mode)
-
-    def norm_steps(self) -> list[int]:
-        """The step counters of the normalisation layers (see :meth:`advance_norms`)."""
-        return [] if self.norms is None else [module.n_updates for module in self.norms]
-
-    def advance_norms(self, since: list[int] | None = None) -> None:
-        """Count one training-mode pass in the normalisation layers, after a pass that does not count itself.
-
-        :param since: Counters read before the pass (:meth:`norm_steps`). If given, only layers whose counter has
-            not moved since are advanced (a ``torch.compile``-d forward run eagerly by dynamo counts itself)
-        """
-        _advance_norms(self.norms, since)
-
     def latent(self, obs: PyTorchObs, train: bool | None = None) -> th.Tensor:
         """Last hidden activations (after the final normalisation layer).
 
@@ -681,7 +682,7 @@ class Actor(BasePolicy):
         return self(observation, deterministic)
 
 
-class CrossQCritic(BaseModel):
+class CrossQCritic(_NormLayers, BaseModel):
     """Ensemble of ``n_critics`` Q-networks for CrossQ, evaluated as ONE batched network: every layer is an
     :class:`EnsembleLinear` (weights ``(n_critics, in, out)``) and every normalisation layer keeps one set of
     statistics per critic, computed over that critic's batch. Layout per critic (sb3_contrib's): a normalisation
@@ -750,27 +751,6 @@ class CrossQCritic(BaseModel):
         self.norms = nn.ModuleList(BatchRenorm(d, **norm_kwargs) for d in dims[:-1]) if batch_norm else None
         self.activation = activation_fn()
         self._flat = _is_flat(self.features_extractor, observation_space)
-
-    def set_bn_training_mode(self, mode: bool) -> None:
-        """Set the mode of the normalisation layers only.
-
-        :param mode: Training mode or not
-        """
-        if self.norms is not None:
-            for module in self.norms:
-                module.train(mode)
-
-    def norm_steps(self) -> list[int]:
-        """The step counters of the normalisation layers (see :meth:`advance_norms`)."""
-        return [] if self.norms is None else [module.n_updates for module in self.norms]
-
-    def advance_norms(self, since: list[int] | None = None) -> None:
-        """Count one training-mode pass in the normalisation layers, after a pass that does not count itself.
-
-        :param since: Counters read before the pass (:meth:`norm_steps`). If given, only layers whose counter has
-            not moved since are advanced (a ``torch.compile``-d forward run eagerly by dynamo counts itself)
-        """
-        _advance_norms(self.norms, since)
 
     def features(self, obs: PyTorchObs) -> th.Tensor:
         """Features of an observation batch (no gradient to a shared features extractor).
