@@ -543,19 +543,18 @@ class CrossQ(OffPolicyAlgorithm):
 
         :return: The critic loss (the gradients are in the critic's parameters)
         """
+        # a compiled loss (or its backward, compiled at its first call) that fails falls back to eager mode
+        return self._call_update(
+            "_autograd_critic_pass", obs, actions, next_obs, rewards, not_dones, discounts, ent_coef, noise
+        )
+
+    def _autograd_critic_pass(self, *batch: Any) -> th.Tensor:
+        """What :meth:`_autograd_critic_update` does, once (eager or compiled), on its arguments ``batch``."""
         critic = self.critic
         steps = critic.norm_steps()
-        try:
-            critic_loss = self._critic_loss_fn(obs, actions, next_obs, rewards, not_dones, discounts, ent_coef, noise)
-            _zero_grad(critic)
-            critic_loss.backward()
-        except Exception as error:  # torch.compile can fail late (at the first call); never lose the run to it
-            if not self._compiled:
-                raise
-            self._compile_failed(error)
-            critic_loss = self._critic_loss_fn(obs, actions, next_obs, rewards, not_dones, discounts, ent_coef, noise)
-            _zero_grad(critic)
-            critic_loss.backward()
+        critic_loss = self._critic_loss_fn(*batch)
+        _zero_grad(critic)
+        critic_loss.backward()
         if self._compiled:  # a compiled forward does not count itself (unless dynamo ran it eagerly)
             critic.advance_norms(since=steps)
         return critic_loss
@@ -664,11 +663,11 @@ class CrossQ(OffPolicyAlgorithm):
         :param learning_steps: Env steps of the learning phase
         :return: The number of updates
         """
-        collected = (self.n_envs or 1) * self.train_freq.frequency  # env steps per collection
         if self.gradient_steps < 0:
             return float(max(learning_steps, 0))
         if self.train_freq.unit != TrainFrequencyUnit.STEP:
             return 0.0
+        collected = (self.n_envs or 1) * self.train_freq.frequency  # env steps per collection
         return max(learning_steps, 0) / collected * self.gradient_steps
 
     def _excluded_save_params(self) -> list[str]:
