@@ -4,7 +4,8 @@ For each env and seed it trains CrossQ with the config's hyperparameters, traini
 keywords (one torch thread by default), evaluates the deterministic policy (TrackXY: the 8 compass
 directions at 0.5 m/s), keeps each run's figures in ``<out>/runs/<env>_s<seed>.json`` and writes
 ``<out>/sim_results.md`` (a table beside the paper's figures, over every run found in ``<out>/runs``,
-so runs made one at a time add up) and one learning-curve PNG per env.
+so runs made one at a time add up), one learning-curve PNG per env, and ``sim_summary.png``: each seed's
+headline figure against the paper's (``CRITERIA``).
 
     python benchmarks/paper_sim.py                                  # all six envs, seeds 0 1 2
     python benchmarks/paper_sim.py --envs HoneyBadger-TrackX-JTP-v0 --seeds 0 --steps 5000
@@ -24,6 +25,7 @@ import json
 import math
 import statistics
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +50,45 @@ PAPER = {
     "HoneyBadger-TrackXY-CPG-v0": "tracks both directions",
 }
 COMPASS = [(0.5 * math.cos(k * math.pi / 4), 0.5 * math.sin(k * math.pi / 4)) for k in range(8)]
+
+
+@dataclass(frozen=True)
+class Criterion:
+    """One of the paper's figures as a check on a run: ``low <= run[key] <= high``.
+
+    :param label: what the figure says, for the report.
+    :param key: the run summary's figure it checks.
+    :param low: the least value that meets it (None: no lower bound).
+    :param high: the greatest value that meets it (None: no upper bound).
+    """
+
+    label: str
+    key: str
+    low: float | None = None
+    high: float | None = None
+
+    def met(self, run: dict[str, Any]) -> bool | None:
+        """:param run: a run's summary. :return: whether the run meets the figure; None if it lacks the figure."""
+        value = run.get(self.key)
+        if value is None:
+            return None
+        return (self.low is None or value >= self.low) and (self.high is None or value <= self.high)
+
+
+_TRACK_X = Criterion("eval v_x in 0.45 to 1.0 m/s", "mean_vx", 0.45, 1.0)
+_NO_EVAL_FALL = Criterion("no eval fall", "falls", None, 0)
+_NO_TRAINING_FALL = Criterion("no fall in training", "falls_during_training", None, 0)
+_TRACK_XY = Criterion("mean tracking error at most 0.15 m/s", "tracking_error", None, 0.15)
+#: The paper's simulation figures (issue 6 and the facts sheet) as checks; the first is each env's headline figure,
+#: the one :func:`plot_summary` draws. Walking straight has no figure to check: the yaw drift is reported.
+CRITERIA: dict[str, tuple[Criterion, ...]] = {
+    "HoneyBadger-TrackX-JTP-v0": (_TRACK_X, _NO_EVAL_FALL),
+    "HoneyBadger-TrackX-CPG-v0": (_TRACK_X, _NO_EVAL_FALL, _NO_TRAINING_FALL),
+    "HoneyBadger-MaxX-JTP-v0": (Criterion("eval v_x at least 1.5 m/s", "mean_vx", 1.5),),
+    "HoneyBadger-MaxX-CPG-v0": (Criterion("eval v_x at least 0.75 m/s", "mean_vx", 0.75), _NO_TRAINING_FALL),
+    "HoneyBadger-TrackXY-JTP-v0": (_TRACK_XY,),
+    "HoneyBadger-TrackXY-CPG-v0": (_TRACK_XY,),
+}
 
 
 def crossq_kwargs(entry: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any], int]:
@@ -299,6 +340,17 @@ def write_report(results: dict[str, list[dict[str, Any]]], out: Path) -> Path:
                      f"{cell('action_rate')} | {cell('train_seconds', 0)} | {PAPER.get(env_id, '')} |")
         episodes = sorted((e for r in runs for e in r["episodes_log"]), key=lambda e: e["step"])
         plot_learning_curve(episodes, out / f"sim_{env_id}_curve.png", f"CrossQ on {env_id} ({len(runs)} seeds)")
+    lines += ["", "The paper's figures, checked on each seed (`CRITERIA` in `benchmarks/paper_sim.py`; "
+                  "`sim_summary.png` draws the first of each env):", "",
+              "| env | the paper's figure | seeds that meet it | the seeds' figures |", "| --- | --- | --- | --- |"]
+    for env_id, runs in results.items():
+        for criterion in CRITERIA.get(env_id, ()):
+            verdicts = [criterion.met(r) for r in runs]
+            checked = [v for v in verdicts if v is not None]
+            figures = ", ".join(f"{r[criterion.key]:g}" if isinstance(r.get(criterion.key), int)
+                                else f"{r[criterion.key]:.2f}" for r in runs if r.get(criterion.key) is not None)
+            lines.append(f"| `{env_id}` | {criterion.label} | {sum(checked)} of {len(checked)} | {figures} |")
+    plot_summary(results, out / "sim_summary.png")
     for env_id, runs in results.items():
         for r in runs:
             if r.get("per_command"):
@@ -322,6 +374,57 @@ def write_report(results: dict[str, list[dict[str, Any]]], out: Path) -> Path:
             print(f"{path} had no notes marker: the old report is kept as {backup}")
     path.write_text("\n".join(lines) + "\n\n" + notes)
     return path
+
+
+def plot_summary(results: dict[str, list[dict[str, Any]]], path: Path) -> None:
+    """One panel per env: each seed's headline figure (the env's first criterion) beside the paper's.
+
+    A seed is a dot (filled where it meets the figure, hollow where not), the band that meets it is shaded, and
+    the title says how many seeds meet it.
+
+    :param results: runs by env (:func:`load_runs`).
+    :param path: the PNG to write.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
+
+    panels = [(env_id, runs, CRITERIA[env_id][0]) for env_id, runs in results.items() if env_id in CRITERIA]
+    if not panels:
+        return
+    columns = min(3, len(panels))
+    rows = math.ceil(len(panels) / columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, 3.0 * rows), squeeze=False)
+    for ax, (env_id, runs, criterion) in zip(axes.ravel(), panels):
+        seeds = [r["seed"] for r in runs if r.get(criterion.key) is not None]
+        values = [r[criterion.key] for r in runs if r.get(criterion.key) is not None]
+        met = [bool(criterion.met(r)) for r in runs if r.get(criterion.key) is not None]
+        top = max(values + [criterion.low or 0.0, criterion.high or 0.0]) * 1.15 or 1.0
+        ax.axhspan(criterion.low if criterion.low is not None else 0.0,
+                   criterion.high if criterion.high is not None else top, color="tab:green", alpha=0.15,
+                   label="the paper's figure")
+        ax.scatter([s for s, m in zip(seeds, met) if m], [v for v, m in zip(values, met) if m], color="tab:blue",
+                   zorder=3, label="meets it")
+        ax.scatter([s for s, m in zip(seeds, met) if not m], [v for v, m in zip(values, met) if not m],
+                   facecolors="none", edgecolors="tab:red", zorder=3, label="does not")
+        if values:
+            ax.axhline(statistics.median(values), color="gray", linestyle="--", linewidth=1, label="median")
+        ax.set_ylim(0.0, top)
+        ax.set_xlabel("seed")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.set_ylabel(criterion.key.replace("_", " ").replace("mean vx", "eval mean v_x (m/s)")
+                      .replace("tracking error", "tracking error (m/s)"))
+        ax.set_title(f"{env_id.removeprefix('HoneyBadger-').removesuffix('-v0')}: {sum(met)} of {len(met)} seeds",
+                     fontsize=10)
+    for ax in axes.ravel()[len(panels):]:
+        ax.axis("off")
+    axes.ravel()[0].legend(fontsize=7, loc="lower right")
+    fig.suptitle("CrossQ after the paper's training budget, each seed against the paper's figure", fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
 
 
 def main() -> None:

@@ -20,6 +20,9 @@ def test_paper_sim_smoke(tmp_path):
     assert f"| `{ENV}` | 1 | 150 |" in report and "tracks both directions" in report
     assert "yaw drift (deg)" in report
     assert (tmp_path / f"sim_{ENV}_curve.png").read_bytes()[:4] == b"\x89PNG"
+    assert (tmp_path / "sim_summary.png").read_bytes()[:4] == b"\x89PNG"
+    # 150 steps track nothing: the paper's figure is checked on the seed and not met
+    assert f"| `{ENV}` | mean tracking error at most 0.15 m/s | 0 of 1 |" in report
     assert '"episodes": 8' in result.stdout  # TrackXY is evaluated on the 8 compass directions
     run = json.loads((tmp_path / "runs" / f"{ENV}_s0.json").read_text())
     assert len(run["per_command"]) == 8 and run["yaw_drift_deg"] >= 0.0
@@ -51,6 +54,7 @@ def _paper_sim_module():
 
     spec = importlib.util.spec_from_file_location("paper_sim", SCRIPT)
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclasses look their module up there
     spec.loader.exec_module(module)
     return module
 
@@ -98,3 +102,18 @@ def test_curriculum_openings_are_read_from_the_monitor_file(tmp_path):
                     "1.0,400,1.0,False,,\"(1, 1)\"\n2.0,400,2.0,False,,\"(1, 2)\"\n"
                     "3.0,200,3.0,True,,\"(1, 2)\"\n4.0,400,4.0,False,,\"(2, 2)\"\n")
     assert paper_sim._curriculum_openings(str(path)) == [(800, 1, 2), (1400, 2, 2)]
+
+
+def test_the_papers_figures_are_checked_exactly_on_each_run():
+    """A seed at 0.4496 m/s is short of TrackX's 0.45 though it prints as 0.45; bounds are inclusive."""
+    paper_sim = _paper_sim_module()
+    speed, eval_falls, training_falls = paper_sim.CRITERIA["HoneyBadger-TrackX-CPG-v0"]
+    assert [speed.met({"mean_vx": v}) for v in (0.4496, 0.45, 0.7, 1.0, 1.01)] == [False, True, True, True, False]
+    assert eval_falls.met({"falls": 0}) and not eval_falls.met({"falls": 1})
+    assert training_falls.met({"falls_during_training": 0}) and not training_falls.met({"falls_during_training": 13})
+    assert speed.met({"tracking_error": 0.1}) is None  # a run without the figure is not counted either way
+    (max_jtp,) = paper_sim.CRITERIA["HoneyBadger-MaxX-JTP-v0"]
+    assert max_jtp.met({"mean_vx": 1.5}) and not max_jtp.met({"mean_vx": 1.49}) and max_jtp.met({"mean_vx": 2.5})
+    (track_xy,) = paper_sim.CRITERIA["HoneyBadger-TrackXY-CPG-v0"]
+    assert track_xy.met({"tracking_error": 0.15}) and not track_xy.met({"tracking_error": 0.16})
+    assert set(paper_sim.CRITERIA) == set(paper_sim.PAPER)  # every env has its figures checked
