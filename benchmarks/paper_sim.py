@@ -67,6 +67,10 @@ class Criterion:
     low: float | None = None
     high: float | None = None
 
+    def checked(self, runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        """:param runs: run summaries. :return: those that have the figure (the others are not counted either way)."""
+        return [r for r in runs if r.get(self.key) is not None]
+
     def met(self, run: dict[str, Any]) -> bool | None:
         """:param run: a run's summary. :return: whether the run meets the figure; None if it lacks the figure."""
         value = run.get(self.key)
@@ -345,11 +349,10 @@ def write_report(results: dict[str, list[dict[str, Any]]], out: Path) -> Path:
               "| env | the paper's figure | seeds that meet it | the seeds' figures |", "| --- | --- | --- | --- |"]
     for env_id, runs in results.items():
         for criterion in CRITERIA.get(env_id, ()):
-            verdicts = [criterion.met(r) for r in runs]
-            checked = [v for v in verdicts if v is not None]
-            figures = ", ".join(f"{r[criterion.key]:g}" if isinstance(r.get(criterion.key), int)
-                                else f"{r[criterion.key]:.2f}" for r in runs if r.get(criterion.key) is not None)
-            lines.append(f"| `{env_id}` | {criterion.label} | {sum(checked)} of {len(checked)} | {figures} |")
+            checked = criterion.checked(runs)
+            values, met = [r[criterion.key] for r in checked], sum(bool(criterion.met(r)) for r in checked)
+            figures = ", ".join(f"{v:g}" if isinstance(v, int) else f"{v:.2f}" for v in values)
+            lines.append(f"| `{env_id}` | {criterion.label} | {met} of {len(values)} | {figures} |")
     plot_summary(results, out / "sim_summary.png")
     for env_id, runs in results.items():
         for r in runs:
@@ -398,9 +401,9 @@ def plot_summary(results: dict[str, list[dict[str, Any]]], path: Path) -> None:
     rows = math.ceil(len(panels) / columns)
     fig, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, 3.0 * rows), squeeze=False)
     for ax, (env_id, runs, criterion) in zip(axes.ravel(), panels):
-        seeds = [r["seed"] for r in runs if r.get(criterion.key) is not None]
-        values = [r[criterion.key] for r in runs if r.get(criterion.key) is not None]
-        met = [bool(criterion.met(r)) for r in runs if r.get(criterion.key) is not None]
+        checked = criterion.checked(runs)
+        seeds, values = [r["seed"] for r in checked], [r[criterion.key] for r in checked]
+        met = [bool(criterion.met(r)) for r in checked]
         top = max(values + [criterion.low or 0.0, criterion.high or 0.0]) * 1.15 or 1.0
         ax.axhspan(criterion.low if criterion.low is not None else 0.0,
                    criterion.high if criterion.high is not None else top, color="tab:green", alpha=0.15,
