@@ -195,6 +195,10 @@ class LocomotionCore:
         simulation counts it as a fall only; the robot also stops its motors).
     :param safety_angular_speed: a trunk angular speed beyond this is a safety trigger (rad/s); None: not checked.
     :param safety_torque: a measured joint torque beyond this is a safety trigger (N m); None: not checked.
+    :param yaw_rate_window: 0 (the paper's r_yaw): r_yaw charges each step's |omega_z|. Above 0 (s, not
+        the paper's): r_yaw charges |mean omega_z| over the last ``yaw_rate_window`` seconds of the
+        episode (fewer at its start), so a steady turn costs in proportion to its rate while the
+        gait's own yaw rocking, which averages out over a gait cycle, costs nothing.
     """
 
     def __init__(self, task: Task, controller: JTPController | CPGController, control_dt: float,
@@ -203,8 +207,14 @@ class LocomotionCore:
                  fall_tilt: float = C.FALL_TILT, fall_angular_speed: float = C.FALL_ANGULAR_SPEED,
                  terminate_on_trunk_contact: bool = True, joint_limit_margin: float = C.JOINT_LIMIT_MARGIN,
                  terminate_on_safety: bool = True, safety_tilt: float | None = None,
-                 safety_angular_speed: float | None = None, safety_torque: float | None = None) -> None:
+                 safety_angular_speed: float | None = None, safety_torque: float | None = None,
+                 yaw_rate_window: float = 0.0) -> None:
         self.task, self.controller, self.control_dt = task, controller, control_dt
+        if not yaw_rate_window >= 0:
+            raise ValueError(f"yaw_rate_window must be >= 0 seconds, got {yaw_rate_window}")
+        self.yaw_rate_window = float(yaw_rate_window)
+        self._yaw_window = np.zeros(max(1, int(round(self.yaw_rate_window / control_dt))))
+        self._yaw_sum, self._yaw_count = 0.0, 0
         self.safety_tilt, self.safety_angular_speed = safety_tilt, safety_angular_speed
         self.safety_torque = safety_torque
         control = "cpg" if isinstance(controller, CPGController) else "jtp"
@@ -251,6 +261,8 @@ class LocomotionCore:
         self.prev_action = np.zeros(C.NUM_JOINTS)
         self.action = np.zeros(C.NUM_JOINTS)
         self._prev_gyro = None
+        self._yaw_window[:] = 0.0
+        self._yaw_sum, self._yaw_count = 0.0, 0
         self.controller.reset()
 
     def start_episode(self, rng: np.random.Generator, command: object = None) -> np.ndarray:
@@ -294,7 +306,15 @@ class LocomotionCore:
             ``curriculum_open_bins``, the number of open bins of the (left, right) half circles.
         """
         obs = self.observe(observed)
-        reward, terms, fall, safety = self.evaluate(state)
+        yaw_rate = None
+        if self.yaw_rate_window > 0:
+            window, k = self._yaw_window, self._yaw_count % len(self._yaw_window)
+            wz = float(state.angular_velocity[2])
+            self._yaw_sum += wz - window[k]
+            window[k] = wz
+            self._yaw_count += 1
+            yaw_rate = self._yaw_sum / min(self._yaw_count, len(window))
+        reward, terms, fall, safety = self.evaluate(state, yaw_rate)
         terminated = fall is not None or (safety is not None and self.terminate_on_safety)
         if self._track_velocity:
             self._track_speed_along(true_velocity)
@@ -368,10 +388,12 @@ class LocomotionCore:
         reward, terms, _, _ = self.evaluate(state)
         return reward, terms
 
-    def evaluate(self, state: RobotState) -> tuple[float, dict[str, float], str | None, str | None]:
+    def evaluate(self, state: RobotState,
+                 yaw_rate: float | None = None) -> tuple[float, dict[str, float], str | None, str | None]:
         """Reward, fall and safety of a state in one pass (the orientation is decomposed once).
 
         :param state: the reading (the true state in simulation).
+        :param yaw_rate: the omega_z that r_yaw charges (rad/s); None: the state's own.
         :return: the clipped reward, its terms, the fall cause (``"tilt"``, ``"angular_speed"``,
             ``"trunk_contact"`` or None) and the safety trigger (``"nan"``, ``"joint_limit:<joint>"`` or None).
         """
@@ -380,7 +402,7 @@ class LocomotionCore:
         vx, vy = float(vel[0]), float(vel[1])
         terms = {
             "task": self.task.task_reward(vx, vy, self.command),
-            "yaw": rewards.yaw_penalty(float(gyro[2]), self.task.yaw_coefficient),
+            "yaw": rewards.yaw_penalty(float(gyro[2]) if yaw_rate is None else yaw_rate, self.task.yaw_coefficient),
             "upright": rewards.upright_penalty(roll, pitch, self.upright_coefficient),
             "energy": rewards.energy_penalty(state.joint_torque, self.energy_coefficient),
         }

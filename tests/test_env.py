@@ -1,6 +1,7 @@
 """The six registered envs: API conformance, determinism, control timing, observation, episode ends, bad input."""
 
 import copy
+import dataclasses
 import pickle
 
 import gymnasium as gym
@@ -244,6 +245,44 @@ def test_reward_terms_at_a_known_state(make_env):
     assert terms["energy"] == pytest.approx(-3e-4 * 48)
     assert terms["upright"] == pytest.approx(0.0, abs=1e-12)
     assert reward == pytest.approx(1.0 - 0.1 - 0.0144)
+
+
+def _yaw_terms(core, state, yaw_rates):
+    """r_yaw of each step of an episode whose gyro reads omega_z = each of ``yaw_rates`` in turn."""
+    core.reset(np.array([0.5, 0.0]))
+    terms = []
+    for wz in yaw_rates:
+        reading = dataclasses.replace(state, angular_velocity=np.array([0.0, 0.0, wz]), _orientation=None)
+        terms.append(core.finish_step(reading, reading, np.zeros(3))[3]["reward_terms"]["yaw"])
+    return np.array(terms)
+
+
+def test_yaw_rate_window_charges_a_steady_turn_and_not_the_gaits_rocking(make_env):
+    paper, windowed = make_env(reset_noise_scale=0.0), make_env(reset_noise_scale=0.0, yaw_rate_window=0.5)
+    paper.reset(seed=0)
+    windowed.reset(seed=0)
+    state = paper._read_state()
+    steps = np.arange(60)
+    rocking = 0.6 * np.sin(2 * np.pi * 2.0 * steps / C.CONTROL_FREQUENCY)  # a 2 Hz trot's yaw rocking
+    turn = 0.2 + rocking  # the same rocking on a steady 0.2 rad/s turn
+    # The paper's r_yaw charges each step's |omega_z|: the rocking costs, and the turn adds little to it.
+    np.testing.assert_allclose(_yaw_terms(paper.core, state, rocking), -0.1 * np.abs(rocking))
+    paper_turn_cost = np.mean(_yaw_terms(paper.core, state, rocking) - _yaw_terms(paper.core, state, turn))
+    assert paper_turn_cost < 0.1 * 0.2 * 0.5
+    # Over a 0.5 s window (20 steps, one 2 Hz cycle) the rocking averages out and the turn costs c_yaw * rate.
+    window = windowed.core._yaw_window.size
+    assert window == 20
+    rocking_terms = _yaw_terms(windowed.core, state, rocking)
+    np.testing.assert_allclose(rocking_terms[window - 1:], 0.0, atol=1e-12)
+    turn_terms = _yaw_terms(windowed.core, state, turn)
+    np.testing.assert_allclose(turn_terms[window - 1:], -0.1 * 0.2, atol=1e-12)
+    # Before the window fills, the mean of the episode's steps so far.
+    for k in (0, 4, 11):
+        assert turn_terms[k] == pytest.approx(-0.1 * abs(turn[:k + 1].mean()))
+    # A new episode forgets the last one's turn.
+    assert _yaw_terms(windowed.core, state, [0.0])[0] == 0.0
+    with pytest.raises(ValueError, match="yaw_rate_window"):
+        make_env(yaw_rate_window=-0.5)
 
 
 def test_step_reward_is_the_clipped_sum_of_its_terms(make_env):

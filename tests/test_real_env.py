@@ -126,6 +126,27 @@ def test_observation_and_reward_are_the_sim_envs_code():
     robot.close()
 
 
+def test_yaw_rate_window_reaches_the_real_envs_reward():
+    """The real env's r_yaw over a window is the sim env's, reading for reading."""
+    env, robot, _ = make_env(yaw_rate_window=0.5)
+    sim = gym.make("HoneyBadger-TrackX-JTP-v0", yaw_rate_window=0.5).unwrapped
+    state = RobotState(joint_pos=C.NOMINAL_JOINT_POS.copy(), joint_vel=np.zeros(12), joint_torque=np.zeros(12),
+                       quat=np.array([1.0, 0.0, 0.0, 0.0]), angular_velocity=np.zeros(3),
+                       linear_acceleration=np.array([0.0, 0.0, 9.81]), linear_velocity=np.array([0.5, 0.0, 0.0]))
+    yaw = {}
+    for name, core in (("real", env.core), ("sim", sim.core)):
+        core.reset(np.array([0.5, 0.0]))
+        yaw[name] = []
+        for k in range(25):
+            state.angular_velocity = np.array([0.0, 0.0, 0.2 + 0.6 * (-1) ** k])
+            yaw[name].append(core.finish_step(state, state, state.linear_velocity)[3]["reward_terms"]["yaw"])
+    assert yaw["real"] == yaw["sim"]
+    assert yaw["real"][-1] == pytest.approx(-0.1 * 0.2)  # 20 alternating steps average to the 0.2 turn
+    env.close()
+    sim.close()
+    robot.close()
+
+
 def test_nan_action_is_never_sent(env_robot):
     env, robot, _ = env_robot
     env.reset(seed=0)

@@ -95,6 +95,9 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         :data:`~honeybadger_gym.constants.OBSERVATION_SCALES`).
     :param reward_scale: multiplies the reward before the max(., 0) clip (the paper's release used 10).
     :param yaw_coefficient: c_yaw; None takes the task's figure.
+    :param yaw_rate_window: 0 (the paper's): r_yaw charges each step's |omega_z|; above 0 (s, not the
+        paper's): the |mean omega_z| of the episode's last ``yaw_rate_window`` seconds (see
+        :class:`~honeybadger_gym.locomotion.LocomotionCore`).
     :param upright_coefficient: c_up.
     :param energy_coefficient: c_e.
     :param fall_tilt: roll or pitch beyond this is a fall (rad).
@@ -140,6 +143,7 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         observation_scales: Mapping[str, float] | None = None,
         reward_scale: float = 1.0,
         yaw_coefficient: float | None = None,
+        yaw_rate_window: float = 0.0,
         upright_coefficient: float = C.REWARD_UPRIGHT,
         energy_coefficient: float = C.REWARD_ENERGY,
         fall_tilt: float = C.FALL_TILT,
@@ -234,7 +238,7 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
             Task(task, target_velocity, command_range, curriculum, curriculum_kwargs, yaw_coefficient),
             controller, self.control_dt, observation_scales, reward_scale, upright_coefficient,
             energy_coefficient, fall_tilt, fall_angular_speed, terminate_on_trunk_contact, joint_limit_margin,
-            terminate_on_safety)
+            terminate_on_safety, yaw_rate_window=yaw_rate_window)
         self.estimator = None
         if velocity_source == "estimated":
             from honeybadger_gym.estimation import VelocityEstimator
