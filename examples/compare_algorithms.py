@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import time
 from pathlib import Path
 from typing import Any
@@ -93,6 +94,26 @@ def hyperparameters(algo: str, env_id: str) -> tuple[dict[str, Any], dict[str, A
     return kwargs, env_kwargs
 
 
+#: Each run's settings, written into its folder when it starts.
+RUN_SETTINGS = "run.json"
+
+
+def recorded_learning_starts(run_dir: Path) -> int | None:
+    """The random warm-up steps a run recorded in its :data:`RUN_SETTINGS` (None for a run without the file).
+
+    :param run_dir: The run's folder
+    :return: The warm-up steps, or None
+    :raises ValueError: If the file is there but unreadable or has no ``learning_starts``
+    """
+    path = run_dir / RUN_SETTINGS
+    if not path.is_file():
+        return None
+    try:
+        return int(json.loads(path.read_text())["learning_starts"])
+    except (ValueError, KeyError, TypeError) as error:
+        raise ValueError(f"{path} does not hold a run's settings with learning_starts: {error!r}") from error
+
+
 def train_one(
     algo: str, env_id: str, seed: int, steps: int, out: Path, learning_starts: int | None = None,
     episode_steps: int | None = None,
@@ -119,6 +140,10 @@ def train_one(
     # a short return window so that the curve follows learning (SB3's default averages 100 episodes)
     model = cls("MlpPolicy", env, seed=seed, device="cpu", stats_window_size=5, **kwargs)
     model.set_logger(configure(str(out), ["csv"]))
+    # what --report-only needs to read the logs back as this run made them
+    settings = {"algo": algo, "env": env_id, "seed": seed, "steps": steps,
+                "learning_starts": int(model.learning_starts), "episode_steps": episode_steps}
+    (out / RUN_SETTINGS).write_text(json.dumps(settings, indent=1) + "\n")
     metrics, clock = LocomotionMetricsCallback(), WallClockCallback()
     start, cpu_start = time.perf_counter(), time.process_time()
     model.learn(steps, callback=[metrics, clock], log_interval=1)
@@ -304,7 +329,8 @@ def main() -> None:
     parser.add_argument("--env", default="HoneyBadger-TrackX-JTP-v0")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--steps", type=int, default=20_000, help="env steps of training per run")
-    parser.add_argument("--learning-starts", type=int, default=None, help="random steps first (default: config's)")
+    parser.add_argument("--learning-starts", type=int, default=None,
+                        help="random steps first (default: the config's; with --report-only, each run's recorded one)")
     parser.add_argument("--episode-steps", type=int, default=None, help="episode length (default: the env's 400)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (the wall-clock figures depend on it)")
     parser.add_argument("--algo-steps", nargs="*", default=[], metavar="ALGO=STEPS",
@@ -336,8 +362,11 @@ def main() -> None:
                 if not len(progress["steps"]):
                     print(f"{algo} seed {seed}: no finished episode logged yet, left out")
                     continue
+                learning_starts = args.learning_starts
+                if learning_starts is None:  # the run's own, else the config's
+                    learning_starts = recorded_learning_starts(run_dir)
                 results.append(summary_from_progress(algo, args.env, seed, progress, run_dir / "train.monitor.csv",
-                                                     args.learning_starts))
+                                                     learning_starts))
                 curves.setdefault(algo, []).append(progress)
                 continue
             result = train_one(algo, args.env, seed, algo_steps.get(algo, args.steps), run_dir,

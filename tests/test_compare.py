@@ -1,6 +1,7 @@
 """The comparison example runs end to end on a tiny budget and writes its logs, panels and table."""
 
 import csv
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -9,11 +10,11 @@ EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "compare_algorithms
 
 
 def test_compare_smoke_run(tmp_path):
-    # 2 algorithms, 1 seed, 300 steps in 100-step episodes; DroQ learns (UTD 20) over its last 20 steps only
+    # 2 algorithms, 1 seed, 300 steps in 100-step episodes; DroQ learns (UTD 20) over the last 150 steps
     out = tmp_path / "cmp"
     result = subprocess.run(
         [sys.executable, str(EXAMPLE), "--algos", "crossq", "droq", "--seeds", "0", "--steps", "300",
-         "--learning-starts", "280", "--episode-steps", "100", "--out", str(out)],
+         "--learning-starts", "150", "--episode-steps", "100", "--out", str(out)],
         capture_output=True, text=True, timeout=400, check=False, env={"OMP_NUM_THREADS": "1", "PATH": ""},
     )
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-3000:]
@@ -32,17 +33,20 @@ def test_compare_smoke_run(tmp_path):
             assert float(r["time/wall_clock_s"]) > 0
         assert float(rows[-1]["time/wall_clock_s"]) > float(rows[0]["time/wall_clock_s"])
     # DroQ's 20 updates per env step after the warm-up show in its logs: the last dump (at step 300, before
-    # that step's update) follows the updates of steps 281 to 299
+    # that step's update) follows the updates of steps 151 to 299
     with open(out / "droq_s0" / "progress.csv", newline="") as f:
         last = list(csv.DictReader(f))[-1]
-    assert int(float(last["train/n_updates"])) == 19 * 20
+    assert int(float(last["train/n_updates"])) == 149 * 20
+    settings = json.loads((out / "droq_s0" / "run.json").read_text())
+    assert settings["learning_starts"] == 150 and settings["steps"] == 300 and settings["episode_steps"] == 100
     for r in rows:
         assert 0 < float(r["time/cpu_s"]) <= float(r["time/wall_clock_s"]) * 2 + 0.5  # one thread, and the env's
-    # --report-only redraws from the logs (a run stopped early counts too), with per-algorithm lengths
+    # --report-only redraws from the logs (a run stopped early counts too), with per-algorithm lengths, and
+    # takes each run's warm-up from its run.json (the config's 1,000 steps would leave no dump after it)
     (out / "comparison.md").unlink()
     report = subprocess.run(
         [sys.executable, str(EXAMPLE), "--report-only", "--algos", "crossq", "droq", "sac", "--seeds", "0",
-         "--clock", "cpu", "--learning-starts", "200", "--out", str(out)],
+         "--clock", "cpu", "--out", str(out)],
         capture_output=True, text=True, timeout=200, check=False, env={"OMP_NUM_THREADS": "1", "PATH": ""},
     )
     assert report.returncode == 0, report.stderr[-3000:]
