@@ -181,10 +181,11 @@ CPG_FOOT_HEIGHT: Final = 0.15
 #: with this box; the released code's joint-space offsets of +-(0.15, 0.15, 0.10) rad are about
 #: +-(0.05, 0.045, 0.03) m at the feet, smaller still.
 CPG_OFFSET_BOUND: Final = (0.12, 0.03, 0.02)
-#: CPG: the offset box of the omnidirectional task (TrackXY), m. Our choice: walking sideways needs
-#: the same stride across as forward walking needs along, so y matches x short of the feet meeting
-#: under the trunk (feet at |y| = 0.126 m).
-CPG_OFFSET_BOUND_OMNI: Final = (0.12, 0.10, 0.02)
+#: CPG: the offset box of the omnidirectional task (TrackXY), m. Our choice: walking sideways needs a
+#: stride across, so y is twice the forward tasks'. Until 2026-12-16 it was 0.10 (y near x); over 4
+#: seeds 0.06 halved the falls in training (median 65 against 122, fewer in every seed) at the same
+#: tracking error (median 0.30 against 0.34; results/sim_results.md): sideways offsets topple the trot.
+CPG_OFFSET_BOUND_OMNI: Final = (0.12, 0.06, 0.02)
 #: One-Euro filter (paper): mincutoff (Hz), beta, dcutoff (Hz).
 ONE_EURO_MINCUTOFF: Final = 2.5
 ONE_EURO_BETA: Final = 0.1
