@@ -175,6 +175,43 @@ def make_controller(control: str, control_dt: float, action_filter: str = "one_e
                          cpg_offset_bound)
 
 
+class SlidingMean:
+    """The mean of the last ``size`` samples pushed (of all pushed so far while fewer have come).
+
+    :param size: the window's length in samples (at least 1).
+    """
+
+    def __init__(self, size: int) -> None:
+        self._values = np.zeros(max(1, int(size)))
+        self._sum = 0.0
+        self.count = 0
+
+    @property
+    def size(self) -> int:
+        """The window's length in samples."""
+        return len(self._values)
+
+    @property
+    def full(self) -> bool:
+        """Whether ``size`` samples have come since the last :meth:`reset`."""
+        return self.count >= len(self._values)
+
+    def reset(self) -> None:
+        """Forget every sample."""
+        self._values[:] = 0.0
+        self._sum = 0.0
+        self.count = 0
+
+    def push(self, value: float) -> float:
+        """:param value: the new sample. :return: the mean of the window after it."""
+        values = self._values
+        k = self.count % len(values)
+        self._sum += value - values[k]
+        values[k] = value
+        self.count += 1
+        return self._sum / min(self.count, len(values))
+
+
 class LocomotionCore:
     """Turns actions into joint targets and robot states into observations, rewards and episode ends.
 
@@ -213,8 +250,7 @@ class LocomotionCore:
         if not yaw_rate_window >= 0:
             raise ValueError(f"yaw_rate_window must be >= 0 seconds, got {yaw_rate_window}")
         self.yaw_rate_window = float(yaw_rate_window)
-        self._yaw_window = np.zeros(max(1, int(round(self.yaw_rate_window / control_dt))))
-        self._yaw_sum, self._yaw_count = 0.0, 0
+        self._yaw_rate = SlidingMean(int(round(self.yaw_rate_window / control_dt)))
         self.safety_tilt, self.safety_angular_speed = safety_tilt, safety_angular_speed
         self.safety_torque = safety_torque
         control = "cpg" if isinstance(controller, CPGController) else "jtp"
@@ -249,8 +285,7 @@ class LocomotionCore:
         self._inv_dt = 1.0 / control_dt
         # the curriculum's bookkeeping: the best sliding-window mean of the velocity along the command
         self._track_velocity = task.curriculum is not None
-        self._window = np.zeros(max(1, int(round(C.CURRICULUM_WINDOW_S / control_dt))))
-        self._window_sum = 0.0
+        self._speed_along = SlidingMean(int(round(C.CURRICULUM_WINDOW_S / control_dt)))
         self.peak_speed_along = -math.inf
         self.episode_steps = 0
 
@@ -261,8 +296,7 @@ class LocomotionCore:
         self.prev_action = np.zeros(C.NUM_JOINTS)
         self.action = np.zeros(C.NUM_JOINTS)
         self._prev_gyro = None
-        self._yaw_window[:] = 0.0
-        self._yaw_sum, self._yaw_count = 0.0, 0
+        self._yaw_rate.reset()
         self.controller.reset()
 
     def start_episode(self, rng: np.random.Generator, command: object = None) -> np.ndarray:
@@ -276,8 +310,7 @@ class LocomotionCore:
             self.task.end_episode(self.peak_speed_along, self.episode_steps)
         command = self.task.sample_command(rng, command)
         self.reset(command)
-        self._window[:] = 0.0
-        self._window_sum = 0.0
+        self._speed_along.reset()
         self.peak_speed_along = -math.inf
         self.episode_steps = 0
         return command
@@ -286,12 +319,9 @@ class LocomotionCore:
         """Update the episode's best ``CURRICULUM_WINDOW_S`` mean of the velocity along the command."""
         speed = math.hypot(self.command[0], self.command[1])
         along = (velocity[0] * self.command[0] + velocity[1] * self.command[1]) / speed if speed > 0 else 0.0
-        window = self._window
-        k = self.episode_steps % len(window)
-        self._window_sum += along - window[k]
-        window[k] = along
-        if self.episode_steps + 1 >= len(window):  # the window is full
-            self.peak_speed_along = max(self.peak_speed_along, self._window_sum / len(window))
+        mean = self._speed_along.push(along)
+        if self._speed_along.full:
+            self.peak_speed_along = max(self.peak_speed_along, mean)
 
     def finish_step(self, state: RobotState, observed: RobotState,
                     true_velocity: np.ndarray) -> tuple[np.ndarray, float, bool, dict]:
@@ -306,14 +336,7 @@ class LocomotionCore:
             ``curriculum_open_bins``, the number of open bins of the (left, right) half circles.
         """
         obs = self.observe(observed)
-        yaw_rate = None
-        if self.yaw_rate_window > 0:
-            window, k = self._yaw_window, self._yaw_count % len(self._yaw_window)
-            wz = float(state.angular_velocity[2])
-            self._yaw_sum += wz - window[k]
-            window[k] = wz
-            self._yaw_count += 1
-            yaw_rate = self._yaw_sum / min(self._yaw_count, len(window))
+        yaw_rate = self._yaw_rate.push(float(state.angular_velocity[2])) if self.yaw_rate_window > 0 else None
         reward, terms, fall, safety = self.evaluate(state, yaw_rate)
         terminated = fall is not None or (safety is not None and self.terminate_on_safety)
         if self._track_velocity:

@@ -270,7 +270,7 @@ def test_yaw_rate_window_charges_a_steady_turn_and_not_the_gaits_rocking(make_en
     paper_turn_cost = np.mean(_yaw_terms(paper.core, state, rocking) - _yaw_terms(paper.core, state, turn))
     assert paper_turn_cost < 0.1 * 0.2 * 0.5
     # Over a 0.5 s window (20 steps, one 2 Hz cycle) the rocking averages out and the turn costs c_yaw * rate.
-    window = windowed.core._yaw_window.size
+    window = windowed.core._yaw_rate.size
     assert window == 20
     rocking_terms = _yaw_terms(windowed.core, state, rocking)
     np.testing.assert_allclose(rocking_terms[window - 1:], 0.0, atol=1e-12)
