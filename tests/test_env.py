@@ -2,6 +2,7 @@
 
 import copy
 import dataclasses
+import math
 import pickle
 
 import gymnasium as gym
@@ -183,18 +184,50 @@ def test_observation_layout_by_index(make_env):
     np.testing.assert_allclose(obs[39:42], 0.0)  # no angular acceleration before the first period
     np.testing.assert_allclose(obs[48:50], [0.3, -0.2])
     np.testing.assert_allclose(obs[50:53], [0, 0, -1], atol=1e-9)
-    np.testing.assert_allclose(obs[53:55], [0.0, 0.5])
+    np.testing.assert_allclose(obs[53:55], [0.0, 1.0])  # sin, cos of the phase angle 0
     action = np.linspace(-0.5, 0.5, 12)
-    for _ in range(40):
+    for step in range(1, 41):
         obs, *_ = env.step(action)
+        if step == 5:  # a quarter cycle at 2 Hz and 40 Hz: the angle is pi / 2
+            np.testing.assert_allclose(obs[53:55], [1.0, 0.0], atol=1e-9)
     np.testing.assert_allclose(obs[24:36], action)
-    np.testing.assert_allclose(obs[53:55], [0.0, 0.5], atol=1e-9)  # 40 steps at 2 Hz = 2 whole cycles
+    np.testing.assert_allclose(obs[53:55], [0.0, 1.0], atol=1e-9)  # 40 steps at 2 Hz = 2 whole cycles
     # scales: the raw readings times the documented scales
     state = env._read_state()
     np.testing.assert_allclose(obs[12:24], state.joint_vel * C.OBSERVATION_SCALES["joint_vel"])
     np.testing.assert_allclose(obs[36:39], state.linear_acceleration * C.OBSERVATION_SCALES["linear_acceleration"])
     np.testing.assert_allclose(obs[42:45], state.linear_velocity * C.OBSERVATION_SCALES["linear_velocity"])
     np.testing.assert_allclose(obs[45:48], state.angular_velocity * C.OBSERVATION_SCALES["angular_velocity"])
+
+
+def test_cpg_phase_observation_is_smooth_over_the_cycle_and_the_raw_phases_stay_a_keyword(make_env):
+    smooth = make_env("HoneyBadger-TrackX-CPG-v0", reset_noise_scale=0.0)
+    raw = make_env("HoneyBadger-TrackX-CPG-v0", reset_noise_scale=0.0, cpg_phase_observation="phase")
+    o_smooth, _ = smooth.reset(seed=0)
+    o_raw, _ = raw.reset(seed=0)
+    seen_smooth, seen_raw = [o_smooth[53:55]], [o_raw[53:55]]
+    for _ in range(25):  # a cycle and a quarter: pair A's phase wraps from 0.95 to 0 at step 20
+        action = np.zeros(12)
+        o_smooth, *_ = smooth.step(action)
+        o_raw, *_ = raw.step(action)
+        seen_smooth.append(o_smooth[53:55])
+        seen_raw.append(o_raw[53:55])
+        np.testing.assert_allclose(o_smooth[:53], o_raw[:53])  # only the clock's block differs
+    seen_smooth, seen_raw = np.array(seen_smooth), np.array(seen_raw)
+    # the raw phases are psi_A and psi_B = psi_A + 1/2, each jumping by 1 once a cycle
+    np.testing.assert_allclose(seen_raw[:, 0], np.mod(np.arange(26) / 20, 1.0), atol=1e-9)
+    np.testing.assert_allclose(seen_raw[:, 1], np.mod(np.arange(26) / 20 + 0.5, 1.0), atol=1e-9)
+    assert np.abs(np.diff(seen_raw, axis=0)).max() == pytest.approx(0.95)
+    # sin and cos of the same clock: on the unit circle, no step larger than the clock's 2 pi / 20, and the
+    # angle they encode is the phase
+    np.testing.assert_allclose(np.linalg.norm(seen_smooth, axis=1), 1.0)
+    chord = 2 * math.sin(math.pi / 20)
+    np.testing.assert_allclose(np.linalg.norm(np.diff(seen_smooth, axis=0), axis=1), chord, atol=1e-9)
+    angle = np.mod(np.arctan2(seen_smooth[:, 0], seen_smooth[:, 1]) / (2 * math.pi), 1.0)
+    np.testing.assert_allclose(np.minimum(angle, 1 - angle), np.minimum(seen_raw[:, 0], 1 - seen_raw[:, 0]),
+                               atol=1e-9)
+    with pytest.raises(ValueError, match="phase_observation 'degrees'"):
+        make_env("HoneyBadger-TrackX-CPG-v0", cpg_phase_observation="degrees")
 
 
 def test_standing_robot_observes_gravity_through_its_imu(make_env):

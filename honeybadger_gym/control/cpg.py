@@ -14,6 +14,7 @@ turns into joint targets for the PD.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -21,6 +22,11 @@ import numpy as np
 from honeybadger_gym import constants as C
 from honeybadger_gym.control.filters import LowPassFilter, NoFilter, OneEuroFilter
 from honeybadger_gym.kinematics import HoneyBadgerKinematics
+
+#: How the trot's clock enters the observation: ``"sin_cos"`` (sin and cos of 2 pi psi_A, smooth over the
+#: cycle's wrap) or ``"phase"`` (the two pairs' normalised phases psi_A, psi_B in [0, 1), each jumping from 1 to 0
+#: once a cycle). The paper does not say which.
+PHASE_OBSERVATIONS: tuple[str, ...] = ("sin_cos", "phase")
 
 
 def _swing_height(psi: float, height: float) -> float:
@@ -96,15 +102,22 @@ class CPGController:
     :param cpg: the trot clock.
     :param kinematics: the IK (and the nominal foot positions it starts from).
     :param offset_bound: the offset box per foot (x, y, z), m: the action's -1..1 maps onto +-bound.
+    :param phase_observation: how the clock is observed, one of :data:`PHASE_OBSERVATIONS`: ``"sin_cos"``
+        (sin and cos of 2 pi psi_A; pair B's are their negatives) or ``"phase"`` (psi_A and psi_B).
     """
 
-    #: The CPG adds the two pairs' phases to the observation.
+    #: The CPG adds two numbers for the trot's clock to the observation.
     extra_observation_size = 2
 
     def __init__(self, action_filter: OneEuroFilter | LowPassFilter | NoFilter, cpg: TrotCPG,
-                 kinematics: HoneyBadgerKinematics, offset_bound: Sequence[float] = C.CPG_OFFSET_BOUND) -> None:
+                 kinematics: HoneyBadgerKinematics, offset_bound: Sequence[float] = C.CPG_OFFSET_BOUND,
+                 phase_observation: str = "sin_cos") -> None:
         if len(offset_bound) != 3 or min(offset_bound) < 0:
             raise ValueError(f"offset_bound must be 3 non-negative lengths (x, y, z), got {offset_bound}")
+        if phase_observation not in PHASE_OBSERVATIONS:
+            raise ValueError(f"unknown phase_observation {phase_observation!r}; "
+                             f"choose one of {list(PHASE_OBSERVATIONS)}")
+        self.phase_observation = phase_observation
         self.filter, self.cpg, self.kinematics = action_filter, cpg, kinematics
         self.bound = np.asarray(offset_bound, dtype=float)
         self.nominal_feet = kinematics.nominal_foot_positions
@@ -141,5 +154,10 @@ class CPGController:
         self.cpg.advance()
 
     def observation(self) -> np.ndarray:
-        """:return: the normalised phases of the two pairs."""
-        return self.cpg.pair_phases
+        """:return: (sin, cos) of pair A's phase angle 2 pi psi_A, or with ``phase_observation="phase"`` the
+        normalised phases (psi_A, psi_B).
+        """
+        if self.phase_observation == "phase":
+            return self.cpg.pair_phases
+        angle = 2.0 * math.pi * self.cpg.phase
+        return np.array([math.sin(angle), math.cos(angle)])

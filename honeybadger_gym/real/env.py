@@ -79,6 +79,7 @@ class HoneyBadgerRealEnv(gym.Env):
     :param cpg_frequency: the trot's frequency (Hz; the paper's robot used 1.75).
     :param cpg_foot_height: the trot's maximum foot height h (m).
     :param cpg_offset_bound: the CPG action's foot offset box (m); None takes the task's, as in simulation.
+    :param cpg_phase_observation: how the CPG's clock is observed (``"sin_cos"`` or ``"phase"``), as in simulation.
     :param estimator_kwargs: keywords of :class:`~honeybadger_gym.estimation.VelocityEstimator`.
     :param observation_scales: per-block observation scales.
     :param reward_scale: multiplies the reward before its max(., 0) clip.
@@ -124,6 +125,7 @@ class HoneyBadgerRealEnv(gym.Env):
         cpg_frequency: float = C.CPG_FREQUENCY_ROBOT,
         cpg_foot_height: float = C.CPG_FOOT_HEIGHT,
         cpg_offset_bound: Sequence[float] | None = None,
+        cpg_phase_observation: str = "sin_cos",
         estimator_kwargs: dict[str, Any] | None = None,
         observation_scales: Mapping[str, float] | None = None,
         reward_scale: float = 1.0,
@@ -162,7 +164,8 @@ class HoneyBadgerRealEnv(gym.Env):
 
         controller = make_controller(control, self.control_dt, action_filter, action_filter_kwargs,
                                      tuple(jtp_action_scale), cpg_frequency, cpg_foot_height,
-                                     None if cpg_offset_bound is None else tuple(cpg_offset_bound), task)
+                                     None if cpg_offset_bound is None else tuple(cpg_offset_bound), task,
+                                     cpg_phase_observation)
         self.core = LocomotionCore(
             Task(task, target_velocity, command_range, curriculum, curriculum_kwargs, yaw_coefficient),
             controller, self.control_dt, observation_scales, reward_scale, upright_coefficient,
