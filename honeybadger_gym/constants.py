@@ -237,7 +237,7 @@ OBSERVATION_SCALES: Final = {
     "angular_velocity": 0.25,  # rad/s, body frame
     "command": 1.0,  # m/s
     "gravity": 1.0,  # unit vector, body frame
-    "cpg_phase": 1.0,  # sin and cos of the phase angle, in [-1, 1]
+    "cpg_phase": 1.0,  # in [0, 1) ("sin_cos": in [-1, 1])
 }
 
 # --------------------------------------------------------------------------------------------

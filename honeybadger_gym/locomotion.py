@@ -20,7 +20,7 @@ index  block                       size  meaning
 45     ``angular_velocity``        3     the gyro, body frame (rad/s)
 48     ``command``                 2     desired (v_x, v_y), body frame (m/s)
 50     ``gravity``                 3     the unit gravity vector, body frame
-53     ``cpg_phase`` (CPG only)    2     sin and cos of pair A's (FR+RL) phase angle 2 pi psi_A
+53     ``cpg_phase`` (CPG only)    2     normalised phases of pair A (FR+RL) and pair B (FL+RR)
 =====  ==========================  ====  ==============================================
 """
 
@@ -146,7 +146,7 @@ def make_controller(control: str, control_dt: float, action_filter: str = "one_e
                     jtp_action_scale: tuple[float, ...] = C.JTP_ACTION_SCALE,
                     cpg_frequency: float = C.CPG_FREQUENCY, cpg_foot_height: float = C.CPG_FOOT_HEIGHT,
                     cpg_offset_bound: tuple[float, ...] | None = None, task: str = "track_x",
-                    cpg_phase_observation: str = "sin_cos") -> JTPController | CPGController:
+                    cpg_phase_observation: str = "phase") -> JTPController | CPGController:
     """The control architecture both backends use, with its action filter.
 
     :param control: ``"jtp"`` (joint target prediction) or ``"cpg"`` (central pattern generator).
@@ -160,7 +160,7 @@ def make_controller(control: str, control_dt: float, action_filter: str = "one_e
         task's: :data:`~honeybadger_gym.constants.CPG_OFFSET_BOUND_OMNI` for TrackXY,
         :data:`~honeybadger_gym.constants.CPG_OFFSET_BOUND` for the forward tasks.
     :param task: the task, for the default offset box.
-    :param cpg_phase_observation: how the CPG's clock is observed (``"sin_cos"`` or ``"phase"``; see
+    :param cpg_phase_observation: how the CPG's clock is observed (``"phase"`` or ``"sin_cos"``; see
         :data:`~honeybadger_gym.control.cpg.PHASE_OBSERVATIONS`).
     :return: the controller.
     """

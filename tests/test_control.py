@@ -159,13 +159,14 @@ def test_cpg_controller_tracks_the_trot_through_the_ik():
     feet = kin.foot_positions(ctrl.joint_targets(action))
     np.testing.assert_allclose(feet - kin.nominal_foot_positions, np.tile(np.array(C.CPG_OFFSET_BOUND) *
                                                                          [1, -1, 0.5], (4, 1)), atol=1e-9)
-    np.testing.assert_allclose(ctrl.observation(), [0.0, 1.0])  # sin, cos of pair A's phase angle
-    raw = CPGController(NoFilter(), TrotCPG(dt=DT), kin, phase_observation="phase")
+    np.testing.assert_allclose(ctrl.observation(), [0.0, 0.5])  # the two pairs' phases
+    smooth = CPGController(NoFilter(), TrotCPG(dt=DT), kin, phase_observation="sin_cos")
+    np.testing.assert_allclose(smooth.observation(), [0.0, 1.0])  # sin, cos of pair A's phase angle
     for _ in range(3):
-        raw.advance()
+        smooth.advance()
         ctrl.advance()
-    np.testing.assert_allclose(raw.observation(), [0.15, 0.65])  # 3 periods of 0.05 cycle
-    np.testing.assert_allclose(ctrl.observation(), [math.sin(0.3 * math.pi), math.cos(0.3 * math.pi)])
+    np.testing.assert_allclose(ctrl.observation(), [0.15, 0.65])  # 3 periods of 0.05 cycle
+    np.testing.assert_allclose(smooth.observation(), [math.sin(0.3 * math.pi), math.cos(0.3 * math.pi)])
 
 
 # ------------------------------------------------------------------------------------------ PD

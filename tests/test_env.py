@@ -184,14 +184,12 @@ def test_observation_layout_by_index(make_env):
     np.testing.assert_allclose(obs[39:42], 0.0)  # no angular acceleration before the first period
     np.testing.assert_allclose(obs[48:50], [0.3, -0.2])
     np.testing.assert_allclose(obs[50:53], [0, 0, -1], atol=1e-9)
-    np.testing.assert_allclose(obs[53:55], [0.0, 1.0])  # sin, cos of the phase angle 0
+    np.testing.assert_allclose(obs[53:55], [0.0, 0.5])
     action = np.linspace(-0.5, 0.5, 12)
-    for step in range(1, 41):
+    for _ in range(40):
         obs, *_ = env.step(action)
-        if step == 5:  # a quarter cycle at 2 Hz and 40 Hz: the angle is pi / 2
-            np.testing.assert_allclose(obs[53:55], [1.0, 0.0], atol=1e-9)
     np.testing.assert_allclose(obs[24:36], action)
-    np.testing.assert_allclose(obs[53:55], [0.0, 1.0], atol=1e-9)  # 40 steps at 2 Hz = 2 whole cycles
+    np.testing.assert_allclose(obs[53:55], [0.0, 0.5], atol=1e-9)  # 40 steps at 2 Hz = 2 whole cycles
     # scales: the raw readings times the documented scales
     state = env._read_state()
     np.testing.assert_allclose(obs[12:24], state.joint_vel * C.OBSERVATION_SCALES["joint_vel"])
@@ -200,9 +198,9 @@ def test_observation_layout_by_index(make_env):
     np.testing.assert_allclose(obs[45:48], state.angular_velocity * C.OBSERVATION_SCALES["angular_velocity"])
 
 
-def test_cpg_phase_observation_is_smooth_over_the_cycle_and_the_raw_phases_stay_a_keyword(make_env):
-    smooth = make_env("HoneyBadger-TrackX-CPG-v0", reset_noise_scale=0.0)
-    raw = make_env("HoneyBadger-TrackX-CPG-v0", reset_noise_scale=0.0, cpg_phase_observation="phase")
+def test_cpg_phase_observation_as_sin_and_cos_is_smooth_over_the_cycle_where_the_raw_phases_jump(make_env):
+    smooth = make_env("HoneyBadger-TrackX-CPG-v0", reset_noise_scale=0.0, cpg_phase_observation="sin_cos")
+    raw = make_env("HoneyBadger-TrackX-CPG-v0", reset_noise_scale=0.0)
     o_smooth, _ = smooth.reset(seed=0)
     o_raw, _ = raw.reset(seed=0)
     seen_smooth, seen_raw = [o_smooth[53:55]], [o_raw[53:55]]

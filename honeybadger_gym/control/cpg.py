@@ -23,10 +23,11 @@ from honeybadger_gym import constants as C
 from honeybadger_gym.control.filters import LowPassFilter, NoFilter, OneEuroFilter
 from honeybadger_gym.kinematics import HoneyBadgerKinematics
 
-#: How the trot's clock enters the observation: ``"sin_cos"`` (sin and cos of 2 pi psi_A, smooth over the
-#: cycle's wrap) or ``"phase"`` (the two pairs' normalised phases psi_A, psi_B in [0, 1), each jumping from 1 to 0
-#: once a cycle). The paper does not say which.
-PHASE_OBSERVATIONS: tuple[str, ...] = ("sin_cos", "phase")
+#: How the trot's clock enters the observation: ``"phase"`` (the two pairs' normalised phases psi_A, psi_B in
+#: [0, 1), each jumping from 1 to 0 once a cycle; the default) or ``"sin_cos"`` (sin and cos of 2 pi psi_A,
+#: smooth over the cycle's wrap). The paper does not say which; over 10 TrackX-CPG seeds the smooth clock walked
+#: no straighter or faster beyond the seeds' spread (results/sim_results.md).
+PHASE_OBSERVATIONS: tuple[str, ...] = ("phase", "sin_cos")
 
 
 def _swing_height(psi: float, height: float) -> float:
@@ -102,8 +103,8 @@ class CPGController:
     :param cpg: the trot clock.
     :param kinematics: the IK (and the nominal foot positions it starts from).
     :param offset_bound: the offset box per foot (x, y, z), m: the action's -1..1 maps onto +-bound.
-    :param phase_observation: how the clock is observed, one of :data:`PHASE_OBSERVATIONS`: ``"sin_cos"``
-        (sin and cos of 2 pi psi_A; pair B's are their negatives) or ``"phase"`` (psi_A and psi_B).
+    :param phase_observation: how the clock is observed, one of :data:`PHASE_OBSERVATIONS`: ``"phase"``
+        (psi_A and psi_B) or ``"sin_cos"`` (sin and cos of 2 pi psi_A; pair B's are their negatives).
     """
 
     #: The CPG adds two numbers for the trot's clock to the observation.
@@ -111,7 +112,7 @@ class CPGController:
 
     def __init__(self, action_filter: OneEuroFilter | LowPassFilter | NoFilter, cpg: TrotCPG,
                  kinematics: HoneyBadgerKinematics, offset_bound: Sequence[float] = C.CPG_OFFSET_BOUND,
-                 phase_observation: str = "sin_cos") -> None:
+                 phase_observation: str = "phase") -> None:
         if len(offset_bound) != 3 or min(offset_bound) < 0:
             raise ValueError(f"offset_bound must be 3 non-negative lengths (x, y, z), got {offset_bound}")
         if phase_observation not in PHASE_OBSERVATIONS:
@@ -154,8 +155,8 @@ class CPGController:
         self.cpg.advance()
 
     def observation(self) -> np.ndarray:
-        """:return: (sin, cos) of pair A's phase angle 2 pi psi_A, or with ``phase_observation="phase"`` the
-        normalised phases (psi_A, psi_B).
+        """:return: the normalised phases (psi_A, psi_B), or with ``phase_observation="sin_cos"`` (sin, cos)
+        of pair A's phase angle 2 pi psi_A.
         """
         if self.phase_observation == "phase":
             return self.cpg.pair_phases

@@ -79,7 +79,7 @@ class HoneyBadgerRealEnv(gym.Env):
     :param cpg_frequency: the trot's frequency (Hz; the paper's robot used 1.75).
     :param cpg_foot_height: the trot's maximum foot height h (m).
     :param cpg_offset_bound: the CPG action's foot offset box (m); None takes the task's, as in simulation.
-    :param cpg_phase_observation: how the CPG's clock is observed (``"sin_cos"`` or ``"phase"``), as in simulation.
+    :param cpg_phase_observation: how the CPG's clock is observed (``"phase"`` or ``"sin_cos"``), as in simulation.
     :param estimator_kwargs: keywords of :class:`~honeybadger_gym.estimation.VelocityEstimator`.
     :param observation_scales: per-block observation scales.
     :param reward_scale: multiplies the reward before its max(., 0) clip.
@@ -125,7 +125,7 @@ class HoneyBadgerRealEnv(gym.Env):
         cpg_frequency: float = C.CPG_FREQUENCY_ROBOT,
         cpg_foot_height: float = C.CPG_FOOT_HEIGHT,
         cpg_offset_bound: Sequence[float] | None = None,
-        cpg_phase_observation: str = "sin_cos",
+        cpg_phase_observation: str = "phase",
         estimator_kwargs: dict[str, Any] | None = None,
         observation_scales: Mapping[str, float] | None = None,
         reward_scale: float = 1.0,

@@ -81,9 +81,9 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
     :param cpg_offset_bound: the box of the CPG action's foot offsets (x, y, z) (m); None takes
         :data:`~honeybadger_gym.constants.CPG_OFFSET_BOUND_OMNI` for TrackXY and
         :data:`~honeybadger_gym.constants.CPG_OFFSET_BOUND` for the forward tasks.
-    :param cpg_phase_observation: how the CPG's clock is observed: ``"sin_cos"`` (sin and cos of pair A's
-        phase angle, smooth over the cycle) or ``"phase"`` (both pairs' normalised phases in [0, 1), which
-        jump once a cycle; the table's runs before 2026-12-17).
+    :param cpg_phase_observation: how the CPG's clock is observed: ``"phase"`` (both pairs' normalised phases
+        in [0, 1), each jumping from 1 to 0 once a cycle) or ``"sin_cos"`` (sin and cos of pair A's phase
+        angle, smooth over the cycle; tried on 2026-12-16, not adopted: results/sim_results.md).
     :param action_delay_range: (min, max) action delay (s); each episode draws a whole number of
         substeps uniformly in it.
     :param observation_noise: ``"none"`` or ``"robot"`` (Gaussian noise with the robot's sensor
@@ -139,7 +139,7 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         cpg_frequency: float = C.CPG_FREQUENCY,
         cpg_foot_height: float = C.CPG_FOOT_HEIGHT,
         cpg_offset_bound: Sequence[float] | None = None,
-        cpg_phase_observation: str = "sin_cos",
+        cpg_phase_observation: str = "phase",
         action_delay_range: tuple[float, float] = C.ACTION_DELAY_RANGE,
         observation_noise: str = "none",
         velocity_source: str = "true",
