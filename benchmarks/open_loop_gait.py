@@ -1,0 +1,205 @@
+"""The fastest open-loop trot an env's action space allows, found by a cross-entropy search.
+
+It tells a speed the policy misses from one the env cannot reach: if a periodic, open-loop trot walks
+faster than the trained policies and earns more reward, the gap is learning (budget, exploration), not
+the model, the gains, the filter or the action's scale.
+
+Gait families (actions in [-1, 1]; amplitudes above 1 clip, so the search can reach square waves):
+
+- JTP: a trot of sines in the hip pitch (j1) and knee (j2) of each leg, the two diagonal pairs half a
+  cycle apart and the left legs mirrored (the joints' sign conventions): j1 = b1 + a1 sin(theta),
+  j2 = b2 + a2 sin(theta + phi), theta = 2 pi f t (+ pi for pair B). Parameters (f, a1, a2, phi, b1, b2).
+- CPG: foot offsets on the env's own trot clock, each axis a sine of the leg's phase:
+  x = a_x sin(2 pi psi + p_x), and so for y and z. Parameters (a_x, p_x, a_y, p_y, a_z, p_z).
+
+The score of a gait is the mean velocity along the command minus the speed across it, over the episode
+after its first 2 s; a gait that falls scores -1 plus the fraction of the episode it stood. The zero
+action (JTP: the nominal pose; CPG: the bare trot) is measured in the same run as the baseline. The best
+gait is then evaluated over 10 s from three seeds, with its per-step reward terms and its episode return at
+the reward scale of ``zoo_configs/crossq.yml``.
+
+    python benchmarks/open_loop_gait.py --env HoneyBadger-MaxX-JTP-v0
+    python benchmarks/open_loop_gait.py --env HoneyBadger-TrackXY-CPG-v0 --command 0 0.5
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import yaml
+
+import honeybadger_gym  # noqa: F401  (registers the envs)
+from honeybadger_gym import constants as C
+
+ZOO_CONFIGS = Path(__file__).resolve().parent.parent / "zoo_configs"
+
+#: Each family's parameters, with the search's bounds and its starting mean and spread.
+FAMILIES: dict[str, dict[str, Any]] = {
+    "jtp": {
+        "names": ("f", "a1", "a2", "phi", "b1", "b2"),
+        "low": (1.0, 0.0, 0.0, -math.pi, -0.6, -0.6), "high": (6.0, 2.5, 2.5, math.pi, 0.6, 0.6),
+        "mean": (3.0, 1.0, 1.0, 0.0, 0.0, 0.0), "spread": (1.0, 0.6, 0.6, 1.5, 0.3, 0.3),
+    },
+    "cpg": {
+        "names": ("a_x", "p_x", "a_y", "p_y", "a_z", "p_z"),
+        "low": (0.0, -math.pi, 0.0, -math.pi, 0.0, -math.pi), "high": (3.0, math.pi, 3.0, math.pi, 3.0, math.pi),
+        "mean": (1.0, 0.0, 0.5, 0.0, 0.5, 0.0), "spread": (0.8, 1.5, 0.8, 1.5, 0.6, 1.5),
+    },
+}
+
+#: +1 for the legs whose j1 and j2 keep MAB's right-leg signs, -1 for the mirrored ones.
+JTP_SIDE = np.sign(C.NOMINAL_JOINT_POS[1::3])
+#: The trot's phase offset of each leg (rad): 0 for pair A, pi for pair B.
+JTP_PAIR_PHASE = np.array([0.0 if leg in C.TROT_PAIRS[0] else math.pi for leg in range(len(C.LEG_NAMES))])
+
+
+def jtp_action(params: Sequence[float], t: float) -> np.ndarray:
+    """The JTP family's action at time ``t`` (s).
+
+    :param params: (f, a1, a2, phi, b1, b2): frequency (Hz), amplitudes, the knee's phase lag (rad), biases.
+    :param t: time since the episode's start (s).
+    :return: 12 values in [-1, 1] (j0 at 0).
+    """
+    f, a1, a2, phi, b1, b2 = params
+    theta = 2.0 * math.pi * f * t + JTP_PAIR_PHASE
+    action = np.zeros((len(C.LEG_NAMES), 3))
+    action[:, 1] = JTP_SIDE * (b1 + a1 * np.sin(theta))
+    action[:, 2] = JTP_SIDE * (b2 + a2 * np.sin(theta + phi))
+    return np.clip(action.ravel(), -1.0, 1.0)
+
+
+def cpg_action(params: Sequence[float], leg_phases: np.ndarray) -> np.ndarray:
+    """The CPG family's action for the trot clock's leg phases.
+
+    :param params: (a_x, p_x, a_y, p_y, a_z, p_z): each axis's amplitude and phase (rad).
+    :param leg_phases: each leg's normalised phase, canonical order.
+    :return: 12 values in [-1, 1], (x, y, z) per leg.
+    """
+    theta = 2.0 * math.pi * np.asarray(leg_phases, dtype=float)[:, None]
+    amplitude, phase = np.asarray(params[0::2], dtype=float), np.asarray(params[1::2], dtype=float)
+    return np.clip(amplitude * np.sin(theta + phase), -1.0, 1.0).ravel()
+
+
+def rollout(env: gym.Env, family: str, params: Sequence[float] | None, command: Sequence[float],
+            seconds: float, seed: int) -> dict[str, Any]:
+    """Run one open-loop episode.
+
+    :param env: the unwrapped sim env.
+    :param family: ``"jtp"`` or ``"cpg"``.
+    :param params: the gait's parameters; None: the zero action.
+    :param command: the commanded (v_x, v_y) the score measures along (TrackXY also gets it as its command).
+    :param seconds: episode length (s).
+    :param seed: the reset's seed.
+    :return: ``score``, ``fell``, ``steps``, ``along`` and ``across`` (m/s, after the first 2 s), ``return``
+        (the env's reward summed) and ``terms`` (each reward term's mean per step).
+    """
+    options = {"command": tuple(command)} if env.task_name == "track_xy" else None
+    env.reset(seed=seed, options=options)
+    direction = np.asarray(command, dtype=float) / max(float(np.hypot(*command)), 1e-9)
+    steps, along, across, total, terms = int(round(seconds / env.control_dt)), [], [], 0.0, {}
+    fell, done = False, 0
+    for k in range(steps):
+        if params is None:
+            action = np.zeros(C.NUM_JOINTS)
+        elif family == "jtp":
+            action = jtp_action(params, k * env.control_dt)
+        else:
+            action = cpg_action(params, env.core.controller.cpg.leg_phases)
+        _, reward, terminated, truncated, info = env.step(action)
+        done, total = k + 1, total + float(reward)
+        for name, value in info["reward_terms"].items():
+            terms[name] = terms.get(name, 0.0) + value
+        v = np.asarray(info["velocity"][:2])
+        along.append(float(v @ direction))
+        across.append(abs(float(direction[0] * v[1] - direction[1] * v[0])))
+        if terminated or truncated:
+            fell = bool(info.get("fell"))
+            break
+    warm = int(round(2.0 / env.control_dt))
+    mean_along = float(np.mean(along[warm:])) if len(along) > warm else 0.0
+    mean_across = float(np.mean(across[warm:])) if len(across) > warm else 0.0
+    score = -1.0 + done / steps if fell else mean_along - mean_across
+    return {"score": score, "fell": fell, "steps": done, "along": mean_along, "across": mean_across,
+            "return": total, "terms": {name: value / done for name, value in terms.items()}}
+
+
+def search(env: gym.Env, family: str, command: Sequence[float], iterations: int, population: int, elite: int,
+           seconds: float, seed: int, verbose: bool = True) -> tuple[list[float], float]:
+    """Cross-entropy search for the family's best gait.
+
+    :param env: the unwrapped sim env.
+    :param family: ``"jtp"`` or ``"cpg"``.
+    :param command: the commanded (v_x, v_y).
+    :param iterations: rounds of the search.
+    :param population: gaits tried per round.
+    :param elite: the best gaits each round's new mean and spread are taken from.
+    :param seconds: episode length per trial (s).
+    :param seed: seeds the sampling (and the trials' resets).
+    :param verbose: print each round's best.
+    :return: the best gait's parameters and its score.
+    """
+    if not 0 < elite <= population:
+        raise ValueError(f"need 0 < elite <= population, got elite {elite}, population {population}")
+    spec = FAMILIES[family]
+    low, high = np.array(spec["low"]), np.array(spec["high"])
+    mean, spread = np.array(spec["mean"]), np.array(spec["spread"])
+    rng = np.random.default_rng(seed)
+    best_params, best_score = [float(x) for x in mean], -math.inf
+    for round_ in range(iterations):
+        candidates = np.clip(mean + spread * rng.standard_normal((population, len(mean))), low, high)
+        scores = np.array([rollout(env, family, c, command, seconds, seed)["score"] for c in candidates])
+        top = int(np.argmax(scores))
+        if scores[top] > best_score:
+            best_params, best_score = [float(x) for x in candidates[top]], float(scores[top])
+        chosen = candidates[np.argsort(scores)[-elite:]]
+        mean, spread = chosen.mean(axis=0), chosen.std(axis=0) + 0.02 * (high - low) / (2 * math.pi)
+        if verbose:
+            shown = ", ".join(f"{n} {x:.2f}" for n, x in zip(spec["names"], best_params))
+            print(f"round {round_ + 1}/{iterations}: best score {best_score:.3f} m/s ({shown})", flush=True)
+    return best_params, best_score
+
+
+def main() -> None:
+    """Search, then report the best gait against the zero action."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--env", default="HoneyBadger-MaxX-JTP-v0")
+    parser.add_argument("--command", type=float, nargs=2, default=None,
+                        help="(v_x, v_y) to walk along (m/s); default forward, (0.5, 0)")
+    parser.add_argument("--iterations", type=int, default=6)
+    parser.add_argument("--population", type=int, default=50)
+    parser.add_argument("--elite", type=int, default=10)
+    parser.add_argument("--seconds", type=float, default=6.0, help="episode length of each trial (s)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--env-kwargs", type=json.loads, default={}, help="env keywords, as JSON")
+    args = parser.parse_args()
+
+    env = gym.make(args.env, reset_noise_scale=0.0, **args.env_kwargs).unwrapped
+    family = env.control
+    command = args.command or (C.TARGET_VELOCITY, 0.0)
+    config = yaml.safe_load((ZOO_CONFIGS / "crossq.yml").read_text()).get(args.env, {})
+    scale = float((config.get("env_kwargs") or {}).get("reward_scale", 1.0))
+    print(f"{args.env}: open-loop {family.upper()} trot along {tuple(command)}; "
+          f"{args.iterations} x {args.population} trials of {args.seconds:g} s")
+    params, _ = search(env, family, command, args.iterations, args.population, args.elite, args.seconds, args.seed)
+    names = FAMILIES[family]["names"]
+    print("best gait: " + json.dumps({n: round(x, 3) for n, x in zip(names, params)}))
+    for label, gait in (("zero action (baseline)", None), ("best open-loop gait", params)):
+        runs = [rollout(env, family, gait, command, C.EPISODE_SECONDS_SIM, s) for s in range(3)]
+        speeds = ", ".join(f"{r['along']:.2f}" for r in runs)
+        falls = sum(r["fell"] for r in runs)
+        terms = {n: round(float(np.mean([r["terms"].get(n, 0.0) for r in runs])), 3) for n in runs[0]["terms"]}
+        returns = ", ".join(f"{scale * r['return']:.0f}" for r in runs)
+        print(f"{label}: speed along the command over 10 s from 3 seeds {speeds} m/s "
+              f"(across: {np.mean([r['across'] for r in runs]):.2f}); falls {falls} of 3; "
+              f"reward terms per step {terms}; episode return at the config's reward scale x{scale:g}: {returns}")
+
+
+if __name__ == "__main__":
+    main()

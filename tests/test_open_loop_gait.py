@@ -1,0 +1,91 @@
+"""benchmarks/open_loop_gait.py: its gait families are trots, and a known gait walks at its measured speed."""
+
+import importlib.util
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import honeybadger_gym  # noqa: F401
+from honeybadger_gym import constants as C
+
+SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "open_loop_gait.py"
+
+
+@pytest.fixture(scope="module")
+def gait():
+    spec = importlib.util.spec_from_file_location("open_loop_gait", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_jtp_family_is_a_mirrored_trot(gait):
+    params = (2.0, 0.8, 0.5, 0.7, 0.1, -0.2)
+    for t in np.linspace(0.0, 0.5, 7):
+        a = gait.jtp_action(params, t).reshape(4, 3)
+        np.testing.assert_allclose(a[:, 0], 0.0)  # j0 stays at the nominal pose
+        fr, fl, rl, rr = a
+        # a diagonal pair moves together: FR with RL mirrored, FL with RR mirrored
+        np.testing.assert_allclose(fr, -rl, atol=1e-12)
+        np.testing.assert_allclose(rr, -fl, atol=1e-12)
+        # half a cycle later (f = 2 Hz: 0.25 s) pair A does what pair B did
+        later = gait.jtp_action(params, t + 0.25).reshape(4, 3)
+        np.testing.assert_allclose(later[0], a[3], atol=1e-12)
+    # j1 at t = 0 for pair A: b1 + a1 sin(0), in the right legs' sign
+    np.testing.assert_allclose(gait.jtp_action(params, 0.0)[1], 0.1, atol=1e-12)
+    assert math.copysign(1.0, C.NOMINAL_JOINT_POS[1]) == gait.JTP_SIDE[0]
+    # amplitudes beyond 1 clip to the action's box
+    assert np.abs(gait.jtp_action((3.0, 2.5, 2.5, 0.0, 0.0, 0.0), 0.1)).max() == 1.0
+
+
+def test_cpg_family_follows_each_legs_phase(gait):
+    params = (0.5, 0.0, 0.25, math.pi / 2, 0.0, 0.0)
+    a = gait.cpg_action(params, np.array([0.0, 0.5, 0.0, 0.5])).reshape(4, 3)
+    np.testing.assert_allclose(a[:, 0], 0.0, atol=1e-12)  # sin(0) and sin(pi)
+    np.testing.assert_allclose(a[:, 1], [0.25, -0.25, 0.25, -0.25], atol=1e-12)  # cos: the pairs opposite
+    np.testing.assert_allclose(a[:, 2], 0.0)
+    quarter = gait.cpg_action(params, np.array([0.25, 0.75, 0.25, 0.75])).reshape(4, 3)
+    np.testing.assert_allclose(quarter[:, 0], [0.5, -0.5, 0.5, -0.5], atol=1e-12)
+
+
+def test_rollout_scores_the_zero_action_and_a_fall(gait):
+    env = gym.make("HoneyBadger-TrackX-CPG-v0", reset_noise_scale=0.0).unwrapped
+    try:
+        bare = gait.rollout(env, "cpg", None, (0.5, 0.0), 3.0, 0)
+        # the bare trot stands its 3 s, drifting backwards slowly (results/sim_results.md: 0.08 m/s)
+        assert not bare["fell"] and bare["steps"] == 120
+        assert -0.2 < bare["along"] < 0.05 and bare["score"] == pytest.approx(bare["along"] - bare["across"])
+        assert set(bare["terms"]) == {"task", "yaw", "upright", "energy"}
+        # square waves on all three axes, out of phase with each other, topple the trot within a second; a fall
+        # scores -1 plus the fraction of the episode it stood
+        fall = gait.rollout(env, "cpg", (3.0, 1.0, 3.0, 2.0, 3.0, 3.0), (0.5, 0.0), 6.0, 0)
+        assert fall["fell"] and fall["steps"] < 60
+        assert fall["score"] == pytest.approx(-1.0 + fall["steps"] / 240)
+    finally:
+        env.close()
+
+
+def test_search_returns_its_best_trial_and_rejects_a_bad_elite(gait):
+    env = gym.make("HoneyBadger-MaxX-JTP-v0", reset_noise_scale=0.0).unwrapped
+    try:
+        params, score = gait.search(env, "jtp", (0.5, 0.0), iterations=1, population=3, elite=2, seconds=2.5,
+                                    seed=0, verbose=False)
+        assert score == pytest.approx(gait.rollout(env, "jtp", params, (0.5, 0.0), 2.5, 0)["score"])
+        with pytest.raises(ValueError, match="elite"):
+            gait.search(env, "jtp", (0.5, 0.0), 1, 3, 5, 2.5, 0)
+    finally:
+        env.close()
+
+
+def test_script_prints_the_baseline_and_the_best_gait():
+    result = subprocess.run([sys.executable, str(SCRIPT), "--env", "HoneyBadger-MaxX-JTP-v0", "--iterations", "1",
+                             "--population", "2", "--elite", "1", "--seconds", "2.5"],
+                            capture_output=True, text=True, timeout=300, check=False)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "zero action (baseline)" in result.stdout and "best open-loop gait" in result.stdout
+    assert "episode return at the config's reward scale x10" in result.stdout
