@@ -6,9 +6,11 @@ the model, the gains, the filter or the action's scale.
 
 Gait families (actions in [-1, 1]; amplitudes above 1 clip, so the search can reach square waves):
 
-- JTP: a trot of sines in the hip pitch (j1) and knee (j2) of each leg, the two diagonal pairs half a
-  cycle apart and the left legs mirrored (the joints' sign conventions): j1 = b1 + a1 sin(theta),
-  j2 = b2 + a2 sin(theta + phi), theta = 2 pi f t (+ pi for pair B). Parameters (f, a1, a2, phi, b1, b2).
+- JTP: a trot of sines in the joints of each leg, the two diagonal pairs half a cycle apart and the left
+  legs mirrored (the joints' sign conventions): j1 = b1 + a1 sin(theta), j2 = b2 + a2 sin(theta + phi),
+  theta = 2 pi f t (+ pi for pair B), and the hip's abduction j0 = a0 sin(theta + p0) signed so that it
+  moves every foot the same way sideways. Parameters (f, a1, a2, phi, b1, b2, a0, p0); the search starts
+  a0 at 0 and spreads it by the command's sideways share.
 - CPG: foot offsets on the env's own trot clock, each axis a sine of the leg's phase:
   x = a_x sin(2 pi psi + p_x), and so for y and z. Parameters (a_x, p_x, a_y, p_y, a_z, p_z).
 
@@ -37,15 +39,17 @@ import yaml
 
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from honeybadger_gym import constants as C
+from honeybadger_gym.kinematics import HoneyBadgerKinematics
 
 ZOO_CONFIGS = Path(__file__).resolve().parent.parent / "zoo_configs"
 
 #: Each family's parameters, with the search's bounds and its starting mean and spread.
 FAMILIES: dict[str, dict[str, Any]] = {
     "jtp": {
-        "names": ("f", "a1", "a2", "phi", "b1", "b2"),
-        "low": (1.0, 0.0, 0.0, -math.pi, -0.6, -0.6), "high": (6.0, 2.5, 2.5, math.pi, 0.6, 0.6),
-        "mean": (3.0, 1.0, 1.0, 0.0, 0.0, 0.0), "spread": (1.0, 0.6, 0.6, 1.5, 0.3, 0.3),
+        "names": ("f", "a1", "a2", "phi", "b1", "b2", "a0", "p0"),
+        "low": (1.0, 0.0, 0.0, -math.pi, -0.6, -0.6, 0.0, -math.pi),
+        "high": (6.0, 2.5, 2.5, math.pi, 0.6, 0.6, 2.5, math.pi),
+        "mean": (3.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0), "spread": (1.0, 0.6, 0.6, 1.5, 0.3, 0.3, 0.0, 1.5),
     },
     "cpg": {
         "names": ("a_x", "p_x", "a_y", "p_y", "a_z", "p_z"),
@@ -56,6 +60,9 @@ FAMILIES: dict[str, dict[str, Any]] = {
 
 #: +1 for the legs whose j1 and j2 keep MAB's right-leg signs, -1 for the mirrored ones.
 JTP_SIDE = np.sign(C.NOMINAL_JOINT_POS[1::3])
+#: The sign of each leg's j0 that moves its foot to +y (the trunk's left), from the kinematics at the nominal pose.
+JTP_J0_LEFT = np.sign([HoneyBadgerKinematics().foot_jacobians(C.NOMINAL_JOINT_POS)[leg, 1, 3 * leg]
+                       for leg in range(len(C.LEG_NAMES))])
 #: The trot's phase offset of each leg (rad): 0 for pair A, pi for pair B.
 JTP_PAIR_PHASE = np.array([0.0 if leg in C.TROT_PAIRS[0] else math.pi for leg in range(len(C.LEG_NAMES))])
 
@@ -63,13 +70,15 @@ JTP_PAIR_PHASE = np.array([0.0 if leg in C.TROT_PAIRS[0] else math.pi for leg in
 def jtp_action(params: Sequence[float], t: float) -> np.ndarray:
     """The JTP family's action at time ``t`` (s).
 
-    :param params: (f, a1, a2, phi, b1, b2): frequency (Hz), amplitudes, the knee's phase lag (rad), biases.
+    :param params: (f, a1, a2, phi, b1, b2, a0, p0): frequency (Hz), amplitudes, the knee's phase lag (rad),
+        biases, and the abduction's amplitude and phase (rad).
     :param t: time since the episode's start (s).
-    :return: 12 values in [-1, 1] (j0 at 0).
+    :return: 12 values in [-1, 1].
     """
-    f, a1, a2, phi, b1, b2 = params
+    f, a1, a2, phi, b1, b2, a0, p0 = params
     theta = 2.0 * math.pi * f * t + JTP_PAIR_PHASE
     action = np.zeros((len(C.LEG_NAMES), 3))
+    action[:, 0] = JTP_J0_LEFT * a0 * np.sin(theta + p0)
     action[:, 1] = JTP_SIDE * (b1 + a1 * np.sin(theta))
     action[:, 2] = JTP_SIDE * (b2 + a2 * np.sin(theta + phi))
     return np.clip(action.ravel(), -1.0, 1.0)
@@ -149,7 +158,9 @@ def search(env: gym.Env, family: str, command: Sequence[float], iterations: int,
         raise ValueError(f"need 0 < elite <= population, got elite {elite}, population {population}")
     spec = FAMILIES[family]
     low, high = np.array(spec["low"]), np.array(spec["high"])
-    mean, spread = np.array(spec["mean"]), np.array(spec["spread"])
+    mean, spread = np.array(spec["mean"]), np.array(spec["spread"], dtype=float)
+    if family == "jtp":  # the abduction's amplitude: spread by the command's sideways share
+        spread[6] = 0.8 * abs(float(command[1])) / max(float(np.hypot(*command)), 1e-9)
     rng = np.random.default_rng(seed)
     best_params, best_score = [float(x) for x in mean], -math.inf
     for round_ in range(iterations):

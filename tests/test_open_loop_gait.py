@@ -12,6 +12,7 @@ import pytest
 
 import honeybadger_gym  # noqa: F401
 from honeybadger_gym import constants as C
+from honeybadger_gym.kinematics import HoneyBadgerKinematics
 
 SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "open_loop_gait.py"
 
@@ -25,10 +26,10 @@ def gait():
 
 
 def test_jtp_family_is_a_mirrored_trot(gait):
-    params = (2.0, 0.8, 0.5, 0.7, 0.1, -0.2)
+    params = (2.0, 0.8, 0.5, 0.7, 0.1, -0.2, 0.0, 0.0)
     for t in np.linspace(0.0, 0.5, 7):
         a = gait.jtp_action(params, t).reshape(4, 3)
-        np.testing.assert_allclose(a[:, 0], 0.0)  # j0 stays at the nominal pose
+        np.testing.assert_allclose(a[:, 0], 0.0)  # no abduction amplitude: j0 stays at the nominal pose
         fr, fl, rl, rr = a
         # a diagonal pair moves together: FR with RL mirrored, FL with RR mirrored
         np.testing.assert_allclose(fr, -rl, atol=1e-12)
@@ -40,7 +41,13 @@ def test_jtp_family_is_a_mirrored_trot(gait):
     np.testing.assert_allclose(gait.jtp_action(params, 0.0)[1], 0.1, atol=1e-12)
     assert math.copysign(1.0, C.NOMINAL_JOINT_POS[1]) == gait.JTP_SIDE[0]
     # amplitudes beyond 1 clip to the action's box
-    assert np.abs(gait.jtp_action((3.0, 2.5, 2.5, 0.0, 0.0, 0.0), 0.1)).max() == 1.0
+    assert np.abs(gait.jtp_action((3.0, 2.5, 2.5, 0.0, 0.0, 0.0, 0.0, 0.0), 0.1)).max() == 1.0
+    # the abduction moves every foot the same way sideways: the same sign of foot y for the same pair phase
+    kin = HoneyBadgerKinematics()
+    sideways = (2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5, math.pi / 2)  # j0 = 0.5 cos(theta): pair A left, B right
+    q = C.NOMINAL_JOINT_POS + gait.jtp_action(sideways, 0.0) * np.tile(C.JTP_ACTION_SCALE, 4)
+    dy = (kin.foot_positions(q) - kin.nominal_foot_positions)[:, 1]
+    assert dy[0] > 0.02 and dy[2] > 0.02 and dy[1] < -0.02 and dy[3] < -0.02  # FR, RL left; FL, RR right
 
 
 def test_cpg_family_follows_each_legs_phase(gait):
