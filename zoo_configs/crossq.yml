@@ -20,6 +20,8 @@ crossq-honeybadger: &crossq
   # Tried for issue 6 and not adopted: the released experiments' target entropy -6.0 and batch
   # renormalisation after 1,000 updates. Over 10,000 steps, seed 0 turned less with them (TrackX-JTP
   # 24 deg per eval episode instead of 310), seed 1 more (218 instead of 147; results/sim_results.md).
+  # Each alone on MaxX-JTP (2026-12-16): -6.0 gave a median of 1.20 m/s over 6 seeds, renormalisation
+  # after 1,000 updates 1.25 over 10 (the config: 1.13); neither reached 1.5, and the latter added eval falls.
   policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]))"
   monitor_kwargs: "dict(info_keywords=('fell',))"  # falls in the Monitor CSV
   env_kwargs: &filter
