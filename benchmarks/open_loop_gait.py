@@ -160,7 +160,7 @@ def search(env: gym.Env, family: str, command: Sequence[float], iterations: int,
     low, high = np.array(spec["low"]), np.array(spec["high"])
     mean, spread = np.array(spec["mean"]), np.array(spec["spread"], dtype=float)
     if family == "jtp":  # the abduction's amplitude: spread by the command's sideways share
-        spread[6] = 0.8 * abs(float(command[1])) / max(float(np.hypot(*command)), 1e-9)
+        spread[spec["names"].index("a0")] = 0.8 * abs(float(command[1])) / max(float(np.hypot(*command)), 1e-9)
     rng = np.random.default_rng(seed)
     best_params, best_score = [float(x) for x in mean], -math.inf
     for round_ in range(iterations):
