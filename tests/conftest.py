@@ -18,6 +18,10 @@ import pytest
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from honeybadger_gym import constants as C
 
+# pytester: tests/test_realtime_plugin.py runs the plugin on throwaway test files
+pytest_plugins = ["pytester", "realtime_plugin"]
+
+
 # A fresh DDS domain per test, from a random start per session, so parallel sessions rarely meet.
 _DOMAIN_IDS = itertools.count(random.SystemRandom().randrange(100, 200))
 

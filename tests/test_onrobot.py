@@ -179,6 +179,7 @@ def test_session_checkpoints_and_resumes_with_the_same_buffer_counters_and_model
     assert (tmp_path / "run" / "progress_resume1.csv").is_file()
 
 
+@pytest.mark.realtime
 def test_sigkill_mid_run_loses_at_most_one_checkpoint_interval(tmp_path):
     run_dir, every = tmp_path / "killed", 200
     command = ["-m", "sb3_crossq_loco.onrobot", "train", "--env", ENV_ID, "--steps", "5000",
@@ -194,6 +195,7 @@ def test_sigkill_mid_run_loses_at_most_one_checkpoint_interval(tmp_path):
     assert summary["falls"] >= checkpoint.state["counters"]["falls"]
 
 
+@pytest.mark.realtime
 def test_sigint_damps_saves_and_exits_cleanly(tmp_path):
     run_dir = tmp_path / "interrupted"
     command = [sys.executable, "-m", "sb3_crossq_loco.onrobot", "train", "--env", ENV_ID, "--steps", "5000",
@@ -265,6 +267,7 @@ def test_cli_names_the_problem(tmp_path, capsys):
         main(["train", "--resume", str(tmp_path / "c")])
 
 
+@pytest.mark.realtime
 def test_learner_never_sees_a_half_written_row():
     """Inserts and samples from two threads into a small ring (rows are overwritten all the time): every sampled
     transition is one that was inserted whole."""

@@ -4,12 +4,15 @@ import time
 
 import gymnasium as gym
 import numpy as np
+import pytest
 from test_real_env import FakeRobot
 
 import honeybadger_gym  # noqa: F401
 from honeybadger_gym import constants as C
 from sb3_crossq_loco import CrossQ
 from sb3_crossq_loco.onrobot import CheckpointManager, OnRobotSession
+
+pytestmark = pytest.mark.realtime  # wall-clock loops: a failure says how loaded the machine was
 
 SMALL = {"learning_starts": 40, "batch_size": 32, "policy_kwargs": {"net_arch": [64, 64]}}
 

@@ -3,10 +3,13 @@
 
 import json
 
+import pytest
 from conftest import sigkill_mid_run_and_resume
 
 from honeybadger_gym import twin
 from sb3_crossq_loco.onrobot import CheckpointManager, OnRobotSession
+
+pytestmark = pytest.mark.realtime  # wall-clock loops: a failure says how loaded the machine was
 
 ENV_ID = "HoneyBadger-Real-TrackX-CPG-v0"
 

@@ -21,6 +21,8 @@ from honeybadger_gym.real.clock import Ticker
 from honeybadger_gym.real.env import HoneyBadgerRealEnv, make_transport
 from honeybadger_gym.real.transport import ImuReading, JointReading, Transport, canonical_order
 
+pytestmark = pytest.mark.realtime  # wall-clock loops: a failure says how loaded the machine was
+
 CROUCH = np.array([q for leg in C.LEG_NAMES for q in (0.0, 1.3 * np.sign(C.NOMINAL_LEG_POSE[leg][1]),
                                                       2.4 * np.sign(C.NOMINAL_LEG_POSE[leg][2]))])
 

@@ -20,6 +20,8 @@ from honeybadger_gym.real import messages as M
 from honeybadger_gym.real.dds import DDSTransport, delete_entities, latched_qos, ros_topic_name
 from honeybadger_gym.twin import Twin, running_twin, start_twin_process, stop_twin, twin_stderr
 
+pytestmark = pytest.mark.realtime  # wall-clock loops: a failure says how loaded the machine was
+
 #: Standing under kp 60 / kd 3 (the PD sags a little below the home keyframe's 0.3139 m).
 STANDING_HEIGHT = 0.30
 

@@ -1,0 +1,62 @@
+"""A pytest plugin for the tests that hold wall-clock loops (the robot's 40 Hz, DDS, timeouts), marked
+``realtime``: when one fails, its report says how loaded the machine was, so a tick missed because a dozen other
+processes shared the 2 cores is not read as a regression (nor one on a quiet machine as the machine's)."""
+
+import os
+
+import pytest
+
+#: The load average per CPU above which the machine counts as overloaded (the test's own loop, learner and twin
+#: take up to about one CPU each).
+OVERLOAD = 1.5
+
+
+def _cpu_load() -> tuple[float, int]:
+    """The 1-minute load average and the number of CPUs this process may run on."""
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cpus = os.cpu_count() or 1
+    return os.getloadavg()[0], cpus
+
+
+def pytest_configure(config):
+    config.addinivalue_line(
+        "markers", "realtime: runs a wall-clock loop (the robot's 40 Hz, DDS, timeouts); a failure says how loaded "
+                   "the machine was")
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_makereport(item, call):
+    """A failed ``realtime`` test gets a section with the machine's load, measured before and after it: a 40 Hz
+    loop that shares 2 cores with a dozen busy processes misses ticks whatever the code does, and the reader should
+    be able to tell that from a regression without rerunning."""
+    if call.when == "setup" and item.get_closest_marker("realtime") is not None:
+        item.stash[_LOAD_BEFORE] = _cpu_load()
+    report = yield
+    if call.when == "call" and report.failed and item.get_closest_marker("realtime") is not None:
+        (before, cpus), (after, _) = item.stash.get(_LOAD_BEFORE, (float("nan"), 1)), _cpu_load()
+        loaded = max(before, after) > OVERLOAD * cpus
+        verdict = ("the machine was overloaded, so missed ticks, stale states or timeouts may be the machine's, not "
+                   "the code's; rerun it on a quiet machine before reading it as a regression" if loaded
+                   else "the machine was not overloaded, so read the failure as the code's")
+        note = (f"This test holds a wall-clock loop. The 1-minute load average was {before:.1f} before it and "
+                f"{after:.1f} after, on {cpus} CPUs: {verdict}.")
+        report.sections.append(("realtime", note))
+        item.config.stash.setdefault(_FAILED, []).append((item.nodeid, max(before, after), cpus, loaded))
+    return report
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    """List the failed ``realtime`` tests with the load they ran under, after pytest's own summary."""
+    failed = config.stash.get(_FAILED, [])
+    if not failed:
+        return
+    terminalreporter.section("realtime tests that failed, and the machine's load")
+    for nodeid, load, cpus, loaded in failed:
+        terminalreporter.line(f"{nodeid}: load average {load:.1f} on {cpus} CPUs"
+                              + (" (overloaded: rerun on a quiet machine)" if loaded else " (not overloaded)"))
+
+
+_LOAD_BEFORE = pytest.StashKey[tuple[float, int]]()
+_FAILED = pytest.StashKey[list[tuple[str, float, int, bool]]]()
