@@ -1,5 +1,7 @@
 """The hand-written critic and actor updates (``sb3_crossq_loco.crossq.fused``) equal the autograd ones."""
 
+import warnings
+
 import numpy as np
 import pytest
 import torch as th
@@ -7,6 +9,7 @@ from conftest import SpacesOnly, fixed_batches
 from stable_baselines3.common.logger import Logger
 
 from sb3_crossq_loco import CrossQ
+from sb3_crossq_loco.crossq import crossq as crossq_module
 from sb3_crossq_loco.crossq import fused
 
 OBS_DIM, ACT_DIM, BATCH = 9, 4, 48
@@ -300,6 +303,30 @@ def test_compiled_updates_equal_the_eager_ones():
         steps = [n.n_updates for n in getattr(compiled, net).norms]
         assert steps == [n.n_updates for n in getattr(eager, net).norms] == [6 if net == "critic" else 3] * len(steps)
     assert all(n._renorm_active for n in compiled.critic.norms)
+
+
+def test_a_model_past_dynamos_recompile_limit_compiles_its_own_copies_and_stays_compiled():
+    """Dynamo keeps compiled graphs per code object, so every model of a process shares them, up to
+    ``recompile_limit`` shapes (8; 1 here). The model whose shapes (here its network's) come past the limit
+    compiles copies of its own instead of falling back to eager, and its updates are still the eager ones; the
+    models compiled before are untouched."""
+    with th._dynamo.config.patch(recompile_limit=1), warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        first = make_model(dict(net_arch=[32, 32]), use_compile=True)
+        run(first, make_batches(2))
+        second, eager = (make_model(dict(net_arch=[24, 24]), use_compile=c) for c in (True, False))
+        eager.policy.load_state_dict(second.policy.state_dict())
+        batches = make_batches(4)
+        for expected, actual in zip(run(eager, batches), run(second, batches)):
+            assert actual == pytest.approx(expected, rel=1e-5)
+        run(first, make_batches(2))
+    assert not [w for w in caught if "falls back to eager" in str(w.message)]
+    assert second._compiled and second._own_code and not second._compile_broken
+    assert max_state_error(eager, second) < 1e-5
+    own_code = second._fused_critic_fn._torchdynamo_orig_callable.__code__
+    assert own_code is not crossq_module._fused_critic_pass.__code__
+    assert own_code.co_code == crossq_module._fused_critic_pass.__code__.co_code  # the same function
+    assert first._compiled and not first._compile_broken and first._n_updates == 4
 
 
 def test_step_counters_count_once_when_dynamo_runs_the_compiled_update_eagerly():

@@ -1,5 +1,6 @@
 """CrossQ (Bhatt et al., ICLR 2024) for Stable-Baselines3, tuned for on-robot learning on a CPU."""
 
+import types
 import warnings
 from typing import Any, ClassVar, TypeVar
 
@@ -110,9 +111,10 @@ class CrossQ(OffPolicyAlgorithm):
         (10,000) updates, where the compilation (20 to 25 s on a 2-core CPU the first time, 4 to 7 s once torch's
         on-disk cache holds it) pays; until then, shorter runs and direct :meth:`train` calls stay eager (once
         compiled, a model stays compiled). ``True`` compiles from the first update, ``False`` never. If compilation
-        fails (no C++ compiler, dynamo's recompile limit), the model warns and goes on eagerly (a saved and loaded
-        model tries again). The random draws are made eagerly either way, so compiled and eager runs differ only by
-        float round-off. Not used with gSDE.
+        fails (no C++ compiler), the model warns and goes on eagerly (a saved and loaded model tries again). Models
+        share dynamo's compiled graphs up to its ``recompile_limit`` of shapes; a model that meets it compiles copies
+        of the update functions of its own. The random draws are made eagerly either way, so compiled and eager runs
+        differ only by float round-off. Not used with gSDE.
     :param use_fused_critic: Update the critic with the hand-written forward and backward of
         :mod:`sb3_crossq_loco.crossq.fused` (normalisation folded into the linear layers, about a quarter fewer
         passes over memory) when the critic allows it (normalisation layers, ReLU, vector observations) and no
@@ -185,6 +187,7 @@ class CrossQ(OffPolicyAlgorithm):
         self.n_threads = n_threads
         self.use_compile = use_compile
         self._compile_broken = False
+        self._own_code = False  # compile copies of the update functions that no other model shares
         self._gamma_tensor: tuple[float, th.Tensor] | None = None
         self.use_fused_critic = use_fused_critic
         self.use_fused_actor = use_fused_actor
@@ -420,16 +423,17 @@ class CrossQ(OffPolicyAlgorithm):
             and supports_fused_actor(self.actor, self.critic)
         )
         if compile_now and not self.use_sde:
+            own = _own_copy if self._own_code else (lambda fn: fn)
             if self._fused_critic:
                 # fullgraph: a graph break or dynamo's recompile limit raises (and falls back to eager with a warning)
                 # instead of running parts eagerly without a word
-                self._fused_critic_fn = th.compile(_fused_critic_pass, dynamic=False, fullgraph=True)
+                self._fused_critic_fn = th.compile(own(_fused_critic_pass), dynamic=False, fullgraph=True)
             else:
-                self._critic_loss_fn = th.compile(self._critic_loss, dynamic=False)  # type: ignore[assignment]
+                self._critic_loss_fn = th.compile(own(self._critic_loss), dynamic=False)  # type: ignore[assignment]
             if self._fused_actor:
-                self._fused_actor_fn = th.compile(actor_loss_and_grad, dynamic=False, fullgraph=True)
+                self._fused_actor_fn = th.compile(own(actor_loss_and_grad), dynamic=False, fullgraph=True)
             else:
-                self._actor_loss_fn = th.compile(self._actor_loss, dynamic=False)  # type: ignore[assignment]
+                self._actor_loss_fn = th.compile(own(self._actor_loss), dynamic=False)  # type: ignore[assignment]
             self._compiled = True
 
     def _call_update(self, name: str, *args: Any) -> Any:
@@ -441,6 +445,13 @@ class CrossQ(OffPolicyAlgorithm):
         except Exception as error:  # never lose the run to the compiler
             if not self._compiled:
                 raise
+            if _is_recompile_limit(error) and not self._own_code:
+                # Dynamo keeps its compiled graphs per code object, shared by every model of the process, and stops
+                # at ``recompile_limit`` (8) shapes: models of many sizes (a hyperparameter search) get there. This
+                # model compiles its own copies of the update functions instead, whose caches start empty.
+                self._own_code = True
+                self._setup_compile(compile_now=True)
+                return self._call_update(name, *args)
             self._compile_failed(error)
             return getattr(self, name)(*args)
 
@@ -682,6 +693,7 @@ class CrossQ(OffPolicyAlgorithm):
             "_fused_critic_fn",
             "_fused_actor_fn",
             "_compile_broken",
+            "_own_code",
             "_gamma_tensor",
         ]
 
@@ -718,6 +730,32 @@ def _joint_critic_input(
         all_obs = th.cat([obs, next_obs])
     features = critic.features(all_obs)
     return th.cat([features, th.cat([actions, next_actions])], dim=1), next_log_prob.unsqueeze(1)
+
+
+def _own_copy(fn: Any) -> Any:
+    """The same function (or bound method) with a code object of its own: dynamo's cache of compiled graphs, which
+    is kept per code object, starts empty for it.
+
+    :param fn: a plain function or a bound method
+    :return: the copy, bound to the same object for a method
+    """
+    if isinstance(fn, types.MethodType):
+        return types.MethodType(_own_copy(fn.__func__), fn.__self__)
+    copy = types.FunctionType(fn.__code__.replace(), fn.__globals__, fn.__name__, fn.__defaults__, fn.__closure__)
+    copy.__kwdefaults__, copy.__qualname__ = fn.__kwdefaults__, fn.__qualname__
+    copy.__dict__.update(fn.__dict__)
+    return copy
+
+
+def _is_recompile_limit(error: BaseException) -> bool:
+    """Whether ``error`` (or what it was raised from) is dynamo's recompile limit, hit under ``fullgraph=True``."""
+    limit_error = getattr(getattr(th, "_dynamo", None), "exc", None)
+    limit_error = getattr(limit_error, "FailOnRecompileLimitHit", None)
+    while error is not None:
+        if (limit_error is not None and isinstance(error, limit_error)) or "recompile_limit" in str(error):
+            return True
+        error = error.__cause__ or error.__context__
+    return False
 
 
 def _fused_critic_pass(
