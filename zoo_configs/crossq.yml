@@ -17,11 +17,11 @@ crossq-honeybadger: &crossq
   gradient_steps: 1
   policy_delay: 1
   ent_coef: 'auto'
-  # Tried for issue 6 and not adopted: the released experiments' target entropy -6.0 and batch
-  # renormalisation after 1,000 updates. Over 10,000 steps, seed 0 turned less with them (TrackX-JTP
-  # 24 deg per eval episode instead of 310), seed 1 more (218 instead of 147; results/sim_results.md).
-  # Each alone on MaxX-JTP (2026-12-16): -6.0 gave a median of 1.20 m/s over 6 seeds, renormalisation
-  # after 1,000 updates 1.25 over 10 (the config: 1.13); neither reached 1.5, and the latter added eval falls.
+  # The released experiments' target entropy -6.0 and batch renormalisation after 1,000 updates: MaxX-JTP
+  # takes both (its entry below). Tried together on the other forward tasks (2026-12-17, 10 seeds
+  # each, results/sim_results.md) and not taken there: TrackX-JTP fell in 2 of its 30 eval episodes
+  # with them (none without) and turned more; TrackX-CPG and MaxX-CPG walked as fast and fell about
+  # as often in training.
   policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]))"
   monitor_kwargs: "dict(info_keywords=('fell',))"  # falls in the Monitor CSV
   env_kwargs: &filter
@@ -34,7 +34,15 @@ crossq-honeybadger: &crossq
 
 HoneyBadger-TrackX-JTP-v0: *crossq
 HoneyBadger-TrackX-CPG-v0: *crossq
-HoneyBadger-MaxX-JTP-v0: *crossq
+HoneyBadger-MaxX-JTP-v0:
+  <<: *crossq
+  # The released experiments' two figures together (2026-12-17, 10 seeds): a target entropy of -6.0
+  # (half the action dimension; SB3's default is -12) and batch renormalisation in actor and critic
+  # after 1,000 updates (the libraries' default, 100,000, is plain batch normalisation for a whole
+  # 20,000-step run). Median 1.37 m/s with them (1.19 to 1.48, faster in 8 of 10 seeds), 1.13
+  # without (0.63 to 1.41); each alone gave 1.20 (6 seeds) and 1.25. No seed reaches 1.5.
+  target_entropy: -6.0
+  policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]), renorm_warmup_steps=1000)"
 HoneyBadger-MaxX-CPG-v0: *crossq
 
 HoneyBadger-TrackXY-JTP-v0:
