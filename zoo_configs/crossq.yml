@@ -18,7 +18,7 @@ crossq-honeybadger: &crossq
   policy_delay: 1
   ent_coef: 'auto'
   # The released experiments' target entropy -6.0 and batch renormalisation after 1,000 updates: MaxX-JTP
-  # takes both (its entry below). Tried together on the other forward tasks (2026-12-17, 10 seeds
+  # and TrackXY-CPG take both (their entries below). Tried together on the other forward tasks (2026-12-17, 10 seeds
   # each, results/sim_results.md) and not taken there: TrackX-JTP fell in 2 of its 30 eval episodes
   # with them (none without) and turned more; TrackX-CPG and MaxX-CPG walked as fast and fell about
   # as often in training.
@@ -55,3 +55,7 @@ HoneyBadger-TrackXY-JTP-v0:
 HoneyBadger-TrackXY-CPG-v0:
   <<: *crossq
   n_timesteps: 50000
+  # MaxX-JTP's two figures (2026-12-17, 4 seeds): mean tracking error 0.26, 0.28, 0.23, 0.25 with
+  # them against 0.33, 0.34, 0.26, 0.27 without, and 33 to 49 falls in training against 46 to 81.
+  target_entropy: -6.0
+  policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]), renorm_warmup_steps=1000)"
