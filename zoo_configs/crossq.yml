@@ -34,7 +34,7 @@ crossq-honeybadger: &crossq
 
 HoneyBadger-TrackX-JTP-v0: *crossq
 HoneyBadger-TrackX-CPG-v0: *crossq
-HoneyBadger-MaxX-JTP-v0:
+HoneyBadger-MaxX-JTP-v0: &release_figures
   <<: *crossq
   # The released experiments' two figures together (2026-12-17, 10 seeds): a target entropy of -6.0
   # (half the action dimension; SB3's default is -12) and batch renormalisation in actor and critic
@@ -53,9 +53,7 @@ HoneyBadger-TrackXY-JTP-v0:
     curriculum: true  # the paper's JTP fails at the omnidirectional task without its curriculum
 
 HoneyBadger-TrackXY-CPG-v0:
-  <<: *crossq
+  # MaxX-JTP's entry, so its two figures (2026-12-17, 4 seeds): mean tracking error 0.26, 0.28, 0.23,
+  # 0.25 with them against 0.33, 0.34, 0.26, 0.27 without, and 33 to 49 falls in training against 46 to 81.
+  <<: *release_figures
   n_timesteps: 50000
-  # MaxX-JTP's two figures (2026-12-17, 4 seeds): mean tracking error 0.26, 0.28, 0.23, 0.25 with
-  # them against 0.33, 0.34, 0.26, 0.27 without, and 33 to 49 falls in training against 46 to 81.
-  target_entropy: -6.0
-  policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]), renorm_warmup_steps=1000)"
