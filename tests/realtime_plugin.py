@@ -31,11 +31,12 @@ def pytest_runtest_makereport(item, call):
     """A failed ``realtime`` test gets a section with the machine's load, measured before and after it: a 40 Hz
     loop that shares 2 cores with a dozen busy processes misses ticks whatever the code does, and the reader should
     be able to tell that from a regression without rerunning."""
-    if call.when == "setup" and item.get_closest_marker("realtime") is not None:
+    realtime = item.get_closest_marker("realtime") is not None
+    if realtime and call.when == "setup":
         item.stash[_LOAD_BEFORE] = _cpu_load()
     report = yield
-    if call.when == "call" and report.failed and item.get_closest_marker("realtime") is not None:
-        (before, cpus), (after, _) = item.stash.get(_LOAD_BEFORE, (float("nan"), 1)), _cpu_load()
+    if realtime and call.when == "call" and report.failed:  # a test's call runs only after its setup
+        (before, cpus), (after, _) = item.stash[_LOAD_BEFORE], _cpu_load()
         loaded = max(before, after) > OVERLOAD * cpus
         verdict = ("the machine was overloaded, so missed ticks, stale states or timeouts may be the machine's, not "
                    "the code's; rerun it on a quiet machine before reading it as a regression" if loaded
