@@ -30,18 +30,15 @@ import argparse
 import json
 import math
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import yaml
 
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from honeybadger_gym import constants as C
 from honeybadger_gym.kinematics import HoneyBadgerKinematics
-
-ZOO_CONFIGS = Path(__file__).resolve().parent.parent / "zoo_configs"
+from sb3_crossq_loco.configs import load_hyperparams
 
 #: Each family's parameters, with the search's bounds and its starting mean and spread.
 FAMILIES: dict[str, dict[str, Any]] = {
@@ -194,8 +191,7 @@ def main() -> None:
     env = gym.make(args.env, reset_noise_scale=0.0, **args.env_kwargs).unwrapped
     family = env.control
     command = args.command or (C.TARGET_VELOCITY, 0.0)
-    config = yaml.safe_load((ZOO_CONFIGS / "crossq.yml").read_text()).get(args.env, {})
-    scale = float((config.get("env_kwargs") or {}).get("reward_scale", 1.0))
+    scale = float(load_hyperparams(args.env)[1].get("reward_scale", 1.0))
     print(f"{args.env}: open-loop {family.upper()} trot along {tuple(command)}; "
           f"{args.iterations} x {args.population} trials of {args.seconds:g} s")
     params, _ = search(env, family, command, args.iterations, args.population, args.elite, args.seconds, args.seed)

@@ -31,14 +31,13 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import yaml
 from stable_baselines3.common.monitor import Monitor
 
 import honeybadger_gym
 from honeybadger_gym.constants import MAX_EPISODE_STEPS
 from sb3_crossq_loco import CrossQ
+from sb3_crossq_loco.configs import load_hyperparams
 from sb3_crossq_loco.evaluation import plot_learning_curve, read_monitor
-from sb3_crossq_loco.zoo import ZOO_CONFIGS
 
 #: What the paper reports for each env (its simulation results, facts sheet).
 PAPER = {
@@ -93,18 +92,6 @@ CRITERIA: dict[str, tuple[Criterion, ...]] = {
     "HoneyBadger-TrackXY-JTP-v0": (_TRACK_XY,),
     "HoneyBadger-TrackXY-CPG-v0": (_TRACK_XY,),
 }
-
-
-def crossq_kwargs(entry: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any], int]:
-    """The CrossQ keywords, env keywords and training length of one config entry."""
-    entry = dict(entry)
-    steps = int(entry.pop("n_timesteps"))
-    env_kwargs = dict(entry.pop("env_kwargs", None) or {})
-    entry.pop("monitor_kwargs", None)
-    entry.pop("policy", None)
-    if isinstance(entry.get("policy_kwargs"), str):  # rl_zoo3 writes them as "dict(...)"
-        entry["policy_kwargs"] = eval(entry["policy_kwargs"], {"__builtins__": {}}, {"dict": dict})  # noqa: S307
-    return entry, env_kwargs, steps
 
 
 def turned(headings: list[float]) -> float:
@@ -181,7 +168,7 @@ def evaluate(model: CrossQ, env_id: str, env_kwargs: dict[str, Any], seed: int,
 def merge_algo_kwargs(kwargs: dict[str, Any], overrides: dict[str, Any] | None) -> dict[str, Any]:
     """The config's CrossQ keywords with ``overrides`` over them; ``policy_kwargs`` merged key by key.
 
-    :param kwargs: the config's CrossQ keywords (from :func:`crossq_kwargs`).
+    :param kwargs: the config's CrossQ keywords (from :func:`sb3_crossq_loco.configs.load_hyperparams`).
     :param overrides: keywords to set (e.g. ``{"target_entropy": -6.0, "policy_kwargs":
         {"renorm_warmup_steps": 1000}}``); None changes nothing.
     :return: a new dict; ``kwargs`` and its ``policy_kwargs`` are left as they were.
@@ -212,8 +199,7 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
     :param algo_overrides: CrossQ keywords over the config's (:func:`merge_algo_kwargs`).
     :return: the run's summary (evaluation, training falls and safety triggers, wall-clock time).
     """
-    config = yaml.safe_load((ZOO_CONFIGS / "crossq.yml").read_text())
-    kwargs, env_kwargs, config_steps = crossq_kwargs(config[env_id])
+    kwargs, env_kwargs, config_steps = load_hyperparams(env_id)
     env_kwargs.update(env_overrides or {})
     kwargs = merge_algo_kwargs(kwargs, algo_overrides)
     if learning_starts is not None:

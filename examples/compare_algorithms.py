@@ -28,7 +28,6 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch as th
-import yaml
 from stable_baselines3 import SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
@@ -38,7 +37,7 @@ from stable_baselines3.common.monitor import Monitor
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from sb3_crossq_loco import AQE, REDQ, CrossQ, DroQ
 from sb3_crossq_loco.callbacks import LocomotionMetricsCallback
-from sb3_crossq_loco.zoo import ZOO_CONFIGS
+from sb3_crossq_loco.configs import load_hyperparams
 
 #: name -> (algorithm class, zoo config file, hyperparameter overrides)
 ALGORITHMS: dict[str, tuple[type[BaseAlgorithm], str, dict[str, Any]]] = {
@@ -50,9 +49,6 @@ ALGORITHMS: dict[str, tuple[type[BaseAlgorithm], str, dict[str, Any]]] = {
     "aqe": (AQE, "aqe", {}),
 }
 LABELS = {"crossq": "CrossQ", "sac": "SAC", "sac20": "SAC (UTD 20)", "droq": "DroQ", "redq": "REDQ", "aqe": "AQE"}
-# keys of an rl_zoo3 entry that are not constructor arguments
-_ZOO_ONLY = ("n_timesteps", "policy", "monitor_kwargs", "env_kwargs", "normalize", "n_envs", "env_wrapper",
-             "callback", "frame_stack", "vec_env_wrapper")
 
 
 class WallClockCallback(BaseCallback):
@@ -85,11 +81,7 @@ def hyperparameters(algo: str, env_id: str) -> tuple[dict[str, Any], dict[str, A
     :return: (algorithm keywords, env keywords)
     """
     _, config, overrides = ALGORITHMS[algo]
-    entry = dict(yaml.safe_load((ZOO_CONFIGS / f"{config}.yml").read_text())[env_id])
-    env_kwargs = dict(entry.get("env_kwargs") or {})
-    kwargs = {k: v for k, v in entry.items() if k not in _ZOO_ONLY}
-    if isinstance(kwargs.get("policy_kwargs"), str):  # rl_zoo3 writes them as Python expressions
-        kwargs["policy_kwargs"] = eval(kwargs["policy_kwargs"], {"dict": dict})
+    kwargs, env_kwargs, _ = load_hyperparams(env_id, algo=config)
     kwargs.update(overrides)
     return kwargs, env_kwargs
 

@@ -29,14 +29,10 @@ from typing import Any
 import optuna
 
 from sb3_crossq_loco.aqe import AQE
+from sb3_crossq_loco.configs import ZOO_CONFIGS, read_config, split_entry
 from sb3_crossq_loco.crossq import CrossQ
 from sb3_crossq_loco.droq import DroQ
 from sb3_crossq_loco.redq import REDQ
-
-#: The project's rl_zoo3 hyperparameter files, shipped with the package (``zoo_configs/`` in the repo).
-ZOO_CONFIGS = Path(__file__).resolve().parent / "zoo_configs"
-if not ZOO_CONFIGS.is_dir():  # running from a checkout that was not installed
-    ZOO_CONFIGS = Path(__file__).resolve().parents[1] / "zoo_configs"
 
 #: This package's algorithms, as rl_zoo3 names them.
 ALGORITHMS: dict[str, type] = {"crossq": CrossQ, "droq": DroQ, "redq": REDQ, "aqe": AQE}
@@ -270,15 +266,13 @@ def summarise_run(argv: list[str]) -> dict[str, Any]:
     :param argv: the rl_zoo3 arguments of the run (with defaults).
     :return: the evaluation summary (also written to ``evaluation.json``).
     """
-    import yaml
     from rl_zoo3.utils import ALGOS
 
     from sb3_crossq_loco.evaluation import evaluate_locomotion, plot_learning_curve, read_monitor
 
     folder = _run_log_folder(argv)
     env_id, algo = _value(argv, "--env"), _value(argv, "--algo")
-    hyperparams = yaml.safe_load(Path(_value(argv, "-conf", "--conf-file")).read_text()).get(env_id, {})
-    env_kwargs = dict(hyperparams.get("env_kwargs") or {})
+    env_kwargs = split_entry(read_config(Path(_value(argv, "-conf", "--conf-file"))).get(env_id, {}))[1]
     model = ALGOS[algo].load(folder / f"{env_id}.zip", device="cpu")
     summary = evaluate_locomotion(model, env_id, episodes=3, seed=10_000, env_kwargs=env_kwargs)
     monitors = sorted(folder.glob("*.monitor.csv"))

@@ -61,12 +61,9 @@ def _paper_sim_module():
 
 def test_algo_kwargs_merge_over_the_config_and_policy_kwargs_key_by_key():
     paper_sim = _paper_sim_module()
-    import yaml
+    from sb3_crossq_loco.configs import load_hyperparams
 
-    from sb3_crossq_loco.zoo import ZOO_CONFIGS
-
-    config = yaml.safe_load((ZOO_CONFIGS / "crossq.yml").read_text())
-    kwargs, _, _ = paper_sim.crossq_kwargs(config["HoneyBadger-TrackX-CPG-v0"])
+    kwargs, _, _ = load_hyperparams("HoneyBadger-TrackX-CPG-v0")
     merged = paper_sim.merge_algo_kwargs(
         kwargs, {"target_entropy": -6.0, "policy_kwargs": {"renorm_warmup_steps": 1000}})
     assert merged["target_entropy"] == -6.0

@@ -1,0 +1,120 @@
+"""The project's rl_zoo3 hyperparameter files (``zoo_configs/<algo>.yml``), read the way rl_zoo3 reads them.
+
+One reader for every place that trains from them: the on-robot sessions, ``benchmarks/paper_sim.py``,
+``benchmarks/open_loop_gait.py`` and ``examples/compare_algorithms.py``. An entry splits into the algorithm's
+constructor keywords, the env's keywords and the training length::
+
+    from sb3_crossq_loco.configs import load_hyperparams
+
+    kwargs, env_kwargs, n_timesteps = load_hyperparams("HoneyBadger-MaxX-JTP-v0")
+    model = CrossQ("MlpPolicy", gym.make("HoneyBadger-MaxX-JTP-v0", **env_kwargs), **kwargs)
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch as th
+import yaml
+
+__all__ = ["ZOO_CONFIGS", "config_entry_id", "config_path", "load_hyperparams", "read_config", "split_entry"]
+
+#: The project's rl_zoo3 hyperparameter files, shipped with the package (``zoo_configs/`` in the repo).
+ZOO_CONFIGS = Path(__file__).resolve().parent / "zoo_configs"
+if not ZOO_CONFIGS.is_dir():  # running from a checkout that was not installed
+    ZOO_CONFIGS = Path(__file__).resolve().parents[1] / "zoo_configs"
+
+#: rl_zoo3 keys that are not constructor arguments of the algorithm (rl_zoo3 handles them, or nothing does here).
+NOT_ALGORITHM_KEYS = ("n_timesteps", "policy", "env_kwargs", "monitor_kwargs", "normalize", "n_envs", "frame_stack",
+                      "env_wrapper", "callback", "vec_env_wrapper")
+
+#: Keys whose values are counts: YAML's ``1e6`` is a float, the algorithms want an int.
+_INTEGER_KEYS = ("buffer_size", "learning_starts", "batch_size", "train_freq", "gradient_steps", "policy_delay")
+
+#: What the ``policy_kwargs`` expression (rl_zoo3 writes it as Python) may name; nothing else, no builtins.
+_POLICY_KWARGS_NAMES = {"__builtins__": {}, "dict": dict, "nn": th.nn, "th": th}
+
+
+def config_path(config: str | Path = "crossq") -> Path:
+    """The YAML file of an algorithm's config (``"crossq"``: ``zoo_configs/crossq.yml``) or the file given.
+
+    :param config: an algorithm's name (a bare name such as ``"crossq"``: ``zoo_configs/<name>.yml``) or the
+        path of a YAML file
+    :return: the file's path
+    :raises FileNotFoundError: if there is no such file (the message lists the project's configs)
+    """
+    path = Path(config)
+    if isinstance(config, str) and path.suffix == "" and len(path.parts) == 1:  # a bare name: an algorithm's
+        path = ZOO_CONFIGS / f"{config}.yml"
+    if not path.is_file():
+        shipped = sorted(p.stem for p in ZOO_CONFIGS.glob("*.yml"))
+        raise FileNotFoundError(f"config file {path} does not exist (the project's configs: {shipped})")
+    return path
+
+
+def read_config(config: str | Path = "crossq") -> dict[str, Any]:
+    """The parsed config file: env id to its entry.
+
+    :param config: an algorithm's name or a YAML file (:func:`config_path`)
+    :return: the entries (YAML anchors and merge keys resolved)
+    :raises ValueError: if the file does not hold a mapping of env ids
+    """
+    path = config_path(config)
+    parsed = yaml.safe_load(path.read_text())
+    if not isinstance(parsed, dict):
+        raise ValueError(f"config file {path} holds no env entries (a YAML mapping from env ids to hyperparameters)")
+    return parsed
+
+
+def config_entry_id(env_id: str, config: dict[str, Any]) -> str:
+    """The config entry of an env: its own, or for a real-robot id (``HoneyBadger-Real-TrackX-CPG-v0``) that of the
+    simulated env of the same task and control (``HoneyBadger-TrackX-CPG-v0``), whose figures it shares.
+
+    :param env_id: the env id
+    :param config: the parsed config file
+    :return: the key of the entry
+    :raises KeyError: if neither is in the config
+    """
+    if env_id in config:
+        return env_id
+    sim_id = env_id.replace("-Real-", "-")
+    if sim_id in config:
+        return sim_id
+    raise KeyError(f"no entry for {env_id!r} (nor {sim_id!r}) in the config; it has {sorted(config)}")
+
+
+def split_entry(entry: dict[str, Any], default_timesteps: int = 20_000) -> tuple[dict[str, Any], dict[str, Any], int]:
+    """One entry's algorithm keywords, env keywords and training length.
+
+    :param entry: a config entry (not changed)
+    :param default_timesteps: the length of an entry without ``n_timesteps``
+    :return: ``(algorithm_kwargs, env_kwargs, n_timesteps)``, with ``policy_kwargs`` evaluated to a dict and the
+        counts (``buffer_size``, ``batch_size``, ...) as ints
+    """
+    env_kwargs = dict(entry.get("env_kwargs") or {})
+    n_timesteps = int(float(entry.get("n_timesteps", default_timesteps)))
+    kwargs = {key: value for key, value in entry.items() if key not in NOT_ALGORITHM_KEYS}
+    if isinstance(kwargs.get("policy_kwargs"), str):  # rl_zoo3 writes them as a Python expression
+        kwargs["policy_kwargs"] = eval(kwargs["policy_kwargs"], dict(_POLICY_KWARGS_NAMES))  # noqa: S307
+    for key in _INTEGER_KEYS:
+        if isinstance(kwargs.get(key), float):
+            kwargs[key] = int(kwargs[key])
+    return kwargs, env_kwargs, n_timesteps
+
+
+def load_hyperparams(
+    env_id: str, config_file: str | Path | None = None, overrides: dict[str, Any] | None = None,
+    algo: str = "crossq",
+) -> tuple[dict[str, Any], dict[str, Any], int]:
+    """Algorithm keywords, env keywords and training length of an env from an rl_zoo3 config.
+
+    :param env_id: the env id (a real-robot id takes its simulated env's entry: :func:`config_entry_id`)
+    :param config_file: the YAML file; None takes the project's ``zoo_configs/<algo>.yml``
+    :param overrides: keys replacing the entry's (rl_zoo3 names, e.g. ``learning_starts``, ``batch_size``)
+    :param algo: the algorithm whose project config is read when ``config_file`` is None
+    :return: ``(algorithm_kwargs, env_kwargs, n_timesteps)`` (:func:`split_entry`)
+    """
+    config = read_config(config_file if config_file is not None else algo)
+    entry = {**config[config_entry_id(env_id, config)], **(overrides or {})}
+    return split_entry(entry)

@@ -1,0 +1,58 @@
+"""The one reader of the rl_zoo3 config files (``sb3_crossq_loco.configs``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from sb3_crossq_loco.configs import ZOO_CONFIGS, config_path, load_hyperparams, read_config, split_entry
+
+
+def test_each_env_entry_splits_into_algorithm_env_and_length():
+    kwargs, env_kwargs, steps = load_hyperparams("HoneyBadger-TrackX-JTP-v0")
+    assert steps == 20_000
+    assert env_kwargs == {"action_filter": "one_euro", "reward_scale": 10}
+    assert kwargs["learning_rate"] == 0.005 and kwargs["batch_size"] == 128
+    assert kwargs["policy_kwargs"] == {"net_arch": {"pi": [256, 256], "qf": [256, 256]}}
+    # rl_zoo3's own keys are not constructor arguments
+    assert not {"n_timesteps", "policy", "env_kwargs", "monitor_kwargs"} & set(kwargs)
+    assert "target_entropy" not in kwargs
+
+
+def test_merged_entries_carry_the_release_figures_and_their_own_length():
+    maxx, _, maxx_steps = load_hyperparams("HoneyBadger-MaxX-JTP-v0")
+    omni, omni_env, omni_steps = load_hyperparams("HoneyBadger-TrackXY-CPG-v0")
+    for kwargs in (maxx, omni):
+        assert kwargs["target_entropy"] == -6.0
+        assert kwargs["policy_kwargs"]["renorm_warmup_steps"] == 1000
+    assert (maxx_steps, omni_steps) == (20_000, 50_000)
+    jtp_omni_env = load_hyperparams("HoneyBadger-TrackXY-JTP-v0")[1]
+    assert jtp_omni_env["curriculum"] is True and "curriculum" not in omni_env
+
+
+def test_a_real_robot_id_takes_its_simulated_envs_entry_and_overrides_win():
+    sim = load_hyperparams("HoneyBadger-TrackX-CPG-v0")
+    real = load_hyperparams("HoneyBadger-Real-TrackX-CPG-v0", overrides={"learning_starts": 200})
+    assert real[0] == {**sim[0], "learning_starts": 200}
+    assert real[1:] == sim[1:]
+    with pytest.raises(KeyError, match="HoneyBadger-Nowhere-v0"):
+        load_hyperparams("HoneyBadger-Nowhere-v0")
+
+
+def test_every_algorithm_has_its_file_and_a_wrong_name_lists_them():
+    assert config_path("droq") == ZOO_CONFIGS / "droq.yml"
+    with pytest.raises(FileNotFoundError, match=r"crosq\.yml.*'crossq'"):
+        read_config("crosq")
+
+
+def test_counts_become_ints_and_the_policy_expression_cannot_reach_builtins(tmp_path: Path):
+    kwargs, _, steps = split_entry({"n_timesteps": 3e4, "buffer_size": 1e6, "policy_kwargs": "dict(n_critics=3)"})
+    assert (kwargs["buffer_size"], steps) == (1_000_000, 30_000)
+    assert isinstance(kwargs["buffer_size"], int) and kwargs["policy_kwargs"] == {"n_critics": 3}
+    with pytest.raises(NameError):
+        split_entry({"policy_kwargs": "dict(x=__import__('os').getcwd())"})
+    listed = tmp_path / "list.yml"
+    listed.write_text("- a\n- b\n")
+    with pytest.raises(ValueError, match="holds no env entries"):
+        read_config(listed)
