@@ -329,6 +329,27 @@ def test_a_model_past_dynamos_recompile_limit_compiles_its_own_copies_and_stays_
     assert first._compiled and not first._compile_broken and first._n_updates == 4
 
 
+def test_models_on_the_autograd_path_each_compile_their_losses_past_the_recompile_limit():
+    """The autograd losses are methods, so dynamo guards on the model and every model compiles them anew; without
+    fullgraph the recompile limit (8; 1 here) would run the later models eagerly without a warning. Each model
+    compiles copies of its own: the second model of the same shape compiles both losses, and updates as eagerly."""
+    from torch._dynamo.utils import counters
+
+    paths = dict(use_fused_critic=False, use_fused_actor=False)
+    with th._dynamo.config.patch(recompile_limit=1):
+        first = make_model(dict(net_arch=[32, 32]), use_compile=True, **paths)
+        run(first, make_batches(2))
+        graphs = counters["stats"]["unique_graphs"]
+        second, eager = (make_model(dict(net_arch=[32, 32]), use_compile=c, **paths) for c in (True, False))
+        eager.policy.load_state_dict(second.policy.state_dict())
+        batches = make_batches(3)
+        for expected, actual in zip(run(eager, batches), run(second, batches)):
+            assert actual == pytest.approx(expected, rel=1e-5)
+        assert counters["stats"]["unique_graphs"] - graphs == 2  # the critic's loss and the actor's
+    assert second._compiled and not second._compile_broken and not second._fused_critic
+    assert max_state_error(eager, second) < 1e-5
+
+
 def test_step_counters_count_once_when_dynamo_runs_the_compiled_update_eagerly():
     """Dynamo may run a compiled function eagerly without an error (``set_stance("force_eager")``,
     ``TORCH_COMPILE_DISABLE``): the normalisation step counters still count each pass once, and the updates are

@@ -112,8 +112,9 @@ class CrossQ(OffPolicyAlgorithm):
         on-disk cache holds it) pays; until then, shorter runs and direct :meth:`train` calls stay eager (once
         compiled, a model stays compiled). ``True`` compiles from the first update, ``False`` never. If compilation
         fails (no C++ compiler), the model warns and goes on eagerly (a saved and loaded model tries again). Models
-        share dynamo's compiled graphs up to its ``recompile_limit`` of shapes; a model that meets it compiles copies
-        of the update functions of its own. The random draws are made eagerly either way, so compiled and eager runs
+        share dynamo's compiled graphs of the hand-written updates up to its ``recompile_limit`` of shapes; a model
+        that meets it compiles copies of the update functions of its own (the autograd losses always do: dynamo
+        compiles those per model anyway). The random draws are made eagerly either way, so compiled and eager runs
         differ only by float round-off. Not used with gSDE.
     :param use_fused_critic: Update the critic with the hand-written forward and backward of
         :mod:`sb3_crossq_loco.crossq.fused` (normalisation folded into the linear layers, about a quarter fewer
@@ -429,11 +430,14 @@ class CrossQ(OffPolicyAlgorithm):
                 # instead of running parts eagerly without a word
                 self._fused_critic_fn = th.compile(own(_fused_critic_pass), dynamic=False, fullgraph=True)
             else:
-                self._critic_loss_fn = th.compile(own(self._critic_loss), dynamic=False)  # type: ignore[assignment]
+                # The autograd losses are methods: dynamo guards on ``self``, so each model compiles them anew, and
+                # without fullgraph the recompile limit would run later models eagerly without a word. Each model
+                # compiles copies of its own, whose caches start empty (a subclass's graph breaks stay allowed).
+                self._critic_loss_fn = th.compile(_own_copy(self._critic_loss), dynamic=False)  # type: ignore[assignment]
             if self._fused_actor:
                 self._fused_actor_fn = th.compile(own(actor_loss_and_grad), dynamic=False, fullgraph=True)
             else:
-                self._actor_loss_fn = th.compile(own(self._actor_loss), dynamic=False)  # type: ignore[assignment]
+                self._actor_loss_fn = th.compile(_own_copy(self._actor_loss), dynamic=False)  # type: ignore[assignment]
             self._compiled = True
 
     def _call_update(self, name: str, *args: Any) -> Any:
