@@ -27,7 +27,8 @@ def test_merged_entries_carry_the_release_figures_and_their_own_length():
         assert kwargs["target_entropy"] == -6.0
         assert kwargs["policy_kwargs"]["renorm_warmup_steps"] == 1000
     assert (maxx_steps, omni_steps) == (20_000, 50_000)
-    jtp_omni_env = load_hyperparams("HoneyBadger-TrackXY-JTP-v0")[1]
+    jtp_omni, jtp_omni_env, _ = load_hyperparams("HoneyBadger-TrackXY-JTP-v0")
+    assert jtp_omni["target_entropy"] == -6.0 and jtp_omni["policy_kwargs"]["renorm_warmup_steps"] == 1000
     assert jtp_omni_env["curriculum"] is True and "curriculum" not in omni_env
 
 

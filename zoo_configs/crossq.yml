@@ -18,7 +18,7 @@ crossq-honeybadger: &crossq
   policy_delay: 1
   ent_coef: 'auto'
   # The released experiments' target entropy -6.0 and batch renormalisation after 1,000 updates: MaxX-JTP
-  # and TrackXY-CPG take both (their entries below). Tried together on the other forward tasks (2026-12-17, 10 seeds
+  # and both TrackXY entries take both (below). Tried together on the other forward tasks (2026-12-17, 10 seeds
   # each, results/sim_results.md) and not taken there: TrackX-JTP fell in 2 of its 30 eval episodes
   # with them (none without) and turned more; TrackX-CPG and MaxX-CPG walked as fast and fell about
   # as often in training.
@@ -46,7 +46,10 @@ HoneyBadger-MaxX-JTP-v0: &release_figures
 HoneyBadger-MaxX-CPG-v0: *crossq
 
 HoneyBadger-TrackXY-JTP-v0:
-  <<: *crossq
+  # MaxX-JTP's entry, so its two figures (2026-12-17, 4 seeds): mean tracking error 0.40, 0.39, 0.44, 0.41
+  # with them against 0.44, 0.51, 0.50, 0.44 without; every seed opens bins and tracks backward, three a second
+  # direction; 10 to 15 falls in training against 12 to 27. It still stands for five or six of the eight.
+  <<: *release_figures
   n_timesteps: 50000
   env_kwargs:
     <<: *filter
