@@ -45,8 +45,8 @@ def config_path(config: str | Path = "crossq") -> Path:
     :raises FileNotFoundError: if there is no such file (the message lists the project's configs)
     """
     path = Path(config)
-    if isinstance(config, str) and path.suffix == "" and len(path.parts) == 1:  # a bare name: an algorithm's
-        path = ZOO_CONFIGS / f"{config}.yml"
+    if isinstance(config, str) and path.suffix == "" and len(path.parts) == 1 and not path.is_file():
+        path = ZOO_CONFIGS / f"{config}.yml"  # a bare name: an algorithm's
     if not path.is_file():
         shipped = sorted(p.stem for p in ZOO_CONFIGS.glob("*.yml"))
         raise FileNotFoundError(f"config file {path} does not exist (the project's configs: {shipped})")
