@@ -40,7 +40,8 @@ HoneyBadger-MaxX-JTP-v0: &release_figures
   # (half the action dimension; SB3's default is -12) and batch renormalisation in actor and critic
   # after 1,000 updates (the libraries' default, 100,000, is plain batch normalisation for a whole
   # 20,000-step run). Median 1.37 m/s with them (1.19 to 1.48, faster in 8 of 10 seeds), 1.13
-  # without (0.63 to 1.41); each alone gave 1.20 (6 seeds) and 1.25. No seed reaches 1.5.
+  # without (0.63 to 1.41); each alone gave 1.20 (6 seeds) and 1.25. On ten fresh seeds (10 to 19):
+  # 1.27 with them against 1.19, and 40.5 falls in training against 54. No seed of 20 reaches 1.5.
   target_entropy: -6.0
   policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]), renorm_warmup_steps=1000)"
 HoneyBadger-MaxX-CPG-v0: *crossq
