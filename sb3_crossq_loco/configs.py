@@ -18,7 +18,8 @@ from typing import Any
 import torch as th
 import yaml
 
-__all__ = ["ZOO_CONFIGS", "config_entry_id", "config_path", "load_hyperparams", "read_config", "split_entry"]
+__all__ = ["ZOO_CONFIGS", "config_entry_id", "config_path", "load_entry", "load_hyperparams", "read_config",
+           "split_entry"]
 
 #: The project's rl_zoo3 hyperparameter files, shipped with the package (``zoo_configs/`` in the repo).
 ZOO_CONFIGS = Path(__file__).resolve().parent / "zoo_configs"
@@ -103,6 +104,22 @@ def split_entry(entry: dict[str, Any], default_timesteps: int = 20_000) -> tuple
     return kwargs, env_kwargs, n_timesteps
 
 
+def load_entry(
+    env_id: str, config_file: str | Path | None = None, overrides: dict[str, Any] | None = None,
+    algo: str = "crossq",
+) -> dict[str, Any]:
+    """An env's config entry as rl_zoo3 would use it, with ``overrides`` over it.
+
+    :param env_id: the env id (a real-robot id takes its simulated env's entry: :func:`config_entry_id`)
+    :param config_file: the YAML file; None takes the project's ``zoo_configs/<algo>.yml``
+    :param overrides: keys replacing the entry's (rl_zoo3 names, e.g. ``learning_starts``, ``batch_size``)
+    :param algo: the algorithm whose project config is read when ``config_file`` is None
+    :return: a new dict (the parsed file is not changed)
+    """
+    config = read_config(config_file if config_file is not None else algo)
+    return {**config[config_entry_id(env_id, config)], **(overrides or {})}
+
+
 def load_hyperparams(
     env_id: str, config_file: str | Path | None = None, overrides: dict[str, Any] | None = None,
     algo: str = "crossq",
@@ -115,6 +132,4 @@ def load_hyperparams(
     :param algo: the algorithm whose project config is read when ``config_file`` is None
     :return: ``(algorithm_kwargs, env_kwargs, n_timesteps)`` (:func:`split_entry`)
     """
-    config = read_config(config_file if config_file is not None else algo)
-    entry = {**config[config_entry_id(env_id, config)], **(overrides or {})}
-    return split_entry(entry)
+    return split_entry(load_entry(env_id, config_file, overrides, algo))

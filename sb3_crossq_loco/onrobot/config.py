@@ -23,8 +23,7 @@ def load_hyperparams(
         ``action_filter``, ``curriculum``, ...)
     :raises ValueError: if the entry names a policy other than ``MlpPolicy``
     """
-    config = configs.read_config(config_file if config_file is not None else "crossq")
-    entry = {**config[config_entry_id(env_id, config)], **(overrides or {})}
+    entry = configs.load_entry(env_id, config_file, overrides)
     policy = entry.get("policy", "MlpPolicy")
     if policy != "MlpPolicy":
         raise ValueError(f"on-robot sessions use CrossQ's MlpPolicy (flat observations), the config says {policy!r}")
