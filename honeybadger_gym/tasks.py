@@ -12,6 +12,8 @@ from honeybadger_gym import rewards
 
 #: Task names accepted by the envs, with the names used in the env ids.
 TASK_IDS = {"track_x": "TrackX", "max_x": "MaxX", "track_xy": "TrackXY"}
+#: How :class:`OmniCurriculum` sizes its commands: ``"fixed"`` (one speed) or ``"square"`` (the task's U(-v, v)^2).
+CURRICULUM_SPEED_SAMPLING: tuple[str, ...] = ("fixed", "square")
 
 
 class OmniCurriculum:
@@ -25,21 +27,40 @@ class OmniCurriculum:
     a sliding window of ``CURRICULUM_WINDOW_S``, gets there at some point; episodes of at least
     ``min_steps``), the next bin towards forward opens.
 
+    The paper does not say how fast the curriculum's commands are. ``speed_sampling="fixed"`` (the default)
+    commands ``speed`` in every direction. ``"square"`` keeps the task's own draw of v_x and v_y, each from
+    U(-speed, speed), for the command's size: the direction is uniform inside the bin, and its speed is that
+    of a point drawn uniformly from the square along that direction, so slow commands come up as often as the
+    square gives them. Then only an episode commanded at least ``min_opening_speed`` may open a bin (a slow
+    command is reached by a shuffle).
+
     :param bins_per_half: number of bins in each half circle.
     :param success_fraction: fraction of the commanded speed an episode must reach (0.95 in the paper).
-    :param speed: the commanded speed (m/s).
+    :param speed: the commanded speed (m/s) with ``"fixed"``; with ``"square"`` the square's half side.
     :param min_steps: shortest episode that may open a bin (a fall after a lucky lunge may not).
+    :param speed_sampling: one of :data:`CURRICULUM_SPEED_SAMPLING`: ``"fixed"`` or ``"square"`` (above).
+    :param min_opening_speed: the slowest command whose episode may open a bin (m/s); None takes half of
+        ``speed`` with ``"square"`` and 0 with ``"fixed"``.
     """
 
     def __init__(self, bins_per_half: int = C.CURRICULUM_BINS_PER_HALF,
                  success_fraction: float = C.CURRICULUM_SUCCESS_FRACTION, speed: float = C.TARGET_VELOCITY,
-                 min_steps: int = 80) -> None:
+                 min_steps: int = 80, speed_sampling: str = "fixed", min_opening_speed: float | None = None) -> None:
         if bins_per_half < 1 or not 0 < success_fraction <= 1 or speed <= 0:
             raise ValueError("curriculum needs bins_per_half >= 1, 0 < success_fraction <= 1 and speed > 0")
+        if speed_sampling not in CURRICULUM_SPEED_SAMPLING:
+            raise ValueError(f"unknown speed_sampling {speed_sampling!r}; "
+                             f"choose one of {list(CURRICULUM_SPEED_SAMPLING)}")
+        if min_opening_speed is None:
+            min_opening_speed = 0.5 * speed if speed_sampling == "square" else 0.0
+        if not 0 <= min_opening_speed <= speed:
+            raise ValueError(f"min_opening_speed must lie in [0, speed] = [0, {speed}], got {min_opening_speed}")
         self.bins_per_half, self.success_fraction = bins_per_half, success_fraction
         self.speed, self.min_steps = speed, min_steps
+        self.speed_sampling, self.min_opening_speed = speed_sampling, float(min_opening_speed)
         self.open_bins = {"left": 1, "right": 1}
-        self.last: tuple[str, int] | None = None
+        #: the last sampled episode's (half, bin, commanded speed), until :meth:`update` reports it
+        self.last: tuple[str, int, float] | None = None
 
     def bin_range(self, half: str, index: int) -> tuple[float, float]:
         """:return: the (low, high) direction angles of a bin (rad, from +x, counter-clockwise)."""
@@ -54,8 +75,13 @@ class OmniCurriculum:
         index = int(rng.integers(self.open_bins[half]))
         low, high = self.bin_range(half, index)
         angle = rng.uniform(low, high)
-        self.last = (half, index)
-        return self.speed * np.array([math.cos(angle), math.sin(angle)])
+        direction = np.array([math.cos(angle), math.sin(angle)])
+        speed = self.speed
+        if self.speed_sampling == "square":
+            # a uniform point of the square, given its direction: radius R(angle) sqrt(u), R where the ray leaves it
+            speed = self.speed / float(np.max(np.abs(direction))) * math.sqrt(rng.random())
+        self.last = (half, index, speed)
+        return speed * direction
 
     def update(self, speed_along: float, steps: int) -> bool:
         """Report the last sampled episode's result.
@@ -66,11 +92,11 @@ class OmniCurriculum:
         """
         if self.last is None:
             return False
-        half, index = self.last
+        half, index, speed = self.last
         self.last = None
         frontier = self.open_bins[half] - 1
         if (index == frontier and steps >= self.min_steps and self.open_bins[half] < self.bins_per_half
-                and speed_along >= self.success_fraction * self.speed):
+                and speed >= self.min_opening_speed and speed_along >= self.success_fraction * speed):
             self.open_bins[half] += 1
             return True
         return False

@@ -89,13 +89,43 @@ def test_curriculum_starts_backward_and_opens_bins_towards_forward():
     assert cur.update(0.95 * 0.5, 400) is True
     assert cur.open_bins == {"left": 2, "right": 1}
     # short episodes and successes in an older bin open nothing
-    cur.last = ("left", 1)
+    cur.last = ("left", 1, 0.5)
     assert cur.update(0.5, 10) is False
-    cur.last = ("left", 0)
+    cur.last = ("left", 0, 0.5)
     assert cur.update(0.5, 400) is False
     low, high = cur.bin_range("left", 1)
     assert (low, high) == pytest.approx((math.pi / 2, 3 * math.pi / 4))
     assert cur.bin_range("right", 0) == pytest.approx((-math.pi, -3 * math.pi / 4))
+
+
+def test_square_speed_sampling_draws_the_tasks_command_sizes_inside_the_open_bins():
+    """``speed_sampling="square"``: directions stay in the open bins, and the command's size is that of a uniform
+    point of the square [-0.5, 0.5]^2 along that direction (so its mean is 2/3 of the ray's length to the square's
+    edge, the edge is never passed, and about a quarter of the commands are slower than half the ray)."""
+    cur = OmniCurriculum(bins_per_half=4, speed=0.5, speed_sampling="square")
+    assert cur.min_opening_speed == 0.25
+    rng = np.random.default_rng(0)
+    fractions = []
+    for _ in range(4000):
+        c = cur.sample(rng)
+        angle = math.atan2(c[1], c[0])
+        assert abs(abs(angle) - math.pi) <= math.pi / 4 + 1e-9
+        assert np.all(np.abs(c) <= 0.5 + 1e-12)
+        edge = 0.5 / max(abs(math.cos(angle)), abs(math.sin(angle)))
+        fractions.append(np.linalg.norm(c) / edge)
+        assert cur.last[2] == pytest.approx(np.linalg.norm(c))
+        cur.last = None
+    assert np.mean(fractions) == pytest.approx(2 / 3, abs=0.02)
+    assert np.mean(np.array(fractions) < 0.5) == pytest.approx(0.25, abs=0.03)
+    # an episode opens a bin by reaching 95 % of its own command, and only if that command is at least 0.25 m/s
+    cur.last = ("left", 0, 0.2)
+    assert cur.update(0.2, 400) is False
+    cur.last = ("left", 0, 0.3)
+    assert cur.update(0.29, 400) is True and cur.open_bins["left"] == 2
+    with pytest.raises(ValueError, match="speed_sampling"):
+        OmniCurriculum(speed_sampling="uniform")
+    with pytest.raises(ValueError, match="min_opening_speed"):
+        OmniCurriculum(speed=0.5, min_opening_speed=0.6)
 
 
 def test_task_end_episode_feeds_the_curriculum_the_episodes_best_speed_along_the_command():
