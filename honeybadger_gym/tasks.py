@@ -41,11 +41,15 @@ class OmniCurriculum:
     :param speed_sampling: one of :data:`CURRICULUM_SPEED_SAMPLING`: ``"fixed"`` or ``"square"`` (above).
     :param min_opening_speed: the slowest command whose episode may open a bin (m/s); None takes half of
         ``speed`` with ``"square"`` and 0 with ``"fixed"``.
+    :param frontier_probability: None (the default) picks an open bin of the half uniformly. A number p
+        picks the half's newest bin with probability p, else an open bin uniformly, so new directions get
+        more of the episodes (the released experiments' curriculum trained its newest band in 4 of 5).
     """
 
     def __init__(self, bins_per_half: int = C.CURRICULUM_BINS_PER_HALF,
                  success_fraction: float = C.CURRICULUM_SUCCESS_FRACTION, speed: float = C.TARGET_VELOCITY,
-                 min_steps: int = 80, speed_sampling: str = "fixed", min_opening_speed: float | None = None) -> None:
+                 min_steps: int = 80, speed_sampling: str = "fixed", min_opening_speed: float | None = None,
+                 frontier_probability: float | None = None) -> None:
         if bins_per_half < 1 or not 0 < success_fraction <= 1 or speed <= 0:
             raise ValueError("curriculum needs bins_per_half >= 1, 0 < success_fraction <= 1 and speed > 0")
         if speed_sampling not in CURRICULUM_SPEED_SAMPLING:
@@ -55,6 +59,9 @@ class OmniCurriculum:
             min_opening_speed = 0.5 * speed if speed_sampling == "square" else 0.0
         if not 0 <= min_opening_speed <= speed:
             raise ValueError(f"min_opening_speed must lie in [0, speed] = [0, {speed}], got {min_opening_speed}")
+        if frontier_probability is not None and not 0 <= frontier_probability <= 1:
+            raise ValueError(f"frontier_probability must be None or in [0, 1], got {frontier_probability}")
+        self.frontier_probability = frontier_probability
         self.bins_per_half, self.success_fraction = bins_per_half, success_fraction
         self.speed, self.min_steps = speed, min_steps
         self.speed_sampling, self.min_opening_speed = speed_sampling, float(min_opening_speed)
@@ -72,7 +79,10 @@ class OmniCurriculum:
     def sample(self, rng: np.random.Generator) -> np.ndarray:
         """:param rng: the env's generator. :return: a command (v_x, v_y) from an open bin."""
         half = "left" if rng.random() < 0.5 else "right"
-        index = int(rng.integers(self.open_bins[half]))
+        if self.frontier_probability is not None and rng.random() < self.frontier_probability:
+            index = self.open_bins[half] - 1
+        else:
+            index = int(rng.integers(self.open_bins[half]))
         low, high = self.bin_range(half, index)
         angle = rng.uniform(low, high)
         direction = np.array([math.cos(angle), math.sin(angle)])

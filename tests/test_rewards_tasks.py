@@ -128,6 +128,26 @@ def test_square_speed_sampling_draws_the_tasks_command_sizes_inside_the_open_bin
         OmniCurriculum(speed=0.5, min_opening_speed=0.6)
 
 
+def test_frontier_probability_gives_the_newest_bin_its_share_of_the_episodes():
+    """With three bins open in each half, the newest gets 1/3 of a half's episodes by default and p + (1 - p) / 3
+    with ``frontier_probability=p``; p = 1 trains only the newest bins."""
+    def newest_share(p):
+        cur = OmniCurriculum(bins_per_half=4, frontier_probability=p)
+        cur.open_bins = {"left": 3, "right": 3}
+        rng = np.random.default_rng(0)
+        picks = []
+        for _ in range(6000):
+            cur.sample(rng)
+            picks.append(cur.last[1] == 2)
+        return np.mean(picks)
+
+    assert newest_share(None) == pytest.approx(1 / 3, abs=0.02)
+    assert newest_share(0.8) == pytest.approx(0.8 + 0.2 / 3, abs=0.02)
+    assert newest_share(1.0) == 1.0
+    with pytest.raises(ValueError, match="frontier_probability"):
+        OmniCurriculum(frontier_probability=1.5)
+
+
 def test_task_end_episode_feeds_the_curriculum_the_episodes_best_speed_along_the_command():
     task = Task("track_xy", curriculum=True)
     rng = np.random.default_rng(1)
