@@ -7,7 +7,8 @@ r = max(r_task + r_yaw + r_upright + r_energy, 0), with r_task one of:
   0.5 for standing still.
 - r_max-x, :func:`max_velocity`: (v_x - |v_y|) / v-bar.
 - r_track-xy, :func:`track_xy_velocity`: r_track along the commanded direction, minus the speed
-  across it (normalised by v-bar), so walking crabwise or drifting is penalised.
+  across it (normalised by v-bar), so walking crabwise or drifting is penalised. The released experiments
+  used another term instead, :func:`track_xy_error` (``track_xy_reward="release"`` in the envs).
 
 and r_yaw = -c_yaw |omega_z|, r_upright = -c_up (roll^2 + pitch^2), r_energy = -c_e sum(tau^2)
 (:func:`yaw_penalty`, :func:`upright_penalty`, :func:`energy_penalty`).
@@ -67,6 +68,22 @@ def track_xy_velocity(vx: float, vy: float, command: np.ndarray, v_norm: float =
     along = vx * ux + vy * uy
     across = -vx * uy + vy * ux
     return track_velocity(along, speed) - abs(across) / v_norm
+
+
+def track_xy_error(vx: float, vy: float, command: np.ndarray, v_norm: float = C.TARGET_VELOCITY) -> float:
+    """The released experiments' TrackXY task term: 1 minus the velocity error's norm in units of ``v_norm``, in [0, 1].
+
+    Not the paper's r_track-xy (:func:`track_xy_velocity`): standing still under a 0.5 m/s command pays 0 here and
+    0.5 there, and any step towards the command pays.
+
+    :param vx: forward velocity, body frame (m/s).
+    :param vy: lateral velocity, body frame (m/s).
+    :param command: the commanded (v_x, v_y) (m/s).
+    :param v_norm: the error at which the term reaches 0 (m/s; the release: 0.5).
+    :return: clip(1 - ||(vx, vy) - command|| / v_norm, 0, 1).
+    """
+    error = math.hypot(vx - float(command[0]), vy - float(command[1]))
+    return min(max(1.0 - error / v_norm, 0.0), 1.0)
 
 
 def yaw_penalty(yaw_rate: float, coefficient: float) -> float:

@@ -14,6 +14,8 @@ from honeybadger_gym import rewards
 TASK_IDS = {"track_x": "TrackX", "max_x": "MaxX", "track_xy": "TrackXY"}
 #: How :class:`OmniCurriculum` sizes its commands: ``"fixed"`` (one speed) or ``"square"`` (the task's U(-v, v)^2).
 CURRICULUM_SPEED_SAMPLING: tuple[str, ...] = ("fixed", "square")
+#: TrackXY's task terms: the paper's r_track-xy, or the released experiments' velocity-error term.
+TRACK_XY_REWARDS: tuple[str, ...] = ("paper", "release")
 
 
 class OmniCurriculum:
@@ -121,13 +123,22 @@ class Task:
     :param curriculum: TrackXY only: use :class:`OmniCurriculum` to draw the commands.
     :param curriculum_kwargs: keywords of :class:`OmniCurriculum`.
     :param yaw_coefficient: c_yaw; None takes the task's figure from the constants.
+    :param track_xy_reward: TrackXY's task term, one of :data:`TRACK_XY_REWARDS`: ``"paper"`` (r_track-xy,
+        :func:`~honeybadger_gym.rewards.track_xy_velocity`) or ``"release"`` (the released experiments'
+        :func:`~honeybadger_gym.rewards.track_xy_error`).
     """
 
     def __init__(self, name: str, target_velocity: float = C.TARGET_VELOCITY,
                  command_range: tuple[float, float] = C.OMNI_VELOCITY_RANGE, curriculum: bool = False,
-                 curriculum_kwargs: dict[str, Any] | None = None, yaw_coefficient: float | None = None) -> None:
+                 curriculum_kwargs: dict[str, Any] | None = None, yaw_coefficient: float | None = None,
+                 track_xy_reward: str = "paper") -> None:
         if name not in TASK_IDS:
             raise ValueError(f"unknown task {name!r}; choose one of {sorted(TASK_IDS)}")
+        if track_xy_reward not in TRACK_XY_REWARDS:
+            raise ValueError(f"unknown track_xy_reward {track_xy_reward!r}; choose one of {list(TRACK_XY_REWARDS)}")
+        if track_xy_reward != "paper" and name != "track_xy":
+            raise ValueError(f"track_xy_reward={track_xy_reward!r} is only defined for the track_xy task")
+        self.track_xy_reward = track_xy_reward
         if not target_velocity > 0:
             raise ValueError(f"target_velocity must be positive, got {target_velocity}")
         if curriculum and name != "track_xy":
@@ -169,6 +180,8 @@ class Task:
             return rewards.track_velocity(vx, self.target_velocity)
         if self.name == "max_x":
             return rewards.max_velocity(vx, vy, self.target_velocity)
+        if self.track_xy_reward == "release":
+            return rewards.track_xy_error(vx, vy, command, self.target_velocity)
         return rewards.track_xy_velocity(vx, vy, command, self.target_velocity)
 
     def end_episode(self, peak_speed_along: float, steps: int) -> None:

@@ -16,6 +16,7 @@ from stable_baselines3.common.vec_env import SubprocVecEnv
 
 import honeybadger_gym
 from honeybadger_gym import constants as C
+from honeybadger_gym import rewards
 from honeybadger_gym.locomotion import observation_slices
 
 ALL_IDS = honeybadger_gym.SIM_ENV_IDS
@@ -351,6 +352,28 @@ def test_trackxy_command_from_reset_options_and_curriculum(make_env):
     assert min(abs(a) for a in angles) >= 3 * np.pi / 4 - 1e-9  # the curriculum starts walking backward
     with pytest.raises(ValueError, match="curriculum"):
         make_env("HoneyBadger-TrackX-JTP-v0", curriculum=True)
+
+
+def test_track_xy_reward_release_changes_only_the_task_term(make_env):
+    """The same step under the paper's r_track-xy and the release's error term: the other terms are equal, and
+    the task term is each function of the step's true body velocity."""
+    steps = {}
+    for name in ("paper", "release"):
+        env = make_env("HoneyBadger-TrackXY-CPG-v0", track_xy_reward=name)
+        env.reset(seed=4, options={"command": (0.3, -0.4)})
+        for _ in range(20):
+            *_, info = env.step(np.full(12, 0.3))
+        steps[name] = info
+    paper, release = steps["paper"], steps["release"]
+    for term in ("yaw", "upright", "energy"):
+        assert paper["reward_terms"][term] == pytest.approx(release["reward_terms"][term])
+    vx, vy = paper["velocity"][:2]
+    np.testing.assert_allclose(release["velocity"], paper["velocity"])
+    assert release["reward_terms"]["task"] == pytest.approx(rewards.track_xy_error(vx, vy, np.array([0.3, -0.4])))
+    assert paper["reward_terms"]["task"] == pytest.approx(rewards.track_xy_velocity(vx, vy, np.array([0.3, -0.4])))
+    assert release["reward_terms"]["task"] != pytest.approx(paper["reward_terms"]["task"])
+    with pytest.raises(ValueError, match="track_xy_reward"):
+        make_env("HoneyBadger-TrackX-CPG-v0", track_xy_reward="release")
 
 
 def test_step_info_reports_the_curriculum_open_bins(make_env):

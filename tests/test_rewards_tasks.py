@@ -41,6 +41,23 @@ def test_max_velocity_and_track_xy():
     assert rewards.track_xy_velocity(0.1, 0.0, np.zeros(2)) == pytest.approx(1 - 0.1 / VBAR)
 
 
+def test_the_release_track_xy_term_pays_nothing_for_standing_and_falls_with_the_error_norm():
+    command = np.array([-0.3, 0.4])  # 0.5 m/s back-left
+    assert rewards.track_xy_error(-0.3, 0.4, command) == pytest.approx(1.0)
+    assert rewards.track_xy_error(0.0, 0.0, command) == pytest.approx(0.0)  # the paper's term pays 0.5 here
+    assert rewards.track_xy_error(-0.15, 0.2, command) == pytest.approx(0.5)  # halfway there: half the term
+    assert rewards.track_xy_error(-0.3 + 0.1, 0.4, command) == pytest.approx(0.8)  # 0.1 m/s off in any direction
+    assert rewards.track_xy_error(-0.3, 0.4 - 0.1, command) == pytest.approx(0.8)
+    assert rewards.track_xy_error(0.3, -0.4, command) == 0.0  # never negative
+    task = Task("track_xy", track_xy_reward="release")
+    assert task.task_reward(0.0, 0.0, command) == 0.0
+    assert Task("track_xy").task_reward(0.0, 0.0, command) == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="track_xy_reward"):
+        Task("track_xy", track_xy_reward="norm")
+    with pytest.raises(ValueError, match="only defined for the track_xy task"):
+        Task("track_x", track_xy_reward="release")
+
+
 def test_penalties_and_the_clip():
     assert rewards.yaw_penalty(-2.0, 0.1) == pytest.approx(-0.2)
     assert rewards.upright_penalty(0.1, -0.2) == pytest.approx(-10 * 0.05)

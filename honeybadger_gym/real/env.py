@@ -84,6 +84,9 @@ class HoneyBadgerRealEnv(gym.Env):
     :param observation_scales: per-block observation scales.
     :param reward_scale: multiplies the reward before its max(., 0) clip.
     :param yaw_coefficient: c_yaw; None takes the task's figure.
+    :param track_xy_reward: TrackXY's task term: ``"paper"`` (r_track-xy, the default) or ``"release"`` (the
+        released experiments' 1 - ||v - command|| / 0.5, clipped to [0, 1]:
+        :func:`~honeybadger_gym.rewards.track_xy_error`).
     :param yaw_rate_window: 0 (the paper's): r_yaw charges each step's |omega_z|; above 0 (s, not the
         paper's): the |mean omega_z| of the episode's last ``yaw_rate_window`` seconds, as in the sim env.
     :param upright_coefficient: c_up.
@@ -130,6 +133,7 @@ class HoneyBadgerRealEnv(gym.Env):
         observation_scales: Mapping[str, float] | None = None,
         reward_scale: float = 1.0,
         yaw_coefficient: float | None = None,
+        track_xy_reward: str = "paper",
         yaw_rate_window: float = 0.0,
         upright_coefficient: float = C.REWARD_UPRIGHT,
         energy_coefficient: float = C.REWARD_ENERGY,
@@ -167,7 +171,8 @@ class HoneyBadgerRealEnv(gym.Env):
                                      None if cpg_offset_bound is None else tuple(cpg_offset_bound), task,
                                      cpg_phase_observation)
         self.core = LocomotionCore(
-            Task(task, target_velocity, command_range, curriculum, curriculum_kwargs, yaw_coefficient),
+            Task(task, target_velocity, command_range, curriculum, curriculum_kwargs, yaw_coefficient,
+                 track_xy_reward),
             controller, self.control_dt, observation_scales, reward_scale, upright_coefficient,
             energy_coefficient, fall_tilt, fall_angular_speed, terminate_on_trunk_contact=False,
             joint_limit_margin=joint_limit_margin, terminate_on_safety=True, safety_tilt=safety_tilt,

@@ -98,6 +98,9 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         :data:`~honeybadger_gym.constants.OBSERVATION_SCALES`).
     :param reward_scale: multiplies the reward before the max(., 0) clip (the paper's release used 10).
     :param yaw_coefficient: c_yaw; None takes the task's figure.
+    :param track_xy_reward: TrackXY's task term: ``"paper"`` (r_track-xy, the default) or ``"release"`` (the
+        released experiments' 1 - ||v - command|| / 0.5, clipped to [0, 1]:
+        :func:`~honeybadger_gym.rewards.track_xy_error`).
     :param yaw_rate_window: 0 (the paper's): r_yaw charges each step's |omega_z|; above 0 (s, not the
         paper's): the |mean omega_z| of the episode's last ``yaw_rate_window`` seconds (see
         :class:`~honeybadger_gym.locomotion.LocomotionCore`).
@@ -147,6 +150,7 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         observation_scales: Mapping[str, float] | None = None,
         reward_scale: float = 1.0,
         yaw_coefficient: float | None = None,
+        track_xy_reward: str = "paper",
         yaw_rate_window: float = 0.0,
         upright_coefficient: float = C.REWARD_UPRIGHT,
         energy_coefficient: float = C.REWARD_ENERGY,
@@ -240,7 +244,8 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
                                      jtp_action_scale, cpg_frequency, cpg_foot_height, cpg_offset_bound, task,
                                      cpg_phase_observation)
         self.core = LocomotionCore(
-            Task(task, target_velocity, command_range, curriculum, curriculum_kwargs, yaw_coefficient),
+            Task(task, target_velocity, command_range, curriculum, curriculum_kwargs, yaw_coefficient,
+                 track_xy_reward),
             controller, self.control_dt, observation_scales, reward_scale, upright_coefficient,
             energy_coefficient, fall_tilt, fall_angular_speed, terminate_on_trunk_contact, joint_limit_margin,
             terminate_on_safety, yaw_rate_window=yaw_rate_window)
