@@ -149,6 +149,27 @@ def test_yaw_rate_window_reaches_the_real_envs_reward():
     robot.close()
 
 
+def test_track_xy_reward_reaches_the_real_envs_reward():
+    """The real env's TrackXY task term under ``track_xy_reward="release"`` is the sim env's, and standing pays 0."""
+    env, robot, _ = make_env(task="track_xy", track_xy_reward="release")
+    sim = gym.make("HoneyBadger-TrackXY-JTP-v0", track_xy_reward="release").unwrapped
+    state = RobotState(joint_pos=C.NOMINAL_JOINT_POS.copy(), joint_vel=np.zeros(12), joint_torque=np.zeros(12),
+                       quat=np.array([1.0, 0.0, 0.0, 0.0]), angular_velocity=np.zeros(3),
+                       linear_acceleration=np.array([0.0, 0.0, 9.81]), linear_velocity=np.zeros(3))
+    tasks = {}
+    for name, core in (("real", env.core), ("sim", sim.core)):
+        core.reset(np.array([0.0, -0.5]))
+        tasks[name] = []
+        for velocity in (np.zeros(3), np.array([0.0, -0.25, 0.0])):
+            state.linear_velocity = velocity  # the reward reads the state's body velocity
+            tasks[name].append(core.finish_step(state, state, velocity)[3]["reward_terms"]["task"])
+    assert tasks["real"] == tasks["sim"]
+    assert tasks["real"] == pytest.approx([0.0, 0.5])  # standing pays nothing, half the command half the term
+    env.close()
+    sim.close()
+    robot.close()
+
+
 def test_nan_action_is_never_sent(env_robot):
     env, robot, _ = env_robot
     env.reset(seed=0)
