@@ -186,6 +186,9 @@ CPG_OFFSET_BOUND: Final = (0.12, 0.03, 0.02)
 #: seeds 0.06 halved the falls in training (median 65 against 122, fewer in every seed) at the same
 #: tracking error (median 0.30 against 0.34; results/sim_results.md): sideways offsets topple the trot.
 CPG_OFFSET_BOUND_OMNI: Final = (0.12, 0.06, 0.02)
+#: CPG with ``cpg_offset_space="joint"``: the released experiments' joint-space offset bound per leg (j0, j1, j2),
+#: rad, added after the IK (every task).
+CPG_JOINT_OFFSET_BOUND: Final = (0.15, 0.15, 0.10)
 #: One-Euro filter (paper): mincutoff (Hz), beta, dcutoff (Hz).
 ONE_EURO_MINCUTOFF: Final = 2.5
 ONE_EURO_BETA: Final = 0.1

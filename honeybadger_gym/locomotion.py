@@ -146,7 +146,8 @@ def make_controller(control: str, control_dt: float, action_filter: str = "one_e
                     jtp_action_scale: tuple[float, ...] = C.JTP_ACTION_SCALE,
                     cpg_frequency: float = C.CPG_FREQUENCY, cpg_foot_height: float = C.CPG_FOOT_HEIGHT,
                     cpg_offset_bound: tuple[float, ...] | None = None, task: str = "track_x",
-                    cpg_phase_observation: str = "phase") -> JTPController | CPGController:
+                    cpg_phase_observation: str = "phase",
+                    cpg_offset_space: str = "cartesian") -> JTPController | CPGController:
     """The control architecture both backends use, with its action filter.
 
     :param control: ``"jtp"`` (joint target prediction) or ``"cpg"`` (central pattern generator).
@@ -156,12 +157,17 @@ def make_controller(control: str, control_dt: float, action_filter: str = "one_e
     :param jtp_action_scale: JTP's phi for (j0, j1, j2) (rad).
     :param cpg_frequency: the trot's frequency (Hz).
     :param cpg_foot_height: the trot's maximum foot height h (m).
-    :param cpg_offset_bound: the box of the CPG action's foot offsets (x, y, z) (m); None takes the
-        task's: :data:`~honeybadger_gym.constants.CPG_OFFSET_BOUND_OMNI` for TrackXY,
-        :data:`~honeybadger_gym.constants.CPG_OFFSET_BOUND` for the forward tasks.
+    :param cpg_offset_bound: the box of the CPG action's offsets: (x, y, z) per foot (m), or with
+        ``cpg_offset_space="joint"`` (j0, j1, j2) per leg (rad). None takes the task's:
+        :data:`~honeybadger_gym.constants.CPG_OFFSET_BOUND_OMNI` for TrackXY,
+        :data:`~honeybadger_gym.constants.CPG_OFFSET_BOUND` for the forward tasks, and
+        :data:`~honeybadger_gym.constants.CPG_JOINT_OFFSET_BOUND` for any task in joint space.
     :param task: the task, for the default offset box.
     :param cpg_phase_observation: how the CPG's clock is observed (``"phase"`` or ``"sin_cos"``; see
         :data:`~honeybadger_gym.control.cpg.PHASE_OBSERVATIONS`).
+    :param cpg_offset_space: where the CPG's offsets act, one of :data:`~honeybadger_gym.control.cpg.OFFSET_SPACES`:
+        ``"cartesian"`` (the paper's foot offsets, the default) or ``"joint"`` (the released experiments' joint
+        offsets after the IK).
     :return: the controller.
     """
     if control not in CONTROLS:
@@ -171,10 +177,12 @@ def make_controller(control: str, control_dt: float, action_filter: str = "one_e
         return JTPController(filt, jtp_action_scale)
     from honeybadger_gym.kinematics import HoneyBadgerKinematics
 
-    if cpg_offset_bound is None:
+    if cpg_offset_bound is None and cpg_offset_space == "joint":
+        cpg_offset_bound = C.CPG_JOINT_OFFSET_BOUND
+    elif cpg_offset_bound is None:
         cpg_offset_bound = C.CPG_OFFSET_BOUND_OMNI if task == "track_xy" else C.CPG_OFFSET_BOUND
     return CPGController(filt, TrotCPG(cpg_frequency, control_dt, cpg_foot_height), HoneyBadgerKinematics(),
-                         cpg_offset_bound, cpg_phase_observation)
+                         cpg_offset_bound, cpg_phase_observation, cpg_offset_space)
 
 
 class SlidingMean:

@@ -169,6 +169,28 @@ def test_cpg_controller_tracks_the_trot_through_the_ik():
     np.testing.assert_allclose(smooth.observation(), [math.sin(0.3 * math.pi), math.cos(0.3 * math.pi)])
 
 
+def test_cpg_joint_offsets_add_the_bound_to_the_trots_ik_targets():
+    """The released experiments' variant: the IK solves the bare trot, and the action moves each joint by its bound."""
+    kin = HoneyBadgerKinematics()
+    joint = CPGController(NoFilter(), TrotCPG(dt=DT), kin, C.CPG_JOINT_OFFSET_BOUND, offset_space="joint")
+    cartesian = CPGController(NoFilter(), TrotCPG(dt=DT), kin)
+    action = np.tile([1.0, -1.0, 0.5], 4)
+    for ctrl in (joint, cartesian):
+        ctrl.reset()
+        for _ in range(7):  # mid-swing for one pair
+            ctrl.advance()
+    bare = cartesian.joint_targets(np.zeros(12))
+    np.testing.assert_allclose(joint.joint_targets(np.zeros(12)), bare, atol=1e-12)  # no action: the same trot
+    moved = joint.joint_targets(action)
+    np.testing.assert_allclose(moved - bare, np.tile(np.array(C.CPG_JOINT_OFFSET_BOUND) * [1, -1, 0.5], 4), atol=1e-12)
+    # foot_targets reports where those joint targets put the feet
+    np.testing.assert_allclose(joint.foot_targets(action), kin.foot_positions(moved), atol=1e-12)
+    with pytest.raises(ValueError, match="offset_space 'hip'"):
+        CPGController(NoFilter(), TrotCPG(dt=DT), kin, offset_space="hip")
+    with pytest.raises(ValueError, match=r"non-negative angles \(j0, j1, j2\)"):
+        CPGController(NoFilter(), TrotCPG(dt=DT), kin, (0.1, -0.1, 0.1), offset_space="joint")
+
+
 # ------------------------------------------------------------------------------------------ PD
 def test_pd_law_and_its_clip():
     q, dq = np.zeros(3), np.array([0.0, 1.0, 0.0])

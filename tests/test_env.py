@@ -575,6 +575,10 @@ def test_cpg_offset_box_is_the_tasks(make_env):
     np.testing.assert_allclose(make_env("HoneyBadger-TrackXY-CPG-v0").core.controller.bound, C.CPG_OFFSET_BOUND_OMNI)
     np.testing.assert_allclose(make_env("HoneyBadger-TrackXY-CPG-v0", cpg_offset_bound=(0.1, 0.1, 0.1))
                                .core.controller.bound, 0.1)
+    for env_id in ("HoneyBadger-TrackX-CPG-v0", "HoneyBadger-TrackXY-CPG-v0"):  # joint space: the release's, any task
+        joint = make_env(env_id, cpg_offset_space="joint").core.controller
+        assert joint.offset_space == "joint"
+        np.testing.assert_allclose(joint.bound, C.CPG_JOINT_OFFSET_BOUND)
 
 
 def test_random_actions_in_the_forward_cpg_box_seldom_topple_the_trot(make_env):

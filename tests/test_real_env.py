@@ -386,3 +386,8 @@ def test_the_cpg_offset_box_is_the_sim_envs_for_each_task():
         np.testing.assert_array_equal(env.core.controller.bound, sim.core.controller.bound)
         env.close()
     np.testing.assert_array_equal(sim.core.controller.bound, C.CPG_OFFSET_BOUND_OMNI)
+    real, _, _ = make_env(task="track_x", control="cpg", cpg_offset_space="joint")  # the release's variant, as in sim
+    sim = gym.make("HoneyBadger-TrackX-CPG-v0", cpg_offset_space="joint").unwrapped
+    assert real.core.controller.offset_space == sim.core.controller.offset_space == "joint"
+    np.testing.assert_array_equal(real.core.controller.bound, sim.core.controller.bound)
+    real.close()

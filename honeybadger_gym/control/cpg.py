@@ -29,6 +29,11 @@ from honeybadger_gym.kinematics import HoneyBadgerKinematics
 #: no straighter or faster beyond the seeds' spread (results/sim_results.md).
 PHASE_OBSERVATIONS: tuple[str, ...] = ("phase", "sin_cos")
 
+#: Where the policy's offsets act: ``"cartesian"`` (the paper's: an (x, y, z) offset per foot target, m, before
+#: the IK; the default) or ``"joint"`` (the released experiments' variant: a (j0, j1, j2) offset per leg, rad,
+#: added to the IK's joint targets, as JTP adds its action to the nominal pose).
+OFFSET_SPACES: tuple[str, ...] = ("cartesian", "joint")
+
 
 def _swing_height(psi: float, height: float) -> float:
     psi %= 1.0
@@ -97,14 +102,18 @@ class TrotCPG:
 
 
 class CPGController:
-    """Joint targets from the trot plus the policy's Cartesian foot offsets, through the analytic IK.
+    """Joint targets from the trot plus the policy's foot offsets, through the analytic IK.
 
     :param action_filter: the filter applied to the action before it is scaled.
     :param cpg: the trot clock.
     :param kinematics: the IK (and the nominal foot positions it starts from).
-    :param offset_bound: the offset box per foot (x, y, z), m: the action's -1..1 maps onto +-bound.
+    :param offset_bound: the offset box per leg: the action's -1..1 maps onto +-bound. With
+        ``offset_space="cartesian"`` it is (x, y, z) per foot (m), with ``"joint"`` (j0, j1, j2) per leg (rad).
     :param phase_observation: how the clock is observed, one of :data:`PHASE_OBSERVATIONS`: ``"phase"``
         (psi_A and psi_B) or ``"sin_cos"`` (sin and cos of 2 pi psi_A; pair B's are their negatives).
+    :param offset_space: one of :data:`OFFSET_SPACES`: ``"cartesian"`` (the paper's: the offsets move the foot
+        targets before the IK) or ``"joint"`` (the released experiments': the IK solves the bare trot and the
+        offsets are added to its joint targets).
     """
 
     #: The CPG adds two numbers for the trot's clock to the observation.
@@ -112,9 +121,13 @@ class CPGController:
 
     def __init__(self, action_filter: OneEuroFilter | LowPassFilter | NoFilter, cpg: TrotCPG,
                  kinematics: HoneyBadgerKinematics, offset_bound: Sequence[float] = C.CPG_OFFSET_BOUND,
-                 phase_observation: str = "phase") -> None:
+                 phase_observation: str = "phase", offset_space: str = "cartesian") -> None:
+        if offset_space not in OFFSET_SPACES:
+            raise ValueError(f"unknown offset_space {offset_space!r}; choose one of {list(OFFSET_SPACES)}")
         if len(offset_bound) != 3 or min(offset_bound) < 0:
-            raise ValueError(f"offset_bound must be 3 non-negative lengths (x, y, z), got {offset_bound}")
+            unit = "lengths (x, y, z)" if offset_space == "cartesian" else "angles (j0, j1, j2)"
+            raise ValueError(f"offset_bound must be 3 non-negative {unit}, got {offset_bound}")
+        self.offset_space = offset_space
         if phase_observation not in PHASE_OBSERVATIONS:
             raise ValueError(f"unknown phase_observation {phase_observation!r}; "
                              f"choose one of {list(PHASE_OBSERVATIONS)}")
@@ -130,25 +143,32 @@ class CPGController:
         self.filter.reset()
         self.cpg.reset()
 
-    def _targets(self, action: np.ndarray) -> list[float]:
-        """Foot targets as a flat list (x, y, z per leg): nominal + bound * filter(a) + (0, 0, h(psi))."""
-        offset = (self.filter(action) * self._bound12).tolist()
+    def _trot(self, offset: list[float] | None) -> list[float]:
+        """Foot targets as a flat list (x, y, z per leg): nominal (+ offset) + (0, 0, h(psi))."""
         heights = self.cpg.foot_heights()
-        targets = [n + o for n, o in zip(self._nominal12, offset)]
+        targets = list(self._nominal12) if offset is None else [n + o for n, o in zip(self._nominal12, offset)]
         for leg in range(4):
             targets[3 * leg + 2] += heights[leg]
         return targets
 
+    def _joint_targets(self, action: np.ndarray) -> np.ndarray:
+        offset = self.filter(action) * self._bound12
+        if self.offset_space == "cartesian":
+            return self.kinematics.solve(self._trot(offset.tolist()), clip=True)
+        return self.kinematics.solve(self._trot(None), clip=True) + offset
+
     def foot_targets(self, action: np.ndarray) -> np.ndarray:
-        """:param action: 12 values in [-1, 1], (x, y, z) per leg. :return: foot targets (4, 3), trunk frame.
+        """:param action: 12 values in [-1, 1], three per leg. :return: foot targets (4, 3), trunk frame: where the
+        joint targets put the feet (with ``offset_space="cartesian"``, the trot's targets plus the offsets where
+        the IK reaches them).
 
         The filter advances, as in :meth:`joint_targets`: call one of the two once per step.
         """
-        return np.array(self._targets(action)).reshape(4, 3)
+        return self.kinematics.foot_positions(self._joint_targets(action))
 
     def joint_targets(self, action: np.ndarray) -> np.ndarray:
         """:param action: 12 values in [-1, 1]. :return: joint targets (rad) for the current phase."""
-        return self.kinematics.solve(self._targets(action), clip=True)
+        return self._joint_targets(action)
 
     def advance(self) -> None:
         """Move the trot on by one policy period."""

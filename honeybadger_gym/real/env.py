@@ -80,6 +80,7 @@ class HoneyBadgerRealEnv(gym.Env):
     :param cpg_foot_height: the trot's maximum foot height h (m).
     :param cpg_offset_bound: the CPG action's foot offset box (m); None takes the task's, as in simulation.
     :param cpg_phase_observation: how the CPG's clock is observed (``"phase"`` or ``"sin_cos"``), as in simulation.
+    :param cpg_offset_space: where the CPG's offsets act (``"cartesian"`` or ``"joint"``), as in simulation.
     :param estimator_kwargs: keywords of :class:`~honeybadger_gym.estimation.VelocityEstimator`.
     :param observation_scales: per-block observation scales.
     :param reward_scale: multiplies the reward before its max(., 0) clip.
@@ -129,6 +130,7 @@ class HoneyBadgerRealEnv(gym.Env):
         cpg_foot_height: float = C.CPG_FOOT_HEIGHT,
         cpg_offset_bound: Sequence[float] | None = None,
         cpg_phase_observation: str = "phase",
+        cpg_offset_space: str = "cartesian",
         estimator_kwargs: dict[str, Any] | None = None,
         observation_scales: Mapping[str, float] | None = None,
         reward_scale: float = 1.0,
@@ -169,7 +171,7 @@ class HoneyBadgerRealEnv(gym.Env):
         controller = make_controller(control, self.control_dt, action_filter, action_filter_kwargs,
                                      tuple(jtp_action_scale), cpg_frequency, cpg_foot_height,
                                      None if cpg_offset_bound is None else tuple(cpg_offset_bound), task,
-                                     cpg_phase_observation)
+                                     cpg_phase_observation, cpg_offset_space)
         self.core = LocomotionCore(
             Task(task, target_velocity, command_range, curriculum, curriculum_kwargs, yaw_coefficient,
                  track_xy_reward),

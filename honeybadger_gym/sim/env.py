@@ -80,7 +80,11 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
     :param cpg_foot_height: the trot's maximum foot height h (m).
     :param cpg_offset_bound: the box of the CPG action's foot offsets (x, y, z) (m); None takes
         :data:`~honeybadger_gym.constants.CPG_OFFSET_BOUND_OMNI` for TrackXY and
-        :data:`~honeybadger_gym.constants.CPG_OFFSET_BOUND` for the forward tasks.
+        :data:`~honeybadger_gym.constants.CPG_OFFSET_BOUND` for the forward tasks. With
+        ``cpg_offset_space="joint"`` the box is (j0, j1, j2) per leg (rad), None taking
+        :data:`~honeybadger_gym.constants.CPG_JOINT_OFFSET_BOUND`.
+    :param cpg_offset_space: ``"cartesian"`` (the paper's: the offsets move the foot targets before the IK) or
+        ``"joint"`` (the released experiments' variant: they are added to the IK's joint targets).
     :param cpg_phase_observation: how the CPG's clock is observed: ``"phase"`` (both pairs' normalised phases
         in [0, 1), each jumping from 1 to 0 once a cycle) or ``"sin_cos"`` (sin and cos of pair A's phase
         angle, smooth over the cycle; tried on 2026-12-16, not adopted: results/sim_results.md).
@@ -143,6 +147,7 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         cpg_foot_height: float = C.CPG_FOOT_HEIGHT,
         cpg_offset_bound: Sequence[float] | None = None,
         cpg_phase_observation: str = "phase",
+        cpg_offset_space: str = "cartesian",
         action_delay_range: tuple[float, float] = C.ACTION_DELAY_RANGE,
         observation_noise: str = "none",
         velocity_source: str = "true",
@@ -242,7 +247,7 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         # ---- shared locomotion code
         controller = make_controller(control, self.control_dt, action_filter, action_filter_kwargs,
                                      jtp_action_scale, cpg_frequency, cpg_foot_height, cpg_offset_bound, task,
-                                     cpg_phase_observation)
+                                     cpg_phase_observation, cpg_offset_space)
         self.core = LocomotionCore(
             Task(task, target_velocity, command_range, curriculum, curriculum_kwargs, yaw_coefficient,
                  track_xy_reward),
