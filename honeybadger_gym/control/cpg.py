@@ -9,7 +9,9 @@ height follows the paper's cubic spline with maximum height h,
                        0                        stance,  psi in [1/2, 1)
 
 The policy's action adds a bounded offset (x, y, z) to each foot's target, which the analytic IK
-turns into joint targets for the PD.
+turns into joint targets for the PD (the paper's). With ``offset_space="joint"`` (the released experiments'
+variant) the IK solves the bare trot and the action adds a bounded (j0, j1, j2) offset to each leg's joint
+targets instead.
 """
 
 from __future__ import annotations
@@ -102,7 +104,7 @@ class TrotCPG:
 
 
 class CPGController:
-    """Joint targets from the trot plus the policy's foot offsets, through the analytic IK.
+    """Joint targets from the trot through the analytic IK, plus the policy's offsets (foot or joint).
 
     :param action_filter: the filter applied to the action before it is scaled.
     :param cpg: the trot clock.
