@@ -191,6 +191,34 @@ def test_cpg_joint_offsets_add_the_bound_to_the_trots_ik_targets():
         CPGController(NoFilter(), TrotCPG(dt=DT), kin, (0.1, -0.1, 0.1), offset_space="joint")
 
 
+def test_a_uniform_joint_offset_turns_the_footprint_where_a_cartesian_one_shifts_it():
+    """Why the joint-space CPG falls less: by the MAB joint convention (a left joint mirrors minus the right),
+    the same j0 or j1 offset on every leg moves the feet opposite ways, front against rear or left against
+    right, so the footprint turns about the trunk and its centre stays under the trunk. The same Cartesian
+    offset moves all four feet one way, which puts the support off the centre of mass (the fall mode of
+    a held offset)."""
+    kin = HoneyBadgerKinematics()
+    joint = CPGController(NoFilter(), TrotCPG(dt=DT), kin, C.CPG_JOINT_OFFSET_BOUND, offset_space="joint")
+    cartesian = CPGController(NoFilter(), TrotCPG(dt=DT), kin)
+    for axis in (0, 1):  # j0 and j1, or x and y (the knee's j2 and z mostly lift the foot)
+        action = np.tile(np.eye(3)[axis], 4)
+        for ctrl in (joint, cartesian):
+            ctrl.reset()
+            shift = (ctrl.foot_targets(action) - ctrl.foot_targets(np.zeros(12)))[:, :2]  # horizontal, per foot
+            size = np.linalg.norm(shift, axis=1).mean()
+            centre = np.linalg.norm(shift.mean(axis=0))
+            if ctrl is cartesian:
+                assert centre == pytest.approx(size) and size > 0.01  # all four feet move together
+            else:
+                assert size > 0.04 and centre < 0.05 * size  # the footprint turns in place
+    # the signs behind it: j1 swings fr and rr forward and fl and rl back; j0 moves the front feet left, the rear right
+    joint.reset()
+    shift = joint.foot_targets(np.tile([0.0, 1.0, 0.0], 4)) - joint.foot_targets(np.zeros(12))
+    np.testing.assert_array_equal(np.sign(shift[:, 0]), [1, -1, -1, 1])
+    shift = joint.foot_targets(np.tile([1.0, 0.0, 0.0], 4)) - joint.foot_targets(np.zeros(12))
+    np.testing.assert_array_equal(np.sign(shift[:, 1]), [1, 1, -1, -1])
+
+
 # ------------------------------------------------------------------------------------------ PD
 def test_pd_law_and_its_clip():
     q, dq = np.zeros(3), np.array([0.0, 1.0, 0.0])

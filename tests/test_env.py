@@ -581,23 +581,33 @@ def test_cpg_offset_box_is_the_tasks(make_env):
         np.testing.assert_allclose(joint.bound, C.CPG_JOINT_OFFSET_BOUND)
 
 
+def _falls_in_random_steps(make_env, steps: int = 2000, **kwargs) -> int:
+    """Falls of TrackX-CPG (with ``kwargs``) under uniformly random actions, training's first steps."""
+    env = make_env("HoneyBadger-TrackX-CPG-v0", wrapped=True, **kwargs)
+    rng = np.random.default_rng(0)
+    falls, episodes = 0, 0
+    env.reset(seed=0)
+    for _ in range(steps):
+        _, _, terminated, truncated, info = env.step(rng.uniform(-1, 1, 12))
+        if terminated or truncated:
+            falls, episodes = falls + int(info["fell"]), episodes + 1
+            env.reset(seed=episodes)
+    return falls
+
+
 def test_random_actions_in_the_forward_cpg_box_seldom_topple_the_trot(make_env):
     """Training starts with uniformly random actions: the forward box keeps the trot up, the earlier
     (0.15, 0.08, 0.06) m box toppled it in almost every episode."""
-    def falls_in_random_steps(bound, steps=2000):
-        env = make_env("HoneyBadger-TrackX-CPG-v0", wrapped=True, cpg_offset_bound=bound)
-        rng = np.random.default_rng(0)
-        falls, episodes = 0, 0
-        env.reset(seed=0)
-        for _ in range(steps):
-            _, _, terminated, truncated, info = env.step(rng.uniform(-1, 1, 12))
-            if terminated or truncated:
-                falls, episodes = falls + int(info["fell"]), episodes + 1
-                env.reset(seed=episodes)
-        return falls
+    assert _falls_in_random_steps(make_env, cpg_offset_bound=C.CPG_OFFSET_BOUND) <= 6  # observed 2-5 over three seeds
+    assert _falls_in_random_steps(make_env, cpg_offset_bound=(0.15, 0.08, 0.06)) >= 20  # observed 26-35
 
-    assert falls_in_random_steps(C.CPG_OFFSET_BOUND) <= 6  # observed 2-5 over three seeds
-    assert falls_in_random_steps((0.15, 0.08, 0.06)) >= 20  # observed 26-35
+
+def test_random_joint_offsets_without_the_filter_keep_the_trot_up(make_env):
+    """The released experiments' CPG (joint offsets after the IK, no filter) under training's random actions:
+    it does not fall, where the forward Cartesian box without the filter falls often. A uniform
+    joint offset turns the footprint instead of shifting it (tests/test_control.py)."""
+    assert _falls_in_random_steps(make_env, action_filter="none", cpg_offset_space="joint") <= 1  # observed 0
+    assert _falls_in_random_steps(make_env, action_filter="none") >= 10  # observed 16 (the filter brings it to 5)
 
 
 #: Left <-> right: FR <-> FL and RL <-> RR, in the canonical joint order.
