@@ -12,7 +12,9 @@ Gait families (actions in [-1, 1]; amplitudes above 1 clip, so the search can re
   moves every foot the same way sideways. Parameters (f, a1, a2, phi, b1, b2, a0, p0); the search starts
   a0 at 0 and spreads it by the command's sideways share.
 - CPG: foot offsets on the env's own trot clock, each axis a sine of the leg's phase:
-  x = a_x sin(2 pi psi + p_x), and so for y and z. Parameters (a_x, p_x, a_y, p_y, a_z, p_z).
+  x = a_x sin(2 pi psi + p_x), and so for y and z. Parameters (a_x, p_x, a_y, p_y, a_z, p_z). With the env's
+  ``cpg_offset_space="joint"`` the same sines drive the joints that move the feet that way, signed so that every
+  leg does alike (the left legs mirrored): x drives j1 (the swing along), y j0 (the abduction), z j2 (the knee).
 
 The score of a gait is the mean velocity along the command minus the speed across it, over the episode
 after its first 2 s; a gait that falls scores -1 plus the fraction of the episode it stood. The zero
@@ -81,16 +83,23 @@ def jtp_action(params: Sequence[float], t: float) -> np.ndarray:
     return np.clip(action.ravel(), -1.0, 1.0)
 
 
-def cpg_action(params: Sequence[float], leg_phases: np.ndarray) -> np.ndarray:
+def cpg_action(params: Sequence[float], leg_phases: np.ndarray, offset_space: str = "cartesian") -> np.ndarray:
     """The CPG family's action for the trot clock's leg phases.
 
     :param params: (a_x, p_x, a_y, p_y, a_z, p_z): each axis's amplitude and phase (rad).
     :param leg_phases: each leg's normalised phase, canonical order.
-    :return: 12 values in [-1, 1], (x, y, z) per leg.
+    :param offset_space: the env's ``cpg_offset_space``: ``"cartesian"`` or ``"joint"`` (x, y and z then drive
+        j1, j0 and j2, with the signs that move every leg's foot alike).
+    :return: 12 values in [-1, 1], (x, y, z) or (j0, j1, j2) per leg.
     """
     theta = 2.0 * math.pi * np.asarray(leg_phases, dtype=float)[:, None]
     amplitude, phase = np.asarray(params[0::2], dtype=float), np.asarray(params[1::2], dtype=float)
-    return np.clip(amplitude * np.sin(theta + phase), -1.0, 1.0).ravel()
+    xyz = np.clip(amplitude * np.sin(theta + phase), -1.0, 1.0)
+    if offset_space == "cartesian":
+        return xyz.ravel()
+    if offset_space != "joint":
+        raise ValueError(f"unknown offset_space {offset_space!r}; choose 'cartesian' or 'joint'")
+    return np.stack([JTP_J0_LEFT * xyz[:, 1], JTP_SIDE * xyz[:, 0], JTP_SIDE * xyz[:, 2]], axis=1).ravel()
 
 
 def rollout(env: gym.Env, family: str, params: Sequence[float] | None, command: Sequence[float],
@@ -117,7 +126,8 @@ def rollout(env: gym.Env, family: str, params: Sequence[float] | None, command: 
         elif family == "jtp":
             action = jtp_action(params, k * env.control_dt)
         else:
-            action = cpg_action(params, env.core.controller.cpg.leg_phases)
+            controller = env.core.controller
+            action = cpg_action(params, controller.cpg.leg_phases, controller.offset_space)
         _, reward, terminated, truncated, info = env.step(action)
         done, total = k + 1, total + float(reward)
         for name, value in info["reward_terms"].items():

@@ -60,6 +60,26 @@ def test_cpg_family_follows_each_legs_phase(gait):
     np.testing.assert_allclose(quarter[:, 0], [0.5, -0.5, 0.5, -0.5], atol=1e-12)
 
 
+def test_cpg_family_in_joint_space_moves_every_foot_alike(gait):
+    """In joint space the family's x, y and z drive j1, j0 and j2, signed so that each foot moves the same way."""
+    from honeybadger_gym.control.cpg import CPGController, TrotCPG
+    from honeybadger_gym.control.filters import NoFilter
+
+    kin = HoneyBadgerKinematics()
+    ctrl = CPGController(NoFilter(), TrotCPG(dt=0.025), kin, C.CPG_JOINT_OFFSET_BOUND, offset_space="joint")
+    ctrl.reset()
+    phases = np.full(4, 0.25)  # sin = 1 on every leg
+    bare = ctrl.foot_targets(np.zeros(12))
+    for axis, (amplitudes, moved) in enumerate((((1.0, 0.0, 0.0), 0), ((0.0, 1.0, 0.0), 1))):
+        params = (amplitudes[0], 0.0, amplitudes[1], 0.0, amplitudes[2], 0.0)
+        shift = ctrl.foot_targets(gait.cpg_action(params, phases, "joint")) - bare
+        assert np.all(shift[:, moved] > 0.03), (axis, shift)  # x: j1 swings every foot forward; y: j0 left
+    np.testing.assert_allclose(gait.cpg_action((0.5, 0.0, 0.0, 0.0, 0.0, 0.0), phases, "joint").reshape(4, 3)[:, 1],
+                               0.5 * gait.JTP_SIDE)  # the left legs' j1 mirrored
+    with pytest.raises(ValueError, match="offset_space 'hip'"):
+        gait.cpg_action((0.5, 0.0, 0.0, 0.0, 0.0, 0.0), phases, "hip")
+
+
 def test_rollout_scores_the_zero_action_and_a_fall(gait):
     env = gym.make("HoneyBadger-TrackX-CPG-v0", reset_noise_scale=0.0).unwrapped
     try:
