@@ -39,6 +39,7 @@ import numpy as np
 
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from honeybadger_gym import constants as C
+from honeybadger_gym.control.cpg import OFFSET_SPACES
 from honeybadger_gym.kinematics import HoneyBadgerKinematics
 from sb3_crossq_loco.configs import load_hyperparams
 
@@ -97,8 +98,8 @@ def cpg_action(params: Sequence[float], leg_phases: np.ndarray, offset_space: st
     xyz = np.clip(amplitude * np.sin(theta + phase), -1.0, 1.0)
     if offset_space == "cartesian":
         return xyz.ravel()
-    if offset_space != "joint":
-        raise ValueError(f"unknown offset_space {offset_space!r}; choose 'cartesian' or 'joint'")
+    if offset_space not in OFFSET_SPACES:
+        raise ValueError(f"unknown offset_space {offset_space!r}; choose one of {list(OFFSET_SPACES)}")
     return np.stack([JTP_J0_LEFT * xyz[:, 1], JTP_SIDE * xyz[:, 0], JTP_SIDE * xyz[:, 2]], axis=1).ravel()
 
 

@@ -78,7 +78,8 @@ class HoneyBadgerRealEnv(gym.Env):
     :param jtp_action_scale: JTP's phi per leg joint (rad).
     :param cpg_frequency: the trot's frequency (Hz; the paper's robot used 1.75).
     :param cpg_foot_height: the trot's maximum foot height h (m).
-    :param cpg_offset_bound: the CPG action's foot offset box (m); None takes the task's, as in simulation.
+    :param cpg_offset_bound: the CPG action's offset box, (x, y, z) per foot (m), or (j0, j1, j2) per leg (rad)
+        with ``cpg_offset_space="joint"``; None takes the task's, as in simulation.
     :param cpg_phase_observation: how the CPG's clock is observed (``"phase"`` or ``"sin_cos"``), as in simulation.
     :param cpg_offset_space: where the CPG's offsets act (``"cartesian"`` or ``"joint"``), as in simulation.
     :param estimator_kwargs: keywords of :class:`~honeybadger_gym.estimation.VelocityEstimator`.
