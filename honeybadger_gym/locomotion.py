@@ -185,6 +185,92 @@ def make_controller(control: str, control_dt: float, action_filter: str = "one_e
                          cpg_offset_bound, cpg_phase_observation, cpg_offset_space)
 
 
+def mirror_joint_permutation() -> np.ndarray:
+    """The left <-> right swap of the canonical joint order: each leg's joints go to the leg on the other side
+    (``fr`` <-> ``fl``, ``rl`` <-> ``rr``), joint for joint.
+
+    :return: ``perm`` with ``mirrored[i] = x[perm[i]]``, 12 indices.
+    """
+    other = {"l": "r", "r": "l"}
+    legs = [C.LEG_NAMES.index(leg[:-1] + other[leg[-1]]) for leg in C.LEG_NAMES]
+    return np.array([C.JOINTS_PER_LEG * legs[leg] + j for leg in range(len(legs)) for j in range(C.JOINTS_PER_LEG)])
+
+
+@dataclass(frozen=True)
+class MirrorMaps:
+    """The robot's left-right mirror symmetry (the trunk's x-z plane), as signed permutations of the observation
+    and of the action: ``mirrored[..., i] = sign[i] * x[..., perm[i]]``.
+
+    The sim is exactly mirror-symmetric (``tests/test_env.py``): the mirrored actions from the mirrored state give
+    the mirrored observations and the same reward, so a transition ``(o, a, r, o')`` of the env implies the
+    transition ``(M o, M a, r, M o')``. :class:`sb3_crossq_loco.CrossQ` uses that with
+    ``mirror_augmentation=True`` (it reads these maps from the env's ``mirror_maps`` attribute).
+
+    :param observation_perm: the observation's permutation.
+    :param observation_sign: the observation's signs (+-1).
+    :param action_perm: the action's permutation.
+    :param action_sign: the action's signs (+-1).
+    """
+
+    observation_perm: np.ndarray
+    observation_sign: np.ndarray
+    action_perm: np.ndarray
+    action_sign: np.ndarray
+
+    def observation(self, obs: np.ndarray) -> np.ndarray:
+        """:param obs: observations, the last axis the observation vector. :return: their mirror images."""
+        return np.asarray(obs)[..., self.observation_perm] * self.observation_sign
+
+    def action(self, action: np.ndarray) -> np.ndarray:
+        """:param action: actions, the last axis the action vector. :return: their mirror images."""
+        return np.asarray(action)[..., self.action_perm] * self.action_sign
+
+
+def mirror_maps(control: str, cpg_offset_space: str = "cartesian", cpg_phase_observation: str = "phase") -> MirrorMaps:
+    """The left-right mirror of the observation (module docstring's layout) and of the action.
+
+    Joint angles, velocities and JTP's actions mirror with the legs swapped and the sign flipped (the MAB joint
+    convention: a left joint turns the other way from the right one, the nominal pose (0.05, 0.7, -1.4) against
+    (-0.05, -0.7, 1.4)); so do the CPG's joint offsets (``cpg_offset_space="joint"``). The CPG's Cartesian offsets
+    swap feet and flip y. Body-frame vectors flip y (accelerometer, velocity, command, gravity); the angular ones
+    flip x and z (gyro, its derivative). The mirror of the CPG's pair A (FR + RL) is pair B (FL + RR), half a cycle
+    on: the observed phases swap, or (``"sin_cos"``, pair A's angle) both change sign.
+
+    :param control: ``"jtp"`` or ``"cpg"``.
+    :param cpg_offset_space: the CPG's offset space (``"cartesian"`` or ``"joint"``).
+    :param cpg_phase_observation: how the CPG's clock is observed (``"phase"`` or ``"sin_cos"``).
+    :return: the maps.
+    """
+    if control not in CONTROLS:
+        raise ValueError(f"unknown control {control!r}; choose one of {list(CONTROLS)}")
+    joints = mirror_joint_permutation()
+    polar, axial = np.array([1.0, -1.0, 1.0]), np.array([-1.0, 1.0, -1.0])
+    if control == "cpg" and cpg_offset_space == "cartesian":
+        action_sign = np.tile(polar, len(C.LEG_NAMES))
+    elif control == "jtp" or cpg_offset_space == "joint":
+        action_sign = -np.ones(C.NUM_JOINTS)
+    else:
+        raise ValueError(f"unknown cpg_offset_space {cpg_offset_space!r}; choose 'cartesian' or 'joint'")
+    vector_signs = {"linear_acceleration": polar, "angular_acceleration": axial, "linear_velocity": polar,
+                    "angular_velocity": axial, "command": polar[:2], "gravity": polar}
+    slices = observation_slices(control)
+    size = max(s.stop for s in slices.values())
+    perm, sign = np.arange(size), np.ones(size)
+    for name, where in slices.items():
+        if name in ("joint_pos", "joint_vel", "prev_action"):
+            perm[where] = where.start + joints
+            sign[where] = action_sign if name == "prev_action" else -1.0
+        elif name in vector_signs:
+            sign[where] = vector_signs[name]
+        elif cpg_phase_observation == "phase":  # cpg_phase: (psi_A, psi_B) -> (psi_B, psi_A)
+            perm[where] = where.start + np.array([1, 0])
+        elif cpg_phase_observation == "sin_cos":  # pair A's angle + pi
+            sign[where] = -1.0
+        else:
+            raise ValueError(f"unknown cpg_phase_observation {cpg_phase_observation!r}; choose 'phase' or 'sin_cos'")
+    return MirrorMaps(perm, sign, joints.copy(), action_sign)
+
+
 class SlidingMean:
     """The mean of the last ``size`` samples pushed (of all pushed so far while fewer have come).
 
@@ -246,6 +332,8 @@ class LocomotionCore:
         the paper's): r_yaw charges |mean omega_z| over the last ``yaw_rate_window`` seconds of the
         episode (fewer at its start), so a steady turn costs in proportion to its rate while the
         gait's own yaw rocking, which averages out over a gait cycle, costs nothing.
+
+    The attribute ``mirror`` holds the observation's and the action's left-right mirror (:class:`MirrorMaps`).
     """
 
     def __init__(self, task: Task, controller: JTPController | CPGController, control_dt: float,
@@ -286,6 +374,10 @@ class LocomotionCore:
         self.action = np.zeros(C.NUM_JOINTS)
         self._prev_gyro: np.ndarray | None = None
         self._has_phase = "cpg_phase" in self.slices
+        if isinstance(controller, CPGController):
+            self.mirror = mirror_maps(control, controller.offset_space, controller.phase_observation)
+        else:
+            self.mirror = mirror_maps(control)
         # JTP's targets stay in nominal +- phi (the filters average actions in [-1, 1]): when that box
         # lies inside the joint ranges, clipping the targets again would change nothing.
         self._clip_targets = not (isinstance(controller, JTPController) and bool(

@@ -653,3 +653,47 @@ def test_the_sim_is_mirror_symmetric_so_a_turn_comes_from_the_policy(control, ma
     np.testing.assert_allclose(mirrored[:, 2], plain[:, 2], atol=1e-7)  # forward position
     np.testing.assert_allclose(mirrored[:, 3], -plain[:, 3], atol=1e-7)  # sideways position
     np.testing.assert_allclose(mirrored[:, 4:], plain[:, 4:], atol=1e-7)  # the reward pays both the same
+
+
+@pytest.mark.parametrize("env_id, kwargs, command", [
+    ("HoneyBadger-TrackX-JTP-v0", {}, None),
+    ("HoneyBadger-TrackX-CPG-v0", {}, None),
+    ("HoneyBadger-TrackX-CPG-v0", {"cpg_offset_space": "joint", "action_filter": "none"}, None),
+    ("HoneyBadger-MaxX-CPG-v0", {"cpg_phase_observation": "sin_cos"}, None),
+    ("HoneyBadger-TrackXY-JTP-v0", {}, (0.3, 0.2)),
+    ("HoneyBadger-TrackXY-CPG-v0", {}, (-0.2, 0.4)),
+])
+def test_mirror_maps_map_each_transition_to_its_mirror_image(env_id, kwargs, command, make_env):
+    """``env.mirror_maps``: the mirrored actions from the mirrored start give, step for step, the mirror image
+    of every observation and the same reward: what ``CrossQ(mirror_augmentation=True)`` relies on."""
+    rng = np.random.default_rng(5)
+    actions = np.clip(np.cumsum(rng.normal(0.0, 0.05, (80, 12)), axis=0), -0.5, 0.5)
+    maps = make_env(env_id, **kwargs).mirror_maps
+    by_hand = (lambda a: -a[MIRROR_JOINTS]) if "JTP" in env_id or kwargs.get("cpg_offset_space") == "joint" \
+        else (lambda a: (a * np.tile([1.0, -1.0, 1.0], 4))[MIRROR_JOINTS])
+    np.testing.assert_array_equal(maps.action(actions), np.array([by_hand(a) for a in actions]))
+
+    def rollout(mirrored):
+        env = make_env(env_id, reset_noise_scale=0.0, **kwargs)
+        options = {"action_delay_substeps": 2}
+        if command is not None:
+            options["command"] = (command[0], -command[1]) if mirrored else command
+        obs, _ = env.reset(seed=0, options=options)
+        if mirrored and "CPG" in env_id:
+            env.core.controller.cpg.reset(0.5)
+            obs = env.core.observe(env._read_state())  # the phase block at the new phase
+        out_obs, out_reward = [obs], []
+        for a in actions:
+            obs, reward, terminated, _, _ = env.step(maps.action(a) if mirrored else a)
+            assert not terminated
+            out_obs.append(obs)
+            out_reward.append(reward)
+        return np.array(out_obs), np.array(out_reward)
+
+    (plain_obs, plain_reward), (mirror_obs, mirror_reward) = rollout(False), rollout(True)
+    gyro = observation_slices("cpg" if "CPG" in env_id else "jtp")["angular_velocity"]
+    assert np.abs(plain_obs[:, gyro]).max() > 0.05  # the robot does turn (scaled by 0.25: 0.2 rad/s)
+    np.testing.assert_allclose(mirror_obs, maps.observation(plain_obs), atol=1e-6)
+    np.testing.assert_allclose(mirror_reward, plain_reward, atol=1e-7)
+    assert np.abs(plain_obs - maps.observation(plain_obs)).max() > 0.1  # the mirror is not the identity here
+    np.testing.assert_array_equal(maps.observation(maps.observation(plain_obs)), plain_obs)  # an involution

@@ -30,7 +30,7 @@ from gymnasium import spaces
 from honeybadger_gym import constants as C
 from honeybadger_gym.estimation import VelocityEstimator
 from honeybadger_gym.kinematics import HoneyBadgerKinematics
-from honeybadger_gym.locomotion import LocomotionCore, RobotState, make_controller
+from honeybadger_gym.locomotion import LocomotionCore, MirrorMaps, RobotState, make_controller
 from honeybadger_gym.real import TRANSPORTS, make_transport  # noqa: F401  (one factory; both re-exported here)
 from honeybadger_gym.real.clock import Ticker
 from honeybadger_gym.real.operator import Operator, make_operator
@@ -197,6 +197,11 @@ class HoneyBadgerRealEnv(gym.Env):
         self.operator_interventions = 0
         self.damped = False
         self._closed = False
+
+    @property
+    def mirror_maps(self) -> MirrorMaps:
+        """The observation's and the action's left-right mirror (what ``CrossQ(mirror_augmentation=True)`` reads)."""
+        return self.core.mirror
 
     # ------------------------------------------------------------------------------ commands
     def _send(self, targets: np.ndarray) -> None:

@@ -20,7 +20,7 @@ from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
 from honeybadger_gym import constants as C
-from honeybadger_gym.locomotion import CONTROLS, LocomotionCore, RobotState, make_controller, rotate_to_body
+from honeybadger_gym.locomotion import CONTROLS, LocomotionCore, MirrorMaps, RobotState, make_controller, rotate_to_body
 from honeybadger_gym.tasks import Task
 
 OBSERVATION_NOISE = ("none", "robot")
@@ -275,6 +275,11 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         self._command = np.zeros(2)
         self._needs_reset = True
         self._renderer: Any = None
+
+    @property
+    def mirror_maps(self) -> MirrorMaps:
+        """The observation's and the action's left-right mirror (what ``CrossQ(mirror_augmentation=True)`` reads)."""
+        return self.core.mirror
 
     def _check_model(self) -> None:
         m = self.model

@@ -127,6 +127,14 @@ class CrossQ(OffPolicyAlgorithm):
         gSDE) and no subclass's own ``_actor_loss`` is in use (what ``use_compile`` then compiles); same arithmetic
         as the autograd path to float round-off (at the lower log-std clamp, closer to the exact gradient than float32
         autograd: :mod:`sb3_crossq_loco.crossq.fused`). ``False`` always uses autograd.
+    :param mirror_augmentation: Mirror each transition of a replay batch with probability 1/2 (observation, action
+        and next observation; the reward and the episode end stay): symmetric data augmentation for an env whose
+        dynamics and reward are mirror-symmetric, so that what the robot learns turning left it knows turning
+        right. The env must have a ``mirror_maps`` attribute (read through ``VecEnv.get_attr``; the HoneyBadger
+        envs have one, :class:`honeybadger_gym.locomotion.MirrorMaps`) with ``observation_perm``,
+        ``observation_sign``, ``action_perm`` and ``action_sign``: the mirror of ``x`` is ``sign * x[perm]``.
+        The maps are saved with the model. Needs flat ``Box`` observations and no ``VecNormalize`` (its running
+        mean is not mirror-symmetric). Default ``False`` (the paper's CrossQ).
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -170,6 +178,7 @@ class CrossQ(OffPolicyAlgorithm):
         use_compile: bool | str = "auto",
         use_fused_critic: bool = True,
         use_fused_actor: bool = True,
+        mirror_augmentation: bool = False,
     ) -> None:
         kwargs = policy_kwargs or {}
         norm = kwargs.get("norm", "batch_renorm")
@@ -192,6 +201,11 @@ class CrossQ(OffPolicyAlgorithm):
         self._gamma_tensor: tuple[float, th.Tensor] | None = None
         self.use_fused_critic = use_fused_critic
         self.use_fused_actor = use_fused_actor
+        if not isinstance(mirror_augmentation, bool):
+            raise ValueError(f"mirror_augmentation must be True or False, got {mirror_augmentation!r}")
+        self.mirror_augmentation = mirror_augmentation
+        self.mirror_arrays: tuple[np.ndarray, ...] | None = None  # (obs perm, obs sign, action perm, action sign)
+        self._mirror: tuple[th.Tensor, ...] | None = None
         super().__init__(
             policy,
             env,
@@ -240,6 +254,7 @@ class CrossQ(OffPolicyAlgorithm):
         ):
             self.replay_buffer_class = TensorReplayBuffer
         super()._setup_model()
+        self._setup_mirror()
         self.policy.flatten_parameters()
         self._create_aliases()
         if self.target_entropy == "auto":
@@ -260,6 +275,66 @@ class CrossQ(OffPolicyAlgorithm):
             self.ent_coef_tensor = th.tensor(float(self.ent_coef), device=self.device)
         self._reset_stats()
         self._setup_compile()
+
+    def _setup_mirror(self) -> None:
+        """Read the env's ``mirror_maps`` (or the saved ones) and check them, for ``mirror_augmentation``."""
+        self._mirror = None
+        if not self.mirror_augmentation:
+            return
+        if self._vec_normalize_env is not None:
+            raise ValueError("mirror_augmentation=True does not work with VecNormalize: its running mean and "
+                             "variance are not mirror-symmetric, so a normalised observation has no mirror image")
+        obs_space, action_space = self.observation_space, self.action_space
+        if not (isinstance(obs_space, spaces.Box) and len(obs_space.shape) == 1):
+            raise ValueError(f"mirror_augmentation=True needs a flat Box observation space, got {obs_space}")
+        if self.mirror_arrays is None:
+            if self.env is None:
+                raise ValueError("mirror_augmentation=True needs the env (for its mirror_maps) or a saved model's maps")
+            try:
+                maps = self.env.get_attr("mirror_maps", indices=0)[0]
+            except AttributeError as error:
+                env_id = getattr(self.env.get_attr("spec", indices=0)[0], "id", "this env")
+                raise ValueError(
+                    "mirror_augmentation=True needs an env with a mirror_maps attribute (observation_perm, "
+                    f"observation_sign, action_perm, action_sign); {env_id} has none"
+                ) from error
+            names = ("observation_perm", "observation_sign", "action_perm", "action_sign")
+            self.mirror_arrays = tuple(np.asarray(getattr(maps, name)) for name in names)
+        obs_perm, obs_sign, action_perm, action_sign = self.mirror_arrays
+        for what, perm, sign, size in (("observation", obs_perm, obs_sign, obs_space.shape[0]),
+                                       ("action", action_perm, action_sign, int(np.prod(action_space.shape)))):
+            if perm.shape != (size,) or sorted(perm.tolist()) != list(range(size)):
+                raise ValueError(f"mirror_maps: the {what} permutation must reorder range({size}), got {perm}")
+            if sign.shape != (size,) or not np.all(np.abs(sign) == 1):
+                raise ValueError(f"mirror_maps: the {what} signs must be {size} values of +1 or -1, got {sign}")
+        low, high = action_space.low.reshape(-1), action_space.high.reshape(-1)  # type: ignore[attr-defined]
+        if not (np.allclose(low, -high) and np.allclose(high[action_perm], high)):
+            # the buffer holds actions scaled to [-1, 1]: the mirror commutes with that scaling only then
+            raise ValueError("mirror_augmentation=True needs an action box centred on 0 that the mirror maps onto "
+                             f"itself, got low {low}, high {high}")
+        self._mirror = tuple(
+            th.as_tensor(a, dtype=th.long if i % 2 == 0 else th.float32, device=self.device)
+            for i, a in enumerate(self.mirror_arrays)
+        )
+
+    def _mirror_batch(
+        self, obs: th.Tensor, actions: th.Tensor, next_obs: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """Mirror each transition with probability 1/2 (torch's generator).
+
+        :param obs: Observations ``(B, obs_dim)``
+        :param actions: Actions ``(B, action_dim)``, in [-1, 1]
+        :param next_obs: Next observations ``(B, obs_dim)``
+        :return: the three, each row either as given or mirrored (the same rows for all three)
+        """
+        assert self._mirror is not None
+        obs_perm, obs_sign, action_perm, action_sign = self._mirror
+        flip = th.rand(actions.shape[0], 1, device=actions.device) < 0.5
+        return (
+            th.where(flip, obs[:, obs_perm] * obs_sign, obs),
+            th.where(flip, actions[:, action_perm] * action_sign, actions),
+            th.where(flip, next_obs[:, obs_perm] * obs_sign, next_obs),
+        )
 
     def _create_aliases(self) -> None:
         self.actor = self.policy.actor
@@ -327,10 +402,16 @@ class CrossQ(OffPolicyAlgorithm):
         """
         buffer = self.replay_buffer
         if isinstance(buffer, TensorReplayBuffer) and self._vec_normalize_env is None:
-            return (*buffer.sample_tensors(batch_size), self.gamma)
-        data = buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
-        discounts = data.discounts if data.discounts is not None else self.gamma
-        return data.observations, data.actions, data.next_observations, data.rewards, 1.0 - data.dones, discounts
+            obs, actions, next_obs, rewards, not_dones = buffer.sample_tensors(batch_size)
+            discounts: Any = self.gamma
+        else:
+            data = buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            discounts = data.discounts if data.discounts is not None else self.gamma
+            obs, actions, next_obs = data.observations, data.actions, data.next_observations
+            rewards, not_dones = data.rewards, 1.0 - data.dones
+        if self._mirror is not None:
+            obs, actions, next_obs = self._mirror_batch(obs, actions, next_obs)
+        return obs, actions, next_obs, rewards, not_dones, discounts
 
     def train(self, gradient_steps: int, batch_size: int = 128) -> None:
         """Do ``gradient_steps`` CrossQ updates (critic every step, actor and entropy coefficient every
@@ -699,6 +780,7 @@ class CrossQ(OffPolicyAlgorithm):
             "_compile_broken",
             "_own_code",
             "_gamma_tensor",
+            "_mirror",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
