@@ -391,3 +391,21 @@ def test_the_cpg_offset_box_is_the_sim_envs_for_each_task():
     assert real.core.controller.offset_space == sim.core.controller.offset_space == "joint"
     np.testing.assert_array_equal(real.core.controller.bound, sim.core.controller.bound)
     real.close()
+
+
+@pytest.mark.parametrize("kwargs", [dict(control="jtp"), dict(control="cpg"),
+                                    dict(control="cpg", cpg_offset_space="joint")])
+def test_the_real_env_mirrors_as_the_sim_env(kwargs):
+    """``mirror_maps`` (what ``CrossQ(mirror_augmentation=True)`` reads) is the shared core's, so an on-robot run
+    mirrors its transitions as the simulation does."""
+    real, robot, _ = make_env(**kwargs)
+    sim_id = f"HoneyBadger-TrackX-{kwargs['control'].upper()}-v0"
+    sim = gym.make(sim_id, **{k: v for k, v in kwargs.items() if k != "control"}).unwrapped
+    for name in ("observation_perm", "observation_sign", "action_perm", "action_sign"):
+        np.testing.assert_array_equal(getattr(real.mirror_maps, name), getattr(sim.mirror_maps, name))
+    cartesian = kwargs["control"] == "cpg" and "cpg_offset_space" not in kwargs
+    expected = np.tile([1.0, -1.0, 1.0], 4) if cartesian else -np.ones(12)  # a foot's y, or every joint (MAB)
+    np.testing.assert_array_equal(real.mirror_maps.action_sign, expected)
+    real.close()
+    sim.close()
+    robot.close()
