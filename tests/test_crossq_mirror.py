@@ -8,19 +8,11 @@ import pytest
 import torch as th
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+from test_crossq import FAST as SMALL  # the small CrossQ of the other CrossQ tests
+from test_crossq import one_thread  # noqa: F401  (autouse: one torch thread, as there)
 
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from sb3_crossq_loco import CrossQ
-
-SMALL = dict(learning_starts=100, batch_size=32, policy_kwargs=dict(net_arch=[32, 32]))
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(threads)
 
 
 def _maps(obs_perm, obs_sign, action_perm, action_sign):
