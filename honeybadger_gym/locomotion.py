@@ -34,7 +34,7 @@ import numpy as np
 
 from honeybadger_gym import constants as C
 from honeybadger_gym import rewards
-from honeybadger_gym.control.cpg import CPGController, TrotCPG
+from honeybadger_gym.control.cpg import OFFSET_SPACES, PHASE_OBSERVATIONS, CPGController, TrotCPG
 from honeybadger_gym.control.filters import make_filter
 from honeybadger_gym.control.jtp import JTPController
 from honeybadger_gym.tasks import Task
@@ -243,14 +243,17 @@ def mirror_maps(control: str, cpg_offset_space: str = "cartesian", cpg_phase_obs
     """
     if control not in CONTROLS:
         raise ValueError(f"unknown control {control!r}; choose one of {list(CONTROLS)}")
+    if cpg_offset_space not in OFFSET_SPACES:
+        raise ValueError(f"unknown cpg_offset_space {cpg_offset_space!r}; choose one of {list(OFFSET_SPACES)}")
+    if cpg_phase_observation not in PHASE_OBSERVATIONS:
+        raise ValueError(f"unknown cpg_phase_observation {cpg_phase_observation!r}; "
+                         f"choose one of {list(PHASE_OBSERVATIONS)}")
     joints = mirror_joint_permutation()
     polar, axial = np.array([1.0, -1.0, 1.0]), np.array([-1.0, 1.0, -1.0])
     if control == "cpg" and cpg_offset_space == "cartesian":
         action_sign = np.tile(polar, len(C.LEG_NAMES))
-    elif control == "jtp" or cpg_offset_space == "joint":
+    else:  # JTP's joints, or the CPG's joint offsets: the MAB convention
         action_sign = -np.ones(C.NUM_JOINTS)
-    else:
-        raise ValueError(f"unknown cpg_offset_space {cpg_offset_space!r}; choose 'cartesian' or 'joint'")
     vector_signs = {"linear_acceleration": polar, "angular_acceleration": axial, "linear_velocity": polar,
                     "angular_velocity": axial, "command": polar[:2], "gravity": polar}
     slices = observation_slices(control)
@@ -264,10 +267,8 @@ def mirror_maps(control: str, cpg_offset_space: str = "cartesian", cpg_phase_obs
             sign[where] = vector_signs[name]
         elif cpg_phase_observation == "phase":  # cpg_phase: (psi_A, psi_B) -> (psi_B, psi_A)
             perm[where] = where.start + np.array([1, 0])
-        elif cpg_phase_observation == "sin_cos":  # pair A's angle + pi
+        else:  # "sin_cos": pair A's angle + pi
             sign[where] = -1.0
-        else:
-            raise ValueError(f"unknown cpg_phase_observation {cpg_phase_observation!r}; choose 'phase' or 'sin_cos'")
     return MirrorMaps(perm, sign, joints.copy(), action_sign)
 
 

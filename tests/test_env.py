@@ -697,3 +697,13 @@ def test_mirror_maps_map_each_transition_to_its_mirror_image(env_id, kwargs, com
     np.testing.assert_allclose(mirror_reward, plain_reward, atol=1e-7)
     assert np.abs(plain_obs - maps.observation(plain_obs)).max() > 0.1  # the mirror is not the identity here
     np.testing.assert_array_equal(maps.observation(maps.observation(plain_obs)), plain_obs)  # an involution
+
+
+@pytest.mark.parametrize("kwargs, message", [(dict(control="wheels"), "control 'wheels'"),
+                                             (dict(control="cpg", cpg_offset_space="hip"), "cpg_offset_space 'hip'"),
+                                             (dict(control="cpg", cpg_phase_observation="clock"), "'clock'")])
+def test_mirror_maps_name_a_setting_they_do_not_know(kwargs, message):
+    from honeybadger_gym.locomotion import mirror_maps
+
+    with pytest.raises(ValueError, match=message):
+        mirror_maps(**kwargs)
