@@ -305,7 +305,15 @@ def test_compiled_updates_equal_the_eager_ones():
     assert all(n._renorm_active for n in compiled.critic.norms)
 
 
-def test_a_model_past_dynamos_recompile_limit_compiles_its_own_copies_and_stays_compiled():
+@pytest.fixture
+def dynamo_only(monkeypatch):
+    """Compile with the ``aot_eager`` backend: dynamo's guards, recompile limit and graph breaks are the same as
+    with inductor (which ``test_compiled_updates_equal_the_eager_ones`` compiles with), without inductor's code
+    generation, which takes most of a cold compile's time."""
+    compile_ = th.compile
+    monkeypatch.setattr(th, "compile", lambda fn, **kwargs: compile_(fn, backend="aot_eager", **kwargs))
+
+def test_a_model_past_dynamos_recompile_limit_compiles_its_own_copies_and_stays_compiled(dynamo_only):
     """Dynamo keeps compiled graphs per code object, so every model of a process shares them, up to
     ``recompile_limit`` shapes (8; 1 here). The model whose shapes (here its network's) come past the limit
     compiles copies of its own instead of falling back to eager, and its updates are still the eager ones; the
@@ -329,7 +337,7 @@ def test_a_model_past_dynamos_recompile_limit_compiles_its_own_copies_and_stays_
     assert first._compiled and not first._compile_broken and first._n_updates == 4
 
 
-def test_models_on_the_autograd_path_each_compile_their_losses_past_the_recompile_limit():
+def test_models_on_the_autograd_path_each_compile_their_losses_past_the_recompile_limit(dynamo_only):
     """The autograd losses are methods, so dynamo guards on the model and every model compiles them anew; without
     fullgraph the recompile limit (8; 1 here) would run the later models eagerly without a warning. Each model
     compiles copies of its own: the second model of the same shape compiles both losses, and updates as eagerly."""
