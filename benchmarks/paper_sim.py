@@ -115,12 +115,13 @@ def evaluate(model: CrossQ, env_id: str, env_kwargs: dict[str, Any], seed: int,
     :param episodes: number of episodes without ``commands``.
     :return: ``mean_vx``, ``max_vx``, ``tracking_error`` (None for MaxX), ``yaw_drift_deg`` (mean
         |total heading change| per episode, unwrapped), ``lateral_drift`` (forward tasks), ``falls``,
-        ``safety_triggers``, ``action_rate``, ``mean_episode_steps`` and, with commands, ``per_command``
-        tracking errors.
+        ``safety_triggers``, ``action_rate``, ``mean_episode_steps``, ``early_ends`` (each episode that a fall
+        or a safety trigger ended: its index, length and cause) and, with commands, ``per_command`` tracking errors.
     """
     env = gym.make(env_id, **env_kwargs)
     plan: list[dict[str, Any] | None] = [{"command": c} for c in commands] if commands else [None] * episodes
     vx, errors, rates, lengths, drifts, laterals, per_command = [], [], [], [], [], [], []
+    early_ends: list[dict[str, Any]] = []
     falls = safety = 0
     tracks = "MaxX" not in env_id
     for i, options in enumerate(plan):
@@ -146,6 +147,10 @@ def evaluate(model: CrossQ, env_id: str, env_kwargs: dict[str, Any], seed: int,
             laterals.append(abs(across) / along)
         falls += int(info.get("fell", False))
         safety += int(info.get("safety_trigger") is not None)
+        if terminated:
+            cause = info.get("fall_cause") or info.get("safety_trigger")
+            early_ends.append({"episode": i, "steps": steps,
+                               "cause": f"fall: {cause}" if info.get("fell") else f"safety: {cause}"})
         lengths.append(steps)
         errors.extend(episode_errors)
         if options is not None:
@@ -158,7 +163,7 @@ def evaluate(model: CrossQ, env_id: str, env_kwargs: dict[str, Any], seed: int,
         "yaw_drift_deg": float(np.mean(drifts)),
         "lateral_drift": float(np.mean(laterals)) if laterals and commands is None else None,
         "falls": falls, "safety_triggers": safety, "action_rate": float(np.mean(rates)),
-        "mean_episode_steps": float(np.mean(lengths)),
+        "mean_episode_steps": float(np.mean(lengths)), "early_ends": early_ends,
     }
     if per_command:
         summary["per_command"] = per_command
@@ -311,9 +316,9 @@ def write_report(results: dict[str, list[dict[str, Any]]], out: Path) -> Path:
              "eval: deterministic policy, 3 episodes of 10 s, TrackXY: the 8 compass directions at 0.5 m/s; "
              "yaw drift: |total heading change| over an eval episode, unwrapped).", "",
              "| env | seeds | steps | eval mean v_x (m/s) | eval max v_x (m/s) | tracking error (m/s) | "
-             "yaw drift (deg) | eval falls | falls in training | safety triggers in training | action-rate norm | "
-             "training time (s) | the paper |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "yaw drift (deg) | eval falls | eval safety stops | falls in training | safety triggers in training | "
+             "action-rate norm | training time (s) | the paper |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for env_id, runs in results.items():
         def cell(key: str, digits: int = 2, runs: list[dict[str, Any]] = runs) -> str:
             values = [r[key] for r in runs if r.get(key) is not None]
@@ -326,6 +331,7 @@ def write_report(results: dict[str, list[dict[str, Any]]], out: Path) -> Path:
 
         lines.append(f"| `{env_id}` | {len(runs)} | {runs[0]['train_steps']} | {cell('mean_vx')} | "
                      f"{cell('max_vx')} | {cell('tracking_error')} | {cell('yaw_drift_deg', 0)} | {cell('falls', 0)} | "
+                     f"{cell('safety_triggers', 0)} | "
                      f"{cell('falls_during_training', 0)} | {cell('safety_during_training', 0)} | "
                      f"{cell('action_rate')} | {cell('train_seconds', 0)} | {PAPER.get(env_id, '')} |")
         episodes = sorted((e for r in runs for e in r["episodes_log"]), key=lambda e: e["step"])
@@ -342,11 +348,17 @@ def write_report(results: dict[str, list[dict[str, Any]]], out: Path) -> Path:
     plot_summary(results, out / "sim_summary.png")
     for env_id, runs in results.items():
         for r in runs:
+            causes = {e["episode"]: e["cause"] for e in r.get("early_ends", ())}
             if r.get("per_command"):
                 cells = ", ".join(f"({c['command'][0]:+.2f}, {c['command'][1]:+.2f}): {c['tracking_error']:.2f}"
-                                  + ("" if c["steps"] == MAX_EPISODE_STEPS else f" (ended at step {c['steps']})")
-                                  for c in r["per_command"])
+                                  + ("" if c["steps"] == MAX_EPISODE_STEPS else f" (ended at step {c['steps']}"
+                                     + (f", {causes[i]})" if i in causes else ")"))
+                                  for i, c in enumerate(r["per_command"]))
                 lines += ["", f"`{env_id}` seed {r['seed']}, tracking error per command (v_x, v_y) in m/s: {cells}."]
+            elif causes:  # the forward tasks: an eval episode cut short shapes every figure of the run
+                ends = ", ".join(f"episode {e['episode'] + 1} at step {e['steps']} ({e['cause']})"
+                                 for e in r["early_ends"])
+                lines += ["", f"`{env_id}` seed {r['seed']}, eval episodes that ended early: {ends}."]
             if "curriculum_opened" in r:
                 opened = ", ".join(f"step {s}: ({left}, {right})" for s, left, right in r["curriculum_opened"])
                 lines += ["", f"`{env_id}` seed {r['seed']}, curriculum bins open (left, right; 1 to 4 each) after "

@@ -5,6 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "paper_sim.py"
@@ -114,3 +115,50 @@ def test_the_papers_figures_are_checked_exactly_on_each_run():
     (track_xy,) = paper_sim.CRITERIA["HoneyBadger-TrackXY-CPG-v0"]
     assert track_xy.met({"tracking_error": 0.15}) and not track_xy.met({"tracking_error": 0.16})
     assert set(paper_sim.CRITERIA) == set(paper_sim.PAPER)  # every env has its figures checked
+
+
+class _ConstantPolicy:
+    """A 'model' that always takes the same action."""
+
+    def __init__(self, action):
+        self.action = np.asarray(action, dtype=float)
+
+    def predict(self, obs, deterministic=True):
+        return self.action, None
+
+
+def test_evaluation_names_why_an_episode_ended_early(tmp_path):
+    """A constant action that bends a rear j1 onto its limit ends the CPG's episodes by a safety trigger after about
+    0.7 s; one that pushes every foot forward tips the trot over; a trot in place lasts the whole 10 s. The report
+    says which episode ended when and why, for the forward tasks as for TrackXY."""
+    paper_sim = _paper_sim_module()
+    onto_the_limit = [1, -1, 0, 1, 1, -1, 0, 1, -1, 1, 0, -1]
+    summary = paper_sim.evaluate(_ConstantPolicy(onto_the_limit), "HoneyBadger-TrackXY-CPG-v0", {}, 0,
+                                 paper_sim.COMPASS[:2])
+    assert [e["cause"] for e in summary["early_ends"]] == ["safety: joint_limit:rr_j1"] * 2
+    assert [e["steps"] for e in summary["early_ends"]] == [c["steps"] for c in summary["per_command"]]
+    assert all(20 <= e["steps"] <= 40 for e in summary["early_ends"])
+    assert summary["safety_triggers"] == 2 and summary["falls"] == 0
+    tipped = paper_sim.evaluate(_ConstantPolicy(onto_the_limit), "HoneyBadger-TrackX-CPG-v0", {}, 0, None, episodes=2)
+    assert [e["cause"] for e in tipped["early_ends"]] == ["fall: tilt"] * 2 and tipped["falls"] == 2
+    in_place = paper_sim.evaluate(_ConstantPolicy([1, -1, 1] * 4), "HoneyBadger-TrackX-CPG-v0", {}, 0, None,
+                                  episodes=1)
+    assert in_place["early_ends"] == [] and in_place["mean_episode_steps"] == paper_sim.MAX_EPISODE_STEPS
+
+    def run(env_id, summary, seed):
+        episodes = [{"return": 1.0, "length": 400, "time": 1.0, "step": 400, "fell": False}]
+        return {**summary, "env": env_id, "seed": seed, "train_steps": 400, "train_seconds": 1.0,
+                "falls_during_training": 0, "safety_during_training": 0, "episodes_log": episodes}
+
+    runs = {"HoneyBadger-TrackX-CPG-v0": [run("HoneyBadger-TrackX-CPG-v0", tipped, 3),
+                                          run("HoneyBadger-TrackX-CPG-v0", in_place, 4)],
+            "HoneyBadger-TrackXY-CPG-v0": [run("HoneyBadger-TrackXY-CPG-v0", summary, 5)]}
+    report = paper_sim.write_report(runs, tmp_path).read_text()
+    steps = [e["steps"] for e in tipped["early_ends"]]
+    assert (f"`HoneyBadger-TrackX-CPG-v0` seed 3, eval episodes that ended early: episode 1 at step {steps[0]} "
+            f"(fall: tilt), episode 2 at step {steps[1]} (fall: tilt).") in report
+    assert "seed 4, eval episodes" not in report
+    assert f"(+0.50, +0.00): {summary['per_command'][0]['tracking_error']:.2f} (ended at step " \
+           f"{summary['per_command'][0]['steps']}, safety: joint_limit:rr_j1)" in report
+    assert "| eval falls | eval safety stops |" in report
+    assert "| `HoneyBadger-TrackXY-CPG-v0` | 1 | 400 |" in report and " | 0 | 2 | 0 | 0 | " in report
