@@ -190,7 +190,7 @@ def merge_algo_kwargs(kwargs: dict[str, Any], overrides: dict[str, Any] | None) 
 def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: int | None = None,
         n_threads: int | None = 1, models: Path | None = None,
         env_overrides: dict[str, Any] | None = None,
-        algo_overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+        algo_overrides: dict[str, Any] | None = None, config: str | Path = "crossq") -> dict[str, Any]:
     """Train and evaluate one (env, seed); the figures are also written to ``<out>/runs``.
 
     :param env_id: the env.
@@ -202,9 +202,10 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
     :param models: if given, the trained model is saved there as ``<env>_s<seed>.zip``.
     :param env_overrides: env keywords over the config's (for experiments; training and evaluation).
     :param algo_overrides: CrossQ keywords over the config's (:func:`merge_algo_kwargs`).
+    :param config: the rl_zoo3 config: a shipped one's name (``"crossq"``, ``"crossq_mirror"``) or a YAML file.
     :return: the run's summary (evaluation, training falls and safety triggers, wall-clock time).
     """
-    kwargs, env_kwargs, config_steps = load_hyperparams(env_id)
+    kwargs, env_kwargs, config_steps = load_hyperparams(env_id, config)
     env_kwargs.update(env_overrides or {})
     kwargs = merge_algo_kwargs(kwargs, algo_overrides)
     if learning_starts is not None:
@@ -225,7 +226,8 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
     eval_kwargs = {k: v for k, v in env_kwargs.items() if k != "curriculum"}
     commands = COMPASS if "TrackXY" in env_id else None
     summary = evaluate(model, env_id, eval_kwargs, 10_000 + seed, commands)
-    summary.update(seed=seed, env_overrides=env_overrides or {}, algo_overrides=algo_overrides or {},
+    summary.update(seed=seed, config=str(config), env_overrides=env_overrides or {},
+                   algo_overrides=algo_overrides or {},
                    train_steps=steps or config_steps,
                    train_seconds=seconds, compiled_updates=bool(getattr(model, "_compiled", False)),
                    code=code,
@@ -336,6 +338,10 @@ def write_report(results: dict[str, list[dict[str, Any]]], out: Path) -> Path:
                      f"{cell('action_rate')} | {cell('train_seconds', 0)} | {PAPER.get(env_id, '')} |")
         episodes = sorted((e for r in runs for e in r["episodes_log"]), key=lambda e: e["step"])
         plot_learning_curve(episodes, out / f"sim_{env_id}_curve.png", f"CrossQ on {env_id} ({len(runs)} seeds)")
+    other = [f"`{env_id}` seed {r['seed']}: {r['config']}" for env_id, runs in results.items() for r in runs
+             if r.get("config", "crossq") != "crossq"]
+    if other:
+        lines += ["", "Runs made with another config than `zoo_configs/crossq.yml`: " + "; ".join(other) + "."]
     lines += ["", "The paper's figures, checked on each seed (`CRITERIA` in `benchmarks/paper_sim.py`; "
                   "`sim_summary.png` draws the first of each env):", "",
               "| env | the paper's figure | seeds that meet it | the seeds' figures |", "| --- | --- | --- | --- |"]
@@ -442,6 +448,9 @@ def main() -> None:
     parser.add_argument("--algo-kwargs", type=json.loads, default=None,
                         help="CrossQ keywords over the config's, as JSON; policy_kwargs merge key by key "
                              '(e.g. \'{"target_entropy": -6.0, "policy_kwargs": {"renorm_warmup_steps": 1000}}\')')
+    parser.add_argument("--config", default="crossq",
+                        help="rl_zoo3 config: a shipped one's name (crossq, the paper's; crossq_mirror, with mirrored "
+                             "replay) or a YAML file (default: crossq)")
     parser.add_argument("--report-only", action="store_true", help="only write the report from <out>/runs")
     parser.add_argument("--out", type=Path, default=Path("results"))
     args = parser.parse_args()
@@ -450,7 +459,7 @@ def main() -> None:
         for env_id in args.envs:
             for seed in args.seeds:
                 summary = run(env_id, seed, args.steps, args.out, args.learning_starts, args.threads or None,
-                              args.models, args.env_kwargs, args.algo_kwargs)
+                              args.models, args.env_kwargs, args.algo_kwargs, args.config)
                 printable = {k: v for k, v in summary.items() if k not in ("episodes_log", "per_command")}
                 print(json.dumps(printable), flush=True)
     print(f"wrote {write_report(load_runs(args.out), args.out)}")

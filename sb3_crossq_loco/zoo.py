@@ -12,7 +12,8 @@ r"""rl-baselines3-zoo with this package's algorithms, the HoneyBadger envs and t
 - ``crossq`` is :class:`sb3_crossq_loco.CrossQ` (rl_zoo3's own is sb3_contrib's); ``droq``, ``redq`` and
   ``aqe`` are added (the paper's baselines); each has an Optuna sampler, so that ``-optimize`` works;
 - ``honeybadger_gym`` is imported (``--gym-packages``), ``-conf`` defaults to the project's
-  ``zoo_configs/<algo>.yml``, ``-f`` to ``logs`` for ``enjoy`` too, and ``train`` shows a progress bar;
+  ``zoo_configs/<algo>.yml`` and takes a shipped config's name (``-conf crossq_mirror``) as well as a file,
+  ``-f`` defaults to ``logs`` for ``enjoy`` too, and ``train`` shows a progress bar;
 - after ``train`` (not ``-optimize``), the trained agent is evaluated (velocity reached, tracking error,
   falls) into ``evaluation.json`` and its learning curve drawn to ``learning_curve.png``, both in the
   run's log folder;
@@ -29,7 +30,7 @@ from typing import Any
 import optuna
 
 from sb3_crossq_loco.aqe import AQE
-from sb3_crossq_loco.configs import ZOO_CONFIGS, read_config, split_entry
+from sb3_crossq_loco.configs import ZOO_CONFIGS, config_path, read_config, split_entry
 from sb3_crossq_loco.crossq import CrossQ
 from sb3_crossq_loco.droq import DroQ
 from sb3_crossq_loco.redq import REDQ
@@ -221,6 +222,20 @@ def _value(argv: list[str], *flags: str, default: str | None = None) -> str | No
     return default
 
 
+def _replaced(argv: list[str], flags: tuple[str, ...], value: str) -> list[str]:
+    """``argv`` with the value of the first of ``flags`` given replaced by ``value``."""
+    out = list(argv)
+    for i, arg in enumerate(out):
+        if arg in flags and i + 1 < len(out):
+            out[i + 1] = value
+            return out
+        for flag in flags:
+            if arg.startswith(flag + "="):
+                out[i] = f"{flag}={value}"
+                return out
+    return out
+
+
 def with_defaults(script: str, argv: list[str]) -> list[str]:
     """rl_zoo3 arguments with this package's defaults added where the user gave none.
 
@@ -235,11 +250,19 @@ def with_defaults(script: str, argv: list[str]) -> list[str]:
     if script == "train":
         if _value(argv, "--algo") is None:
             argv += ["--algo", algo]
-        if _value(argv, "-conf", "--conf-file") is None:
+        given = _value(argv, "-conf", "--conf-file")
+        if given is None:
             config = ZOO_CONFIGS / f"{algo}.yml"
             if not config.is_file():
                 raise SystemExit(f"no zoo config for algorithm {algo!r} in {ZOO_CONFIGS}; pass -conf FILE")
             argv += ["-conf", str(config)]
+        elif Path(given).suffix == "" and len(Path(given).parts) == 1 and not Path(given).is_file():
+            # a shipped config's name (``-conf crossq_mirror``), or an error that lists them
+            try:
+                resolved = config_path(given)
+            except FileNotFoundError as error:
+                raise SystemExit(str(error)) from None
+            argv = _replaced(argv, ("-conf", "--conf-file"), str(resolved))
         if (
             "-optimize" not in argv
             and "--optimize-hyperparameters" not in argv

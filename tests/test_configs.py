@@ -57,3 +57,16 @@ def test_counts_become_ints_and_the_policy_expression_cannot_reach_builtins(tmp_
     listed.write_text("- a\n- b\n")
     with pytest.raises(ValueError, match="holds no env entries"):
         read_config(listed)
+
+
+def test_the_mirror_config_is_the_papers_with_mirrored_replay_and_nothing_else():
+    """``crossq_mirror.yml`` repeats ``crossq.yml``'s entries (rl_zoo3 reads one file): each must stay the same entry
+    with ``mirror_augmentation: true`` added, so a change to one file that misses the other fails here."""
+    paper, mirror = read_config("crossq"), read_config("crossq_mirror")
+    assert {"HoneyBadger-TrackX-CPG-v0", "HoneyBadger-MaxX-CPG-v0", "HoneyBadger-TrackXY-CPG-v0",
+            "HoneyBadger-TrackXY-JTP-v0"} <= set(mirror) <= set(paper)
+    assert "HoneyBadger-TrackX-JTP-v0" not in mirror  # two of four seeds stood still with it
+    for env_id, entry in mirror.items():
+        assert entry == {**paper[env_id], "mirror_augmentation": True}, env_id
+    kwargs, env_kwargs, steps = load_hyperparams("HoneyBadger-TrackXY-CPG-v0", "crossq_mirror")
+    assert kwargs["mirror_augmentation"] is True and steps == 50_000 and env_kwargs["reward_scale"] == 10

@@ -13,9 +13,11 @@ ENV = "HoneyBadger-TrackXY-CPG-v0"
 
 
 def test_paper_sim_smoke(tmp_path):
+    # the shipped mirror config: its plumbing, and mirrored replay on a real env, in one short run
     result = subprocess.run(
-        [sys.executable, str(SCRIPT), "--envs", ENV, "--seeds", "0", "--steps", "150",
-         "--learning-starts", "100", "--out", str(tmp_path)], capture_output=True, text=True, timeout=300, check=False)
+        [sys.executable, str(SCRIPT), "--envs", ENV, "--seeds", "0", "--steps", "150", "--learning-starts", "100",
+         "--config", "crossq_mirror", "--out", str(tmp_path)], capture_output=True, text=True, timeout=300,
+        check=False)
     assert result.returncode == 0, result.stderr[-2000:]
     report = (tmp_path / "sim_results.md").read_text()
     assert f"| `{ENV}` | 1 | 150 |" in report and "tracks both directions" in report
@@ -30,6 +32,8 @@ def test_paper_sim_smoke(tmp_path):
     assert run["train_steps"] == 150 and run["falls_during_training"] <= run["training_episodes"]
     assert run["compiled_updates"] is False  # 50 updates: "auto" stays eager
     assert run["code"] is None or len(run["code"].split("+")[0]) >= 7  # the commit the run was made with
+    assert run["config"] == "crossq_mirror"
+    assert f"Runs made with another config than `zoo_configs/crossq.yml`: `{ENV}` seed 0: crossq_mirror." in report
     # the report is rebuilt from the kept runs alone
     (tmp_path / "sim_results.md").unlink()
     again = subprocess.run([sys.executable, str(SCRIPT), "--report-only", "--out", str(tmp_path)],

@@ -98,6 +98,16 @@ def test_defaults_are_added_only_where_missing():
     assert mine.count("-conf") == 1 and mine[mine.index("-conf") + 1] == "my.yml" and "--progress" not in mine
     with pytest.raises(SystemExit, match="no zoo config"):
         zoo.with_defaults("train", ["--algo", "ppo", "--env", "X"])
+    from sb3_crossq_loco.configs import ZOO_CONFIGS
+
+    # a shipped config's name stands for its file, with either spelling of the flag; a wrong name lists them
+    for flags in (["-conf", "crossq_mirror"], ["--conf-file=crossq_mirror"]):
+        named = zoo.with_defaults("train", ["--env", "X", *flags])
+        resolved = str(ZOO_CONFIGS / "crossq_mirror.yml")
+        assert resolved in named or f"--conf-file={resolved}" in named
+        assert not {"crossq_mirror", "--conf-file=crossq_mirror"} & set(named)
+    with pytest.raises(SystemExit, match=r"crossq_mirorr\.yml does not exist.*'crossq_mirror'"):
+        zoo.with_defaults("train", ["--env", "X", "-conf", "crossq_mirorr"])
 
 
 def test_crossq_sampler_gives_valid_constructor_keywords():
