@@ -179,6 +179,23 @@ def test_session_checkpoints_and_resumes_with_the_same_buffer_counters_and_model
     assert (tmp_path / "run" / "progress_resume1.csv").is_file()
 
 
+def test_a_session_from_the_mirror_config_mirrors_with_the_envs_maps_and_resumes_so(tmp_path):
+    """The model is built on a spaces-only env; it carries the session env's mirror maps, so ``-conf crossq_mirror``
+    works on the robot as in simulation, and a resumed session mirrors with the same maps."""
+    first = session(tmp_path, total_steps=150, config_file="crossq_mirror")
+    maps = first.env.unwrapped.mirror_maps
+    assert first.model.mirror_augmentation is True
+    names = ("observation_perm", "observation_sign", "action_perm", "action_sign")
+    for stored, name in zip(first.model.mirror_arrays, names):
+        np.testing.assert_array_equal(stored, getattr(maps, name))
+    assert first.run()["updates"] == 50
+    resumed = OnRobotSession.resume(tmp_path / "run", total_steps=200, console="none", log_formats=("csv",))
+    assert resumed.model.mirror_augmentation is True
+    for stored, name in zip(resumed.model.mirror_arrays, names):
+        np.testing.assert_array_equal(stored, getattr(maps, name))
+    assert resumed.run()["updates"] == 100
+
+
 @pytest.mark.realtime
 def test_sigkill_mid_run_loses_at_most_one_checkpoint_interval(tmp_path):
     run_dir, every = tmp_path / "killed", 200

@@ -42,11 +42,16 @@ _SWITCH_INTERVAL = 0.0005
 
 
 class _SpacesEnv(gym.Env):
-    """An env with the session env's spaces only: the model is built on it, so SB3 never steps the robot."""
+    """An env with the session env's spaces only: the model is built on it, so SB3 never steps the robot. It
+    carries the session env's ``mirror_maps`` too, if it has them (``mirror_augmentation=True`` reads them).
+    """
 
-    def __init__(self, observation_space: spaces.Space, action_space: spaces.Space) -> None:
+    def __init__(self, observation_space: spaces.Space, action_space: spaces.Space,
+                 mirror_maps: Any | None = None) -> None:
         self.observation_space = observation_space
         self.action_space = action_space
+        if mirror_maps is not None:
+            self.mirror_maps = mirror_maps
 
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
         raise RuntimeError("the session steps the env itself; SB3 never resets it")
@@ -274,7 +279,7 @@ class OnRobotSession:
 
     def _build_model(self, crossq_kwargs: dict[str, Any], log_formats: tuple[str, ...]) -> None:
         env = self.env
-        spaces_env = _SpacesEnv(env.observation_space, env.action_space)
+        spaces_env = _SpacesEnv(env.observation_space, env.action_space, getattr(env.unwrapped, "mirror_maps", None))
         if self.resumed_from is not None:
             self.model = CrossQ.load(self.resumed_from.model_path, env=spaces_env, device="cpu")
         else:
