@@ -53,7 +53,9 @@ def parser() -> argparse.ArgumentParser:
     train.add_argument("--catch-up", type=float, default=None, metavar="SECONDS",
                        help="when the learner falls behind the loop, wait for it between episodes (the robot in "
                             f"damping) for at most this long (default {C.ONROBOT_CATCH_UP_LIMIT:g}; 0: never)")
-    train.add_argument("-conf", "--conf-file", default=None, help="rl_zoo3 config (default: zoo_configs/crossq.yml)")
+    train.add_argument("-conf", "--conf-file", default=None,
+                       help="rl_zoo3 config: a file, or a shipped one's name (crossq_mirror: with mirrored replay) "
+                            "(default: zoo_configs/crossq.yml)")
     train.add_argument("-params", "--hyperparams", nargs="+", action=StoreDict, default=None, metavar="KEY:VALUE",
                        help="override hyperparameters, e.g. -params batch_size:128 learning_rate:0.005")
     train.add_argument("--env-kwargs", nargs="+", action=StoreDict, default=None, metavar="KEY:VALUE",
