@@ -34,7 +34,7 @@ import numpy as np
 from stable_baselines3.common.monitor import Monitor
 
 import honeybadger_gym
-from honeybadger_gym.constants import MAX_EPISODE_STEPS
+from honeybadger_gym.constants import CONTROL_FREQUENCY, MAX_EPISODE_STEPS
 from sb3_crossq_loco import CrossQ
 from sb3_crossq_loco.configs import load_hyperparams
 from sb3_crossq_loco.evaluation import plot_learning_curve, read_monitor
@@ -48,6 +48,8 @@ PAPER = {
     "HoneyBadger-TrackXY-JTP-v0": "tracks x and y only with the curriculum (fails and falls up to 30x without)",
     "HoneyBadger-TrackXY-CPG-v0": "tracks both directions",
 }
+#: Eval steps from standing that ``steady_vx`` leaves out: the first second.
+STARTUP_STEPS = int(CONTROL_FREQUENCY)
 COMPASS = [(0.5 * math.cos(k * math.pi / 4), 0.5 * math.sin(k * math.pi / 4)) for k in range(8)]
 
 
@@ -113,14 +115,15 @@ def evaluate(model: CrossQ, env_id: str, env_kwargs: dict[str, Any], seed: int,
     :param seed: the first episode's seed (episode i uses ``seed + i``).
     :param commands: TrackXY: one episode per command (v_x, v_y); None: ``episodes`` episodes.
     :param episodes: number of episodes without ``commands``.
-    :return: ``mean_vx``, ``max_vx``, ``tracking_error`` (None for MaxX), ``yaw_drift_deg`` (mean
+    :return: ``mean_vx``, ``max_vx``, ``steady_vx`` (the mean after each episode's first second, the start from
+        standing), ``tracking_error`` (None for MaxX), ``yaw_drift_deg`` (mean
         |total heading change| per episode, unwrapped), ``lateral_drift`` (forward tasks), ``falls``,
         ``safety_triggers``, ``action_rate``, ``mean_episode_steps``, ``early_ends`` (each episode that a fall
         or a safety trigger ended: its index, length and cause) and, with commands, ``per_command`` tracking errors.
     """
     env = gym.make(env_id, **env_kwargs)
     plan: list[dict[str, Any] | None] = [{"command": c} for c in commands] if commands else [None] * episodes
-    vx, errors, rates, lengths, drifts, laterals, per_command = [], [], [], [], [], [], []
+    vx, steady_vx, errors, rates, lengths, drifts, laterals, per_command = [], [], [], [], [], [], [], []
     early_ends: list[dict[str, Any]] = []
     falls = safety = 0
     tracks = "MaxX" not in env_id
@@ -134,6 +137,8 @@ def evaluate(model: CrossQ, env_id: str, env_kwargs: dict[str, Any], seed: int,
             obs, _, terminated, truncated, info = env.step(action)
             done, steps = terminated or truncated, steps + 1
             vx.append(float(info["velocity"][0]))
+            if steps > STARTUP_STEPS:
+                steady_vx.append(vx[-1])
             headings.append(info["heading"])
             rates.append(info["action_rate"])
             if tracks:
@@ -159,6 +164,7 @@ def evaluate(model: CrossQ, env_id: str, env_kwargs: dict[str, Any], seed: int,
     env.close()
     summary: dict[str, Any] = {
         "env": env_id, "episodes": len(plan), "mean_vx": float(np.mean(vx)), "max_vx": float(np.max(vx)),
+        "steady_vx": float(np.mean(steady_vx)) if steady_vx else None,
         "tracking_error": float(np.mean(errors)) if errors else None,
         "yaw_drift_deg": float(np.mean(drifts)),
         "lateral_drift": float(np.mean(laterals)) if laterals and commands is None else None,
@@ -361,7 +367,10 @@ def write_report(results: dict[str, list[dict[str, Any]]], out: Path) -> Path:
                                      + (f", {causes[i]})" if i in causes else ")"))
                                   for i, c in enumerate(r["per_command"]))
                 lines += ["", f"`{env_id}` seed {r['seed']}, tracking error per command (v_x, v_y) in m/s: {cells}."]
-            elif causes:  # the forward tasks: an eval episode cut short shapes every figure of the run
+            if "MaxX" in env_id and r.get("steady_vx") is not None:  # the paper's "reaches": once up to speed
+                lines += ["", f"`{env_id}` seed {r['seed']}, eval v_x after the first second from standing: "
+                              f"{r['steady_vx']:.2f} m/s (over the whole episodes {r['mean_vx']:.2f})."]
+            if causes and not r.get("per_command"):  # the forward tasks: a short eval episode shapes every figure
                 ends = ", ".join(f"episode {e['episode'] + 1} at step {e['steps']} ({e['cause']})"
                                  for e in r["early_ends"])
                 lines += ["", f"`{env_id}` seed {r['seed']}, eval episodes that ended early: {ends}."]

@@ -148,6 +148,10 @@ def test_evaluation_names_why_an_episode_ended_early(tmp_path):
     in_place = paper_sim.evaluate(_ConstantPolicy([1, -1, 1] * 4), "HoneyBadger-TrackX-CPG-v0", {}, 0, None,
                                   episodes=1)
     assert in_place["early_ends"] == [] and in_place["mean_episode_steps"] == paper_sim.MAX_EPISODE_STEPS
+    # the steady speed leaves out the first second from standing: the start-up is what tells it from the mean
+    start_up = paper_sim.STARTUP_STEPS
+    assert start_up == 40 and tipped["steady_vx"] is None  # both episodes ended within 40 steps
+    assert in_place["steady_vx"] is not None and in_place["steady_vx"] != pytest.approx(in_place["mean_vx"])
 
     def run(env_id, summary, seed):
         episodes = [{"return": 1.0, "length": 400, "time": 1.0, "step": 400, "fell": False}]
@@ -165,4 +169,9 @@ def test_evaluation_names_why_an_episode_ended_early(tmp_path):
     assert f"(+0.50, +0.00): {summary['per_command'][0]['tracking_error']:.2f} (ended at step " \
            f"{summary['per_command'][0]['steps']}, safety: joint_limit:rr_j1)" in report
     assert "| eval falls | eval safety stops |" in report
+    maxx = {**run("HoneyBadger-MaxX-JTP-v0", in_place, 6), "steady_vx": 1.514, "mean_vx": 1.476}
+    (tmp_path / "maxx").mkdir()
+    maxx_report = paper_sim.write_report({"HoneyBadger-MaxX-JTP-v0": [maxx]}, tmp_path / "maxx").read_text()
+    assert ("`HoneyBadger-MaxX-JTP-v0` seed 6, eval v_x after the first second from standing: 1.51 m/s (over the "
+            "whole episodes 1.48).") in maxx_report
     assert "| `HoneyBadger-TrackXY-CPG-v0` | 1 | 400 |" in report and " | 0 | 2 | 0 | 0 | " in report
