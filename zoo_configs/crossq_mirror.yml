@@ -1,11 +1,12 @@
 # CrossQ with mirrored replay (`mirror_augmentation: true`, sb3_crossq_loco's CrossQ only): each entry is
 # zoo_configs/crossq.yml's entry for the env with that one key added (tests/test_configs.py checks it), for the
-# envs where it helped in results/sim_results.md ("Tried on 2026-12-17, last" and "Tried on 2026-12-17, after"):
+# envs where it helped in results/sim_results.md ("Tried on 2026-12-17, last", and "after the mirror"):
 # - TrackXY-CPG: mean tracking error median 0.20 against 0.26 over 8 seeds, a third fewer falls in training;
 # - TrackXY-JTP: tracks all three backward directions (0.34 and 0.38 against 0.40 and 0.39, 2 seeds);
 # - TrackX-CPG: yaw drift median 55 against 105 deg, falls in training 13.5 against 22 (8 seeds);
-# - MaxX-CPG: see the results file.
-# Not for the JTP's forward tasks: on TrackX-JTP two of four seeds stood still with it.
+# - MaxX-CPG: falls in training median 28.5 against 38, as fast (0.90 against 0.89 m/s; 8 seeds).
+# Not for the JTP's forward tasks: on TrackX-JTP two of four seeds stood still with it, and MaxX-JTP ran
+# slower (median 1.21 against 1.31 m/s, 4 seeds).
 # Use: sb3-crossq-zoo train --env HoneyBadger-TrackXY-CPG-v0 -conf crossq_mirror
 #      python benchmarks/paper_sim.py --config crossq_mirror --envs HoneyBadger-TrackXY-CPG-v0 --out results/mirror
 crossq-honeybadger: &crossq
