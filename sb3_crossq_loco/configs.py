@@ -18,8 +18,8 @@ from typing import Any
 import torch as th
 import yaml
 
-__all__ = ["ZOO_CONFIGS", "config_entry_id", "config_path", "load_entry", "load_hyperparams", "read_config",
-           "split_entry"]
+__all__ = ["ZOO_CONFIGS", "config_entry_id", "config_path", "is_config_name", "load_entry", "load_hyperparams",
+           "read_config", "split_entry"]
 
 #: The project's rl_zoo3 hyperparameter files, shipped with the package (``zoo_configs/`` in the repo).
 ZOO_CONFIGS = Path(__file__).resolve().parent / "zoo_configs"
@@ -37,6 +37,17 @@ _INTEGER_KEYS = ("buffer_size", "learning_starts", "batch_size", "train_freq", "
 _POLICY_KWARGS_NAMES = {"__builtins__": {}, "dict": dict, "nn": th.nn, "th": th}
 
 
+def is_config_name(config: str | Path) -> bool:
+    """Whether ``config`` names a shipped config (``"crossq"``, ``"crossq_mirror"``) rather than a file: a string
+    without a suffix or a folder that is not a file here.
+
+    :param config: what the user gave as the config
+    :return: True for a name (:func:`config_path` looks it up in ``ZOO_CONFIGS``)
+    """
+    path = Path(config)
+    return isinstance(config, str) and path.suffix == "" and len(path.parts) == 1 and not path.is_file()
+
+
 def config_path(config: str | Path = "crossq") -> Path:
     """The YAML file of an algorithm's config (``"crossq"``: ``zoo_configs/crossq.yml``) or the file given.
 
@@ -46,7 +57,7 @@ def config_path(config: str | Path = "crossq") -> Path:
     :raises FileNotFoundError: if there is no such file (the message lists the project's configs)
     """
     path = Path(config)
-    if isinstance(config, str) and path.suffix == "" and len(path.parts) == 1 and not path.is_file():
+    if is_config_name(config):
         path = ZOO_CONFIGS / f"{config}.yml"  # a bare name: an algorithm's
     if not path.is_file():
         shipped = sorted(p.stem for p in ZOO_CONFIGS.glob("*.yml"))

@@ -30,7 +30,7 @@ from typing import Any
 import optuna
 
 from sb3_crossq_loco.aqe import AQE
-from sb3_crossq_loco.configs import ZOO_CONFIGS, config_path, read_config, split_entry
+from sb3_crossq_loco.configs import ZOO_CONFIGS, config_path, is_config_name, read_config, split_entry
 from sb3_crossq_loco.crossq import CrossQ
 from sb3_crossq_loco.droq import DroQ
 from sb3_crossq_loco.redq import REDQ
@@ -212,27 +212,36 @@ def register() -> None:
     hyperparams_opt.HYPERPARAMS_CONVERTER.update(CONVERTERS)
 
 
-def _value(argv: list[str], *flags: str, default: str | None = None) -> str | None:
+def _find(argv: list[str], flags: tuple[str, ...]) -> tuple[int, str | None] | None:
+    """Where the first of ``flags`` is given: its index and, for ``--flag=value``, the flag (None: the value is the
+    next argument); None if it is not given.
+    """
     for i, arg in enumerate(argv):
         if arg in flags and i + 1 < len(argv):
-            return argv[i + 1]
+            return i, None
         for flag in flags:
             if arg.startswith(flag + "="):
-                return arg.split("=", 1)[1]
-    return default
+                return i, flag
+    return None
+
+
+def _value(argv: list[str], *flags: str, default: str | None = None) -> str | None:
+    found = _find(argv, flags)
+    if found is None:
+        return default
+    i, inline = found
+    return argv[i + 1] if inline is None else argv[i].split("=", 1)[1]
 
 
 def _replaced(argv: list[str], flags: tuple[str, ...], value: str) -> list[str]:
     """``argv`` with the value of the first of ``flags`` given replaced by ``value``."""
-    out = list(argv)
-    for i, arg in enumerate(out):
-        if arg in flags and i + 1 < len(out):
+    out, found = list(argv), _find(argv, flags)
+    if found is not None:
+        i, inline = found
+        if inline is None:
             out[i + 1] = value
-            return out
-        for flag in flags:
-            if arg.startswith(flag + "="):
-                out[i] = f"{flag}={value}"
-                return out
+        else:
+            out[i] = f"{inline}={value}"
     return out
 
 
@@ -256,8 +265,7 @@ def with_defaults(script: str, argv: list[str]) -> list[str]:
             if not config.is_file():
                 raise SystemExit(f"no zoo config for algorithm {algo!r} in {ZOO_CONFIGS}; pass -conf FILE")
             argv += ["-conf", str(config)]
-        elif Path(given).suffix == "" and len(Path(given).parts) == 1 and not Path(given).is_file():
-            # a shipped config's name (``-conf crossq_mirror``), or an error that lists them
+        elif is_config_name(given):  # a shipped config's name (``-conf crossq_mirror``), or an error listing them
             try:
                 resolved = config_path(given)
             except FileNotFoundError as error:

@@ -313,6 +313,7 @@ def dynamo_only(monkeypatch):
     compile_ = th.compile
     monkeypatch.setattr(th, "compile", lambda fn, **kwargs: compile_(fn, backend="aot_eager", **kwargs))
 
+
 def test_a_model_past_dynamos_recompile_limit_compiles_its_own_copies_and_stays_compiled(dynamo_only):
     """Dynamo keeps compiled graphs per code object, so every model of a process shares them, up to
     ``recompile_limit`` shapes (8; 1 here). The model whose shapes (here its network's) come past the limit
