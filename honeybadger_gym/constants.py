@@ -252,6 +252,10 @@ SENSOR_RATE: Final = 200.0
 DRIVE_RATE: Final = 1000.0
 #: A state older than this (nothing new on a sensor stream) is a safety trigger (s).
 STALE_STATE_TIMEOUT: Final = 0.100
+#: A stream found stale gets this much longer to deliver before it is a safety trigger (s): silence must last,
+#: not be the env's own process (or the whole machine) waking up late before the robot's next reading is in.
+#: A link lost is seen within STALE_STATE_TIMEOUT + STALE_STATE_GRACE.
+STALE_STATE_GRACE: Final = 0.020
 #: The robot side (the twin) goes to damping by itself when no command came for this long (s).
 COMMAND_TIMEOUT: Final = 0.100
 #: Damping mode: zero stiffness, this damping, no feed-forward (N m s / rad). Our choice: the

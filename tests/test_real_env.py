@@ -253,7 +253,7 @@ def test_stale_state_is_seen_within_the_timeout():
         if terminated:
             break
     assert info["safety_trigger"] == "stale_state:joint_states"
-    assert time.monotonic() - start <= C.STALE_STATE_TIMEOUT + 2 * env.control_dt + 0.01
+    assert time.monotonic() - start <= C.STALE_STATE_TIMEOUT + C.STALE_STATE_GRACE + 2 * env.control_dt + 0.01
     env.close()
 
 

@@ -4,6 +4,8 @@ import json
 import math
 import os
 import signal
+import subprocess
+import sys
 import time
 
 import gymnasium as gym
@@ -330,3 +332,48 @@ def test_a_nan_action_never_reaches_the_twin(dds_domain, command_mode, mode):
         finally:
             env.close()
             client.close()
+
+
+
+#: Freezes a test process and the twin for a while, then lets them go on: the test process first, the twin a
+#: little later (a shared machine's hypervisor stalling both, as `steal` time in /proc/stat shows it does here).
+STALL_SCRIPT = """
+import os, signal, sys, time
+test_pid, twin_pid, times = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[5])
+first, stall = float(sys.argv[3]), float(sys.argv[4])
+time.sleep(first)
+for _ in range(times):
+    os.kill(twin_pid, signal.SIGSTOP)
+    os.kill(test_pid, signal.SIGSTOP)
+    time.sleep(stall)
+    os.kill(test_pid, signal.SIGCONT)
+    time.sleep(0.004)
+    os.kill(twin_pid, signal.SIGCONT)
+    time.sleep(0.5)
+print("done", flush=True)
+"""
+
+
+def test_a_stall_of_the_whole_machine_is_not_a_lost_link(dds_domain):
+    """Both processes frozen for 150 ms, the env's thawed first: when it looks, the newest reading is 150 ms old,
+    but the twin publishes again within a few ms. A stale state is silence that lasts: the env gives the streams
+    ``STALE_STATE_GRACE`` to speak before it calls the link lost (the killed twin above is still caught)."""
+    with running_twin(dds_domain, pose="stand") as twin:
+        env = make_real(dds_domain, "HoneyBadger-Real-TrackX-JTP-v0")
+        try:
+            env.reset(seed=0)
+            stall = subprocess.Popen([sys.executable, "-c", STALL_SCRIPT, str(os.getpid()), str(twin.pid), "0.3",
+                                      "0.15", "3"], stdout=subprocess.PIPE, text=True)
+            longest = 0.0
+            try:
+                for i in range(100):  # 2.5 s: the three stalls start at 0.3 s, 0.95 s and 1.6 s
+                    before = time.monotonic()
+                    _, _, terminated, _, info = env.step(np.zeros(C.NUM_JOINTS))
+                    longest = max(longest, time.monotonic() - before)
+                    assert not terminated, (i, info)
+            finally:
+                out, _ = stall.communicate(timeout=10)
+            assert out.strip() == "done"
+            assert longest > C.STALE_STATE_TIMEOUT + 0.02, longest  # a step did span a stall
+        finally:
+            env.close()

@@ -55,7 +55,8 @@ class HoneyBadgerRealEnv(gym.Env):
     Safety (each ends the episode, sends the motors to damping and is named in
     ``info["safety_trigger"]``): ``"nan"`` (a non-finite reading), ``"joint_limit:<joint>"`` (within
     ``joint_limit_margin`` of a limit), ``"tilt"``, ``"angular_speed"``, ``"torque:<joint>"``,
-    ``"stale_state:joint_states"`` / ``"stale_state:imu"`` (nothing new for ``stale_timeout``).
+    ``"stale_state:joint_states"`` / ``"stale_state:imu"`` (nothing new for ``stale_timeout``, and still nothing
+    ``stale_grace`` later).
 
     :param task: ``"track_x"``, ``"max_x"`` or ``"track_xy"``.
     :param control: ``"jtp"`` or ``"cpg"``.
@@ -100,6 +101,8 @@ class HoneyBadgerRealEnv(gym.Env):
     :param safety_angular_speed: angular speed beyond this is a safety trigger (rad/s).
     :param safety_torque: a measured torque beyond this is a safety trigger (N m).
     :param stale_timeout: a sensor stream silent for this long is a safety trigger (s).
+    :param stale_grace: how much longer a stream found stale may take to deliver before it counts as stale (s): a
+        process (or a machine) that wakes up late finds its newest reading old although the next is a few ms away.
     :param state_timeout: how long ``reset()`` waits for the robot's first readings (s).
     :param stand_up_duration: the stand-up's interpolation time (s).
     :param settle_duration: how long the nominal pose is held after standing up (s).
@@ -147,6 +150,7 @@ class HoneyBadgerRealEnv(gym.Env):
         safety_angular_speed: float = C.SAFETY_ANGULAR_SPEED,
         safety_torque: float = C.SAFETY_TORQUE,
         stale_timeout: float = C.STALE_STATE_TIMEOUT,
+        stale_grace: float = C.STALE_STATE_GRACE,
         state_timeout: float = 5.0,
         stand_up_duration: float = C.STAND_UP_DURATION,
         settle_duration: float = 0.25,
@@ -159,12 +163,15 @@ class HoneyBadgerRealEnv(gym.Env):
                             f"{', '.join(valid)}")
         if command_mode not in COMMAND_MODES:
             raise ValueError(f"unknown command_mode {command_mode!r}; choose one of {list(COMMAND_MODES)}")
-        if control_frequency <= 0 or stale_timeout <= 0 or stand_up_duration < 0:
-            raise ValueError("control_frequency and stale_timeout must be positive, stand_up_duration >= 0")
+        if control_frequency <= 0 or stale_timeout <= 0 or stand_up_duration < 0 or stale_grace < 0:
+            raise ValueError(f"control_frequency ({control_frequency}) and stale_timeout ({stale_timeout}) must be "
+                             f"positive, stand_up_duration ({stand_up_duration}) and stale_grace ({stale_grace}) "
+                             ">= 0")
         self.task_name, self.control, self.command_mode = task, control, command_mode
         self.control_dt = 1.0 / control_frequency
         self.kp, self.kd, self.damping_kd = float(kp), float(kd), float(damping_kd)
         self.stale_timeout, self.state_timeout = float(stale_timeout), float(state_timeout)
+        self.stale_grace = float(stale_grace)
         self.stand_up_duration, self.settle_duration = float(stand_up_duration), float(settle_duration)
         self.stand_up_attempts = int(stand_up_attempts)
         self.operator = make_operator(operator)
@@ -251,19 +258,28 @@ class HoneyBadgerRealEnv(gym.Env):
         """The newest readings as a state, the estimator brought up to date; or the stale stream."""
         transport = self.transport
         transport.check()
-        now = time.monotonic()
+        stale = self._stale_streams()
+        if stale:  # silence must last: after a stall, the robot's next reading may be a few ms away
+            deadline = time.monotonic() + self.stale_grace
+            while stale and time.monotonic() < deadline:
+                time.sleep(0.001)
+                stale = self._stale_streams()
+            if stale:
+                return None, f"stale_state:{stale[0]}"
         imus: list[ImuReading] = transport.imu.drain()
         joints: list[JointReading] = transport.joints.drain()
         joint, imu = transport.joints.latest(), transport.imu.latest()
-        if joint is None or now - joint.received > self.stale_timeout:
-            return None, "stale_state:joint_states"
-        if imu is None or now - imu.received > self.stale_timeout:
-            return None, "stale_state:imu"
         self._estimate(imus, joints)
         state = RobotState(joint_pos=joint.position, joint_vel=joint.velocity, joint_torque=joint.effort,
                            quat=imu.orientation, angular_velocity=imu.angular_velocity,
                            linear_acceleration=imu.linear_acceleration, linear_velocity=self.estimator.v.copy())
         return state, None
+
+    def _stale_streams(self) -> list[str]:
+        """:return: the sensor streams (``"joint_states"``, ``"imu"``) with no reading newer than ``stale_timeout``."""
+        now = time.monotonic()
+        return [name for name, queue in (("joint_states", self.transport.joints), ("imu", self.transport.imu))
+                if (r := queue.latest()) is None or now - r.received > self.stale_timeout]
 
     def _estimate(self, imus: list[ImuReading], joints: list[JointReading]) -> None:
         """Run the estimator over each IMU sample, with the newest joint reading received before it."""
@@ -290,13 +306,12 @@ class HoneyBadgerRealEnv(gym.Env):
         deadline = time.monotonic() + self.state_timeout
         while True:
             self.transport.check()
-            now = time.monotonic()
-            stale = [name for name, queue in (("/joint_states", self.transport.joints), ("/imu", self.transport.imu))
-                     if (r := queue.latest()) is None or now - r.received > self.stale_timeout]
+            stale = self._stale_streams()
             if not stale:
                 return
-            if now > deadline:
-                raise RuntimeError(f"no fresh {' and '.join(stale)} within {self.state_timeout} s: is the robot (or "
+            if time.monotonic() > deadline:
+                streams = " and ".join("/" + name for name in stale)
+                raise RuntimeError(f"no fresh {streams} within {self.state_timeout} s: is the robot (or "
                                    "the twin) running on this ROS 2 domain, and CYCLONEDDS_URI set to its network?")
             time.sleep(0.005)
 
