@@ -10,6 +10,11 @@ headline figure against the paper's (``CRITERIA``).
     python benchmarks/paper_sim.py                                  # all six envs, seeds 0 1 2
     python benchmarks/paper_sim.py --envs HoneyBadger-TrackX-JTP-v0 --seeds 0 --steps 5000
     python benchmarks/paper_sim.py --report-only                    # the table from the runs kept
+    python benchmarks/paper_sim.py --envs HoneyBadger-MaxX-JTP-v0 --seeds 0 --eval-every 1000  # and along the way
+
+``--eval-every N`` also evaluates the policy every N steps of the second half of training (``--eval-from``), the
+same evaluation as the final one: how much a run's figure depends on where its training stops. It changes nothing in
+training (its own env, the deterministic policy), and its time is not counted as training time.
 
 Evaluation figures per episode: mean and max forward velocity v_x (body frame), tracking error
 |v_xy - command| (m/s), the yaw drift (the total heading change over the episode, unwrapped: a full circle is 360 deg),
@@ -31,6 +36,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.monitor import Monitor
 
 import honeybadger_gym
@@ -176,6 +182,48 @@ def evaluate(model: CrossQ, env_id: str, env_kwargs: dict[str, Any], seed: int,
     return summary
 
 
+#: The figures a checkpoint evaluation keeps (the headline ones; :func:`evaluate` has them all).
+CHECKPOINT_KEYS = ("mean_vx", "max_vx", "steady_vx", "tracking_error", "yaw_drift_deg", "falls", "safety_triggers",
+                   "action_rate")
+
+
+class CheckpointEvaluation(BaseCallback):
+    """Evaluate the policy every ``every`` steps from step ``start`` on, before the step's update, as the final
+    evaluation does (:func:`evaluate`); the last step is left to the final evaluation.
+
+    :param env_id: the env.
+    :param env_kwargs: its keywords (no curriculum).
+    :param seed: the evaluation's first episode seed.
+    :param commands: TrackXY's commands, or None.
+    :param every: steps between two evaluations.
+    :param start: the first step evaluated.
+    :param total: the training length.
+    """
+
+    def __init__(self, env_id: str, env_kwargs: dict[str, Any], seed: int, commands: list[tuple[float, float]] | None,
+                 every: int, start: int, total: int) -> None:
+        super().__init__()
+        if every <= 0 or start < 0:
+            raise ValueError(f"checkpoint evaluations need every > 0 and start >= 0, got every={every}, start={start}")
+        self.env_id, self.env_kwargs, self.seed, self.commands = env_id, env_kwargs, seed, commands
+        self.every, self.start, self.total = every, start, total
+        #: one dict per evaluation: ``step`` and the figures of ``CHECKPOINT_KEYS``
+        self.results: list[dict[str, Any]] = []
+        #: wall-clock time spent evaluating (s), to take out of the training time
+        self.seconds = 0.0
+
+    def _on_step(self) -> bool:
+        step = self.num_timesteps
+        if step >= self.start and step % self.every == 0 and step < self.total:
+            begin = time.perf_counter()
+            summary = evaluate(self.model, self.env_id, self.env_kwargs, self.seed, self.commands)
+            self.seconds += time.perf_counter() - begin
+            self.results.append({"step": step, **{key: summary[key] for key in CHECKPOINT_KEYS}})
+            print(f"step {step}: eval mean v_x {summary['mean_vx']:.3f} m/s"
+                  + (f", tracking error {summary['tracking_error']:.3f} m/s" if self.commands else ""), flush=True)
+        return True
+
+
 def merge_algo_kwargs(kwargs: dict[str, Any], overrides: dict[str, Any] | None) -> dict[str, Any]:
     """The config's CrossQ keywords with ``overrides`` over them; ``policy_kwargs`` merged key by key.
 
@@ -196,7 +244,8 @@ def merge_algo_kwargs(kwargs: dict[str, Any], overrides: dict[str, Any] | None) 
 def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: int | None = None,
         n_threads: int | None = 1, models: Path | None = None,
         env_overrides: dict[str, Any] | None = None,
-        algo_overrides: dict[str, Any] | None = None, config: str | Path = "crossq") -> dict[str, Any]:
+        algo_overrides: dict[str, Any] | None = None, config: str | Path = "crossq",
+        eval_every: int | None = None, eval_from: int | None = None) -> dict[str, Any]:
     """Train and evaluate one (env, seed); the figures are also written to ``<out>/runs``.
 
     :param env_id: the env.
@@ -209,6 +258,9 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
     :param env_overrides: env keywords over the config's (for experiments; training and evaluation).
     :param algo_overrides: CrossQ keywords over the config's (:func:`merge_algo_kwargs`).
     :param config: the rl_zoo3 config: a shipped one's name (``"crossq"``, ``"crossq_mirror"``) or a YAML file.
+    :param eval_every: if given, also evaluate every this many steps (:class:`CheckpointEvaluation`); the run file
+        keeps them as ``checkpoint_evals``.
+    :param eval_from: the first step so evaluated; None: half the training length.
     :return: the run's summary (evaluation, training falls and safety triggers, wall-clock time).
     """
     kwargs, env_kwargs, config_steps = load_hyperparams(env_id, config)
@@ -221,16 +273,21 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
     env = Monitor(gym.make(env_id, **env_kwargs), str(monitor), info_keywords=keywords)
     model = CrossQ("MlpPolicy", env, seed=seed, n_threads=n_threads, **kwargs)
     code = _code_version()  # the code this process runs (read before the run, which takes minutes)
+    total = steps or config_steps
+    eval_kwargs = {k: v for k, v in env_kwargs.items() if k != "curriculum"}
+    commands = COMPASS if "TrackXY" in env_id else None
+    checkpoints = None
+    if eval_every is not None:
+        checkpoints = CheckpointEvaluation(env_id, eval_kwargs, 10_000 + seed, commands, eval_every,
+                                           total // 2 if eval_from is None else eval_from, total)
     start = time.perf_counter()
-    model.learn(steps or config_steps)
-    seconds = time.perf_counter() - start
+    model.learn(total, callback=checkpoints)
+    seconds = time.perf_counter() - start - (checkpoints.seconds if checkpoints else 0.0)
     env.close()
     if models is not None:
         models.mkdir(parents=True, exist_ok=True)
         model.save(models / f"{env_id}_s{seed}.zip")
     episodes = read_monitor(f"{monitor}.monitor.csv")
-    eval_kwargs = {k: v for k, v in env_kwargs.items() if k != "curriculum"}
-    commands = COMPASS if "TrackXY" in env_id else None
     summary = evaluate(model, env_id, eval_kwargs, 10_000 + seed, commands)
     summary.update(seed=seed, config=str(config), env_overrides=env_overrides or {},
                    algo_overrides=algo_overrides or {},
@@ -239,6 +296,9 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
                    code=code,
                    training_episodes=len(episodes), falls_during_training=sum(bool(e.get("fell")) for e in episodes),
                    safety_during_training=_safety_count(f"{monitor}.monitor.csv"), episodes_log=episodes)
+    if checkpoints is not None:
+        summary["checkpoint_evals"] = checkpoints.results
+        summary["checkpoint_eval_seconds"] = checkpoints.seconds
     if env_kwargs.get("curriculum"):
         summary["curriculum_opened"] = _curriculum_openings(f"{monitor}.monitor.csv")
     (out / "runs").mkdir(exist_ok=True)
@@ -374,6 +434,13 @@ def write_report(results: dict[str, list[dict[str, Any]]], out: Path) -> Path:
                 ends = ", ".join(f"episode {e['episode'] + 1} at step {e['steps']} ({e['cause']})"
                                  for e in r["early_ends"])
                 lines += ["", f"`{env_id}` seed {r['seed']}, eval episodes that ended early: {ends}."]
+            if r.get("checkpoint_evals"):
+                key, name = (("tracking_error", "tracking error") if r.get("per_command") else ("mean_vx", "mean v_x"))
+                along = ", ".join(f"{c['step']}: {c[key]:.2f}" + ("" if not c["falls"] + c["safety_triggers"] else
+                                                               f" ({c['falls'] + c['safety_triggers']} ended early)")
+                                  for c in r["checkpoint_evals"])
+                lines += ["", f"`{env_id}` seed {r['seed']}, eval {name} (m/s) along training: {along}; "
+                              f"at the end ({r['train_steps']}): {r[key]:.2f}."]
             if "curriculum_opened" in r:
                 opened = ", ".join(f"step {s}: ({left}, {right})" for s, left, right in r["curriculum_opened"])
                 lines += ["", f"`{env_id}` seed {r['seed']}, curriculum bins open (left, right; 1 to 4 each) after "
@@ -460,16 +527,23 @@ def main() -> None:
     parser.add_argument("--config", default="crossq",
                         help="rl_zoo3 config: a shipped one's name (crossq, the paper's; crossq_mirror, with mirrored "
                              "replay) or a YAML file (default: crossq)")
+    parser.add_argument("--eval-every", type=int, default=None,
+                        help="also evaluate every N steps (of the second half of training, or from --eval-from)")
+    parser.add_argument("--eval-from", type=int, default=None, help="the first step --eval-every evaluates")
     parser.add_argument("--report-only", action="store_true", help="only write the report from <out>/runs")
     parser.add_argument("--out", type=Path, default=Path("results"))
     args = parser.parse_args()
+    if args.eval_from is not None and args.eval_every is None:
+        parser.error("--eval-from needs --eval-every")
     args.out.mkdir(parents=True, exist_ok=True)
     if not args.report_only:
         for env_id in args.envs:
             for seed in args.seeds:
                 summary = run(env_id, seed, args.steps, args.out, args.learning_starts, args.threads or None,
-                              args.models, args.env_kwargs, args.algo_kwargs, args.config)
-                printable = {k: v for k, v in summary.items() if k not in ("episodes_log", "per_command")}
+                              args.models, args.env_kwargs, args.algo_kwargs, args.config, args.eval_every,
+                              args.eval_from)
+                printable = {k: v for k, v in summary.items()
+                             if k not in ("episodes_log", "per_command", "checkpoint_evals")}
                 print(json.dumps(printable), flush=True)
     print(f"wrote {write_report(load_runs(args.out), args.out)}")
 

@@ -175,3 +175,27 @@ def test_evaluation_names_why_an_episode_ended_early(tmp_path):
     assert ("`HoneyBadger-MaxX-JTP-v0` seed 6, eval v_x after the first second from standing: 1.51 m/s (over the "
             "whole episodes 1.48).") in maxx_report
     assert "| `HoneyBadger-TrackXY-CPG-v0` | 1 | 400 |" in report and " | 0 | 2 | 0 | 0 | " in report
+
+
+def test_checkpoint_evaluations_leave_training_as_it_was(tmp_path):
+    """``--eval-every``: the policy evaluated along the way, and training exactly what it is without them."""
+    paper_sim = _paper_sim_module()
+    env_id, overrides = "HoneyBadger-TrackX-CPG-v0", {"learning_starts": 60, "batch_size": 32}
+    plain = paper_sim.run(env_id, 0, 150, tmp_path / "plain", algo_overrides=overrides)
+    along = paper_sim.run(env_id, 0, 150, tmp_path / "along", algo_overrides=overrides, eval_every=50, eval_from=50)
+    assert [c["step"] for c in along["checkpoint_evals"]] == [50, 100]  # the last step is the final evaluation's
+    assert "checkpoint_evals" not in plain
+    for key in ("mean_vx", "max_vx", "yaw_drift_deg", "action_rate", "falls_during_training", "training_episodes"):
+        assert along[key] == plain[key], key
+    assert [e["return"] for e in along["episodes_log"]] == [e["return"] for e in plain["episodes_log"]]
+    # step 50 is still the random phase: its policy is the untrained one, not the final one
+    assert along["checkpoint_evals"][0]["mean_vx"] != along["mean_vx"]
+    assert 0.0 < along["checkpoint_eval_seconds"] and along["train_seconds"] > 0.0
+    report = paper_sim.write_report(paper_sim.load_runs(tmp_path / "along"), tmp_path / "along").read_text()
+    (line,) = [x for x in report.splitlines() if "along training" in x]
+    assert line.startswith(f"`{env_id}` seed 0, eval mean v_x (m/s) along training: 50: "
+                           f"{along['checkpoint_evals'][0]['mean_vx']:.2f}")
+    assert f", 100: {along['checkpoint_evals'][1]['mean_vx']:.2f}" in line
+    assert line.endswith(f"; at the end (150): {along['mean_vx']:.2f}.")
+    with pytest.raises(ValueError, match="every > 0"):
+        paper_sim.CheckpointEvaluation(env_id, {}, 0, None, 0, 0, 150)
