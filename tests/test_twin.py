@@ -344,11 +344,13 @@ first, stall = float(sys.argv[3]), float(sys.argv[4])
 time.sleep(first)
 for _ in range(times):
     os.kill(twin_pid, signal.SIGSTOP)
-    os.kill(test_pid, signal.SIGSTOP)
-    time.sleep(stall)
-    os.kill(test_pid, signal.SIGCONT)
-    time.sleep(0.004)
-    os.kill(twin_pid, signal.SIGCONT)
+    try:
+        os.kill(test_pid, signal.SIGSTOP)
+        time.sleep(stall)
+    finally:  # whatever happens, neither stays frozen
+        os.kill(test_pid, signal.SIGCONT)
+        time.sleep(0.004)
+        os.kill(twin_pid, signal.SIGCONT)
     time.sleep(0.5)
 print("done", flush=True)
 """
