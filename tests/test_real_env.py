@@ -331,6 +331,8 @@ def test_bad_keywords_are_named():
         HoneyBadgerRealEnv(transport=FakeRobot(), command_mode="torque")
     with pytest.raises(ValueError, match="operator"):
         HoneyBadgerRealEnv(transport=FakeRobot(), operator="robot")
+    with pytest.raises(ValueError, match=r"stale_grace \(-0.01\) >= 0"):
+        HoneyBadgerRealEnv(transport=FakeRobot(), stale_grace=-0.01)
     with pytest.raises(ValueError, match="transport"):
         make_transport("zenoh")
 
