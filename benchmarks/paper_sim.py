@@ -188,8 +188,8 @@ CHECKPOINT_KEYS = ("mean_vx", "max_vx", "steady_vx", "tracking_error", "yaw_drif
 
 
 class CheckpointEvaluation(BaseCallback):
-    """Evaluate the policy every ``every`` steps from step ``start`` on, before the step's update, as the final
-    evaluation does (:func:`evaluate`); the last step is left to the final evaluation.
+    """Evaluate the policy every ``every`` steps from step ``start`` on (before that step's update) with the final
+    evaluation's :func:`evaluate`; the last step is left to the final evaluation itself.
 
     :param env_id: the env.
     :param env_kwargs: its keywords (no curriculum).
@@ -291,7 +291,7 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
     summary = evaluate(model, env_id, eval_kwargs, 10_000 + seed, commands)
     summary.update(seed=seed, config=str(config), env_overrides=env_overrides or {},
                    algo_overrides=algo_overrides or {},
-                   train_steps=steps or config_steps,
+                   train_steps=total,
                    train_seconds=seconds, compiled_updates=bool(getattr(model, "_compiled", False)),
                    code=code,
                    training_episodes=len(episodes), falls_during_training=sum(bool(e.get("fell")) for e in episodes),
@@ -436,9 +436,11 @@ def write_report(results: dict[str, list[dict[str, Any]]], out: Path) -> Path:
                 lines += ["", f"`{env_id}` seed {r['seed']}, eval episodes that ended early: {ends}."]
             if r.get("checkpoint_evals"):
                 key, name = (("tracking_error", "tracking error") if r.get("per_command") else ("mean_vx", "mean v_x"))
-                along = ", ".join(f"{c['step']}: {c[key]:.2f}" + ("" if not c["falls"] + c["safety_triggers"] else
-                                                               f" ({c['falls'] + c['safety_triggers']} ended early)")
-                                  for c in r["checkpoint_evals"])
+                points = []
+                for c in r["checkpoint_evals"]:
+                    ended = c["falls"] + c["safety_triggers"]
+                    points.append(f"{c['step']}: {c[key]:.2f}" + (f" ({ended} ended early)" if ended else ""))
+                along = ", ".join(points)
                 lines += ["", f"`{env_id}` seed {r['seed']}, eval {name} (m/s) along training: {along}; "
                               f"at the end ({r['train_steps']}): {r[key]:.2f}."]
             if "curriculum_opened" in r:

@@ -334,7 +334,6 @@ def test_a_nan_action_never_reaches_the_twin(dds_domain, command_mode, mode):
             client.close()
 
 
-
 #: Freezes a test process and the twin for a while, then lets them go on: the test process first, the twin a
 #: little later (a shared machine's hypervisor stalling both, as `steal` time in /proc/stat shows it does here).
 STALL_SCRIPT = """
