@@ -1,0 +1,66 @@
+"""benchmarks/policy_gait.py: the gait figures of known action sequences, and the command line on a saved model."""
+
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "policy_gait.py"
+
+
+@pytest.fixture(scope="module")
+def gait():
+    spec = importlib.util.spec_from_file_location("policy_gait", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_a_clipped_5_hz_trot_reads_as_5_hz_at_8_steps_with_its_edges_counted(gait):
+    t = np.arange(360) / 40.0
+    wave = np.clip(1.3 * np.sin(2 * np.pi * 5.0 * t), -1.0, 1.0)
+    actions = np.stack([wave, -wave, 0.5 * wave + 0.2, np.zeros_like(t)], axis=1)
+    g = gait.gait_figures(actions, 40.0)
+    assert g["frequency_hz"] == pytest.approx(5.0)
+    assert g["period_steps"] == pytest.approx(8.0)
+    np.testing.assert_allclose(g["half_range"][:2], 1.0)
+    assert g["half_range"][2] == pytest.approx(0.5) and g["half_range"][3] == 0.0
+    assert g["mean"][2] == pytest.approx(0.2, abs=1e-9)
+    # sin(2 pi 5 t) at 40 Hz takes the values 0, +-0.707, +-1: 1.3 x 0.707 = 0.92 stays inside, +-1.3 clips
+    assert g["saturated"][0] == pytest.approx(0.25) and g["saturated"][2] == 0.0 and g["saturated"][3] == 0.0
+    assert g["saturated_all"] == pytest.approx((0.25 + 0.25) / 4)
+
+
+def test_the_frequency_is_the_strongest_one_and_none_for_a_held_pose(gait):
+    t = np.arange(400) / 40.0
+    slow_and_fast = np.stack([0.3 * np.sin(2 * np.pi * 1.0 * t) + 0.6 * np.sin(2 * np.pi * 3.0 * t)] * 3, axis=1)
+    assert gait.gait_figures(slow_and_fast, 40.0)["frequency_hz"] == pytest.approx(3.0)
+    held = gait.gait_figures(np.full((100, 12), 0.4), 40.0)
+    assert held["frequency_hz"] is None and held["period_steps"] is None
+    assert held["saturated_all"] == 0.0
+    with pytest.raises(ValueError, match="shape"):
+        gait.gait_figures(np.zeros(12), 40.0)
+
+
+def test_command_line_reads_a_saved_model(tmp_path):
+    import gymnasium as gym
+
+    import honeybadger_gym  # noqa: F401
+    from sb3_crossq_loco import CrossQ
+    from sb3_crossq_loco.configs import load_hyperparams
+
+    env_id = "HoneyBadger-MaxX-JTP-v0"
+    model = CrossQ("MlpPolicy", gym.make(env_id, **load_hyperparams(env_id)[1]), seed=0)
+    model.save(tmp_path / "model.zip")
+    png = tmp_path / "gait.png"
+    result = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / "model.zip"), "--env", env_id,
+                             "--seeds", "3", "--png", str(png)], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "seed 3: " in result.stdout and "fr_j0=" in result.stdout and "at the box's edge" in result.stdout
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    missing = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / "none.zip")], capture_output=True,
+                             text=True, timeout=120)
+    assert missing.returncode == 2 and "no model file at" in missing.stderr
