@@ -21,6 +21,26 @@ from honeybadger_gym import constants as C
 # pytester: tests/test_realtime_plugin.py runs the plugin on throwaway test files
 pytest_plugins = ["pytester", "realtime_plugin"]
 
+BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
+
+
+@pytest.fixture(scope="session")
+def load_benchmark():
+    """A loader of the scripts in ``benchmarks/``: ``load_benchmark("paper_sim")`` executes
+    ``benchmarks/paper_sim.py`` afresh and returns it as a module (registered in ``sys.modules``, where
+    dataclasses look their module up)."""
+    import importlib.util
+    import sys
+
+    def _load(name):
+        spec = importlib.util.spec_from_file_location(name, BENCHMARKS / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+        return module
+
+    return _load
+
 
 # A fresh DDS domain per test, from a random start per session, so parallel sessions rarely meet.
 _DOMAIN_IDS = itertools.count(random.SystemRandom().randrange(100, 200))

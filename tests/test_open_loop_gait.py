@@ -1,6 +1,5 @@
 """benchmarks/open_loop_gait.py: its gait families are trots, and a known gait walks at its measured speed."""
 
-import importlib.util
 import math
 import subprocess
 import sys
@@ -18,11 +17,8 @@ SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "open_loop_gait.py
 
 
 @pytest.fixture(scope="module")
-def gait():
-    spec = importlib.util.spec_from_file_location("open_loop_gait", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def gait(load_benchmark):
+    return load_benchmark("open_loop_gait")
 
 
 def test_jtp_family_is_a_mirrored_trot(gait):

@@ -12,7 +12,7 @@ SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "paper_sim.py"
 ENV = "HoneyBadger-TrackXY-CPG-v0"
 
 
-def test_paper_sim_smoke(tmp_path):
+def test_paper_sim_smoke(tmp_path, load_benchmark):
     # the shipped mirror config: its plumbing, and mirrored replay on a real env, in one short run
     result = subprocess.run(
         [sys.executable, str(SCRIPT), "--envs", ENV, "--seeds", "0", "--steps", "150", "--learning-starts", "100",
@@ -41,7 +41,7 @@ def test_paper_sim_smoke(tmp_path):
     assert again.returncode == 0, again.stderr[-2000:]
     assert (tmp_path / "sim_results.md").read_text() == report
     # the report ends with the marker; hand-written notes below it survive a rewrite, what is above it is replaced
-    module = _paper_sim_module()
+    module = load_benchmark("paper_sim")
     assert report.endswith(f"\n\n{module.NOTES_MARKER}\n")
     notes = f"{module.NOTES_MARKER}\n\n## Why\n\nBecause.\n"
     (tmp_path / "sim_results.md").write_text("# an old table\n\n" + notes)
@@ -54,18 +54,8 @@ def test_paper_sim_smoke(tmp_path):
     assert (tmp_path / "sim_results.md").read_text() == report
 
 
-def _paper_sim_module():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("paper_sim", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # its dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_algo_kwargs_merge_over_the_config_and_policy_kwargs_key_by_key():
-    paper_sim = _paper_sim_module()
+def test_algo_kwargs_merge_over_the_config_and_policy_kwargs_key_by_key(load_benchmark):
+    paper_sim = load_benchmark("paper_sim")
     from sb3_crossq_loco.configs import load_hyperparams
 
     kwargs, _, _ = load_hyperparams("HoneyBadger-TrackX-CPG-v0")
@@ -81,11 +71,11 @@ def test_algo_kwargs_merge_over_the_config_and_policy_kwargs_key_by_key():
     assert paper_sim.merge_algo_kwargs(kwargs, None) == kwargs
 
 
-def test_yaw_drift_counts_whole_turns():
+def test_yaw_drift_counts_whole_turns(load_benchmark):
     """A robot circling at 0.54 rad/s turns 310 deg in 10 s; a wrapped difference would read 50 deg."""
     import math
 
-    paper_sim = _paper_sim_module()
+    paper_sim = load_benchmark("paper_sim")
     rate, dt = 0.54, 1 / 40
     headings = [math.remainder(0.3 + rate * dt * k, 2 * math.pi) for k in range(401)]
     assert math.degrees(paper_sim.turned(headings)) == pytest.approx(math.degrees(rate * 10), rel=1e-9)
@@ -96,9 +86,9 @@ def test_yaw_drift_counts_whole_turns():
     assert paper_sim.turned([1.0]) == 0.0
 
 
-def test_curriculum_openings_are_read_from_the_monitor_file(tmp_path):
+def test_curriculum_openings_are_read_from_the_monitor_file(tmp_path, load_benchmark):
     """The steps at which the curriculum's bins opened, from the Monitor's ``curriculum_open_bins`` column."""
-    paper_sim = _paper_sim_module()
+    paper_sim = load_benchmark("paper_sim")
     path = tmp_path / "run.monitor.csv"
     path.write_text('#{"t_start": 0}\nr,l,t,fell,safety_trigger,curriculum_open_bins\n'
                     "1.0,400,1.0,False,,\"(1, 1)\"\n2.0,400,2.0,False,,\"(1, 2)\"\n"
@@ -106,9 +96,9 @@ def test_curriculum_openings_are_read_from_the_monitor_file(tmp_path):
     assert paper_sim._curriculum_openings(str(path)) == [(800, 1, 2), (1400, 2, 2)]
 
 
-def test_the_papers_figures_are_checked_exactly_on_each_run():
+def test_the_papers_figures_are_checked_exactly_on_each_run(load_benchmark):
     """A seed at 0.4496 m/s is short of TrackX's 0.45 though it prints as 0.45; bounds are inclusive."""
-    paper_sim = _paper_sim_module()
+    paper_sim = load_benchmark("paper_sim")
     speed, eval_falls, training_falls = paper_sim.CRITERIA["HoneyBadger-TrackX-CPG-v0"]
     assert [speed.met({"mean_vx": v}) for v in (0.4496, 0.45, 0.7, 1.0, 1.01)] == [False, True, True, True, False]
     assert eval_falls.met({"falls": 0}) and not eval_falls.met({"falls": 1})
@@ -131,11 +121,11 @@ class _ConstantPolicy:
         return self.action, None
 
 
-def test_evaluation_names_why_an_episode_ended_early(tmp_path):
+def test_evaluation_names_why_an_episode_ended_early(tmp_path, load_benchmark):
     """A constant action that bends a rear j1 onto its limit ends the CPG's episodes by a safety trigger after about
     0.7 s; one that pushes every foot forward tips the trot over; a trot in place lasts the whole 10 s. The report
     says which episode ended when and why, for the forward tasks as for TrackXY."""
-    paper_sim = _paper_sim_module()
+    paper_sim = load_benchmark("paper_sim")
     onto_the_limit = [1, -1, 0, 1, 1, -1, 0, 1, -1, 1, 0, -1]
     summary = paper_sim.evaluate(_ConstantPolicy(onto_the_limit), "HoneyBadger-TrackXY-CPG-v0", {}, 0,
                                  paper_sim.COMPASS[:2])
@@ -177,9 +167,9 @@ def test_evaluation_names_why_an_episode_ended_early(tmp_path):
     assert "| `HoneyBadger-TrackXY-CPG-v0` | 1 | 400 |" in report and " | 0 | 2 | 0 | 0 | " in report
 
 
-def test_checkpoint_evaluations_leave_training_as_it_was(tmp_path):
+def test_checkpoint_evaluations_leave_training_as_it_was(tmp_path, load_benchmark):
     """``--eval-every``: the policy evaluated along the way, and training exactly what it is without them."""
-    paper_sim = _paper_sim_module()
+    paper_sim = load_benchmark("paper_sim")
     env_id, overrides = "HoneyBadger-TrackX-CPG-v0", {"learning_starts": 60, "batch_size": 32}
     plain = paper_sim.run(env_id, 0, 150, tmp_path / "plain", algo_overrides=overrides)
     along = paper_sim.run(env_id, 0, 150, tmp_path / "along", algo_overrides=overrides, eval_every=50, eval_from=50)

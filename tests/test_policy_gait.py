@@ -1,6 +1,5 @@
 """benchmarks/policy_gait.py: the gait figures of known action sequences, and the command line on a saved model."""
 
-import importlib.util
 import subprocess
 import sys
 from pathlib import Path
@@ -12,11 +11,8 @@ SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "policy_gait.py"
 
 
 @pytest.fixture(scope="module")
-def gait():
-    spec = importlib.util.spec_from_file_location("policy_gait", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def gait(load_benchmark):
+    return load_benchmark("policy_gait")
 
 
 def test_a_clipped_5_hz_trot_reads_as_5_hz_at_8_steps_with_its_edges_counted(gait):
