@@ -6,7 +6,8 @@ standing: the dominant frequency of the gait (the peak of the actions' summed sp
 steps, since a policy's limit cycle can lock to the control rate), each joint's half range and mean in units of the
 action box, and how often each joint's action sits at the box's edge. Beside ``open_loop_gait.py`` (the fastest
 open-loop trot the action space allows) it tells a policy that is at the env's ceiling from one that settled in a
-slower gait.
+slower gait. JTP's actions are joint offsets; the CPG's are foot offsets (x, y, z) on top of its own trot clock, whose
+frequency is fixed, so for the CPG the frequency read is the offsets'.
 
     python benchmarks/paper_sim.py --envs HoneyBadger-MaxX-JTP-v0 --seeds 6 --models models
     python benchmarks/policy_gait.py models/HoneyBadger-MaxX-JTP-v0_s6.zip --env HoneyBadger-MaxX-JTP-v0 --png gait.png
@@ -128,7 +129,11 @@ def main() -> None:
     model = CrossQ.load(args.model, device="cpu")
     hz = C.CONTROL_FREQUENCY
     dim = env.action_space.shape[0]
-    names = list(C.JOINT_NAMES) if dim == C.NUM_JOINTS else [f"a{i}" for i in range(dim)]
+    # JTP acts on the joints; the CPG on each foot's (x, y, z) offset
+    per_leg = ("j0", "j1", "j2") if env.unwrapped.control == "jtp" else ("x", "y", "z")
+    names = [f"{leg}_{axis}" for leg in C.LEG_NAMES for axis in per_leg]
+    if len(names) != dim:
+        names = [f"a{i}" for i in range(dim)]
     actions = np.zeros((0, dim))
     for seed in args.seeds:
         actions, vx = rollout(model, env, seed)
