@@ -40,7 +40,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.monitor import Monitor
 
 import honeybadger_gym
-from honeybadger_gym.constants import CONTROL_FREQUENCY, MAX_EPISODE_STEPS
+from honeybadger_gym.constants import MAX_EPISODE_STEPS, STARTUP_STEPS
 from sb3_crossq_loco import CrossQ
 from sb3_crossq_loco.configs import load_hyperparams
 from sb3_crossq_loco.evaluation import plot_learning_curve, read_monitor
@@ -54,8 +54,6 @@ PAPER = {
     "HoneyBadger-TrackXY-JTP-v0": "tracks x and y only with the curriculum (fails and falls up to 30x without)",
     "HoneyBadger-TrackXY-CPG-v0": "tracks both directions",
 }
-#: Eval steps from standing that ``steady_vx`` leaves out: the first second.
-STARTUP_STEPS = int(CONTROL_FREQUENCY)
 COMPASS = [(0.5 * math.cos(k * math.pi / 4), 0.5 * math.sin(k * math.pi / 4)) for k in range(8)]
 
 

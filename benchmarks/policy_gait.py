@@ -29,8 +29,6 @@ from sb3_crossq_loco.configs import load_hyperparams
 
 #: An action at least this far out (of the box's [-1, 1]) counts as at the box's edge.
 SATURATED = 0.95
-#: Control steps left out at an episode's start (the start from standing), as ``paper_sim.py``'s ``steady_vx``.
-STARTUP_STEPS = int(round(C.CONTROL_FREQUENCY))
 
 
 def gait_figures(actions: np.ndarray, control_hz: float = C.CONTROL_FREQUENCY) -> dict[str, Any]:
@@ -137,13 +135,13 @@ def main() -> None:
     actions = np.zeros((0, dim))
     for seed in args.seeds:
         actions, vx = rollout(model, env, seed)
-        if len(actions) <= STARTUP_STEPS + 4:
+        if len(actions) <= C.STARTUP_STEPS + 4:
             print(f"seed {seed}: the episode ended after {len(actions)} steps, too short for a gait")
             continue
-        g = gait_figures(actions[STARTUP_STEPS:], hz)
+        g = gait_figures(actions[C.STARTUP_STEPS:], hz)
         freq = "none (the actions do not change)" if g["frequency_hz"] is None else (
             f"{g['frequency_hz']:.2f} Hz ({g['period_steps']:.1f} control steps per cycle)")
-        print(f"seed {seed}: {len(actions)} steps, mean v_x after the first second {np.mean(vx[STARTUP_STEPS:]):.3f} "
+        print(f"seed {seed}: {len(actions)} steps, mean v_x after the first second {np.mean(vx[C.STARTUP_STEPS:]):.3f} "
               f"m/s; gait {freq}; actions at the box's edge {100 * g['saturated_all']:.1f} % of the time")
         for label in ("half_range", "mean", "saturated"):
             print(f"  {label:10s} " + " ".join(f"{n}={x:+.2f}" for n, x in zip(names, g[label])))

@@ -218,6 +218,8 @@ JOINT_LIMIT_MARGIN: Final = math.radians(5.0)
 EPISODE_SECONDS_SIM: Final = 10.0
 EPISODE_SECONDS_ROBOT: Final = 20.0
 MAX_EPISODE_STEPS: Final = int(round(EPISODE_SECONDS_SIM * CONTROL_FREQUENCY))
+#: Evaluations: the control steps of an episode's start from standing (its first second) that a steady speed leaves out.
+STARTUP_STEPS: Final = int(round(1.0 * CONTROL_FREQUENCY))
 #: Omnidirectional curriculum (appendix): bins per half circle, and the fraction of the target
 #: velocity an episode must reach to open the next bin. "Reaches" is read as: the velocity along the
 #: command, averaged over a sliding window of CURRICULUM_WINDOW_S (1 s, four to five gait cycles, so
