@@ -130,8 +130,6 @@ def main() -> None:
     # JTP acts on the joints; the CPG on each foot's (x, y, z) offset
     per_leg = ("j0", "j1", "j2") if env.unwrapped.control == "jtp" else ("x", "y", "z")
     names = [f"{leg}_{axis}" for leg in C.LEG_NAMES for axis in per_leg]
-    if len(names) != dim:
-        names = [f"a{i}" for i in range(dim)]
     actions = np.zeros((0, dim))
     for seed in args.seeds:
         actions, vx = rollout(model, env, seed)
