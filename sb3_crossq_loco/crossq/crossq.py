@@ -135,6 +135,12 @@ class CrossQ(OffPolicyAlgorithm):
         ``observation_sign``, ``action_perm`` and ``action_sign``: the mirror of ``x`` is ``sign * x[perm]``.
         The maps are saved with the model. Needs flat ``Box`` observations and no ``VecNormalize`` (its running
         mean is not mirror-symmetric). Default ``False`` (the paper's CrossQ).
+    :param symmetric_actor: Make the actor mirror-equivariant, ``pi(M o) = M pi(o)`` exactly
+        (:meth:`sb3_crossq_loco.crossq.policies.Actor.set_mirror`: the average of the network's answer for ``o`` and
+        the mirror of its answer for ``M o``), with the env's ``mirror_maps`` as for ``mirror_augmentation``, which it
+        may be combined with. The policy then has no side to prefer: a turn one way is as likely as the same turn the
+        other way. About twice the actor's cost per update, and the hand-written actor update does not apply (the
+        autograd one does). Not with gSDE. Default ``False`` (the paper's CrossQ).
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -179,6 +185,7 @@ class CrossQ(OffPolicyAlgorithm):
         use_fused_critic: bool = True,
         use_fused_actor: bool = True,
         mirror_augmentation: bool = False,
+        symmetric_actor: bool = False,
     ) -> None:
         kwargs = policy_kwargs or {}
         norm = kwargs.get("norm", "batch_renorm")
@@ -204,6 +211,11 @@ class CrossQ(OffPolicyAlgorithm):
         if not isinstance(mirror_augmentation, bool):
             raise ValueError(f"mirror_augmentation must be True or False, got {mirror_augmentation!r}")
         self.mirror_augmentation = mirror_augmentation
+        if not isinstance(symmetric_actor, bool):
+            raise ValueError(f"symmetric_actor must be True or False, got {symmetric_actor!r}")
+        if symmetric_actor and use_sde:
+            raise ValueError("symmetric_actor=True does not work with gSDE (use_sde=True): its noise is not mirrored")
+        self.symmetric_actor = symmetric_actor
         self.mirror_arrays: tuple[np.ndarray, ...] | None = None  # (obs perm, obs sign, action perm, action sign)
         self._mirror: tuple[th.Tensor, ...] | None = None
         super().__init__(
@@ -277,25 +289,32 @@ class CrossQ(OffPolicyAlgorithm):
         self._setup_compile()
 
     def _setup_mirror(self) -> None:
-        """Read the env's ``mirror_maps`` (or the saved ones) and check them, for ``mirror_augmentation``."""
+        """Read the env's ``mirror_maps`` (or the saved ones) and check them, for ``mirror_augmentation`` and
+        ``symmetric_actor``; give the actor its mirror if ``symmetric_actor``.
+        """
         self._mirror = None
-        if not self.mirror_augmentation:
+        symmetric_actor = getattr(self, "symmetric_actor", False)  # models saved before it have no such attribute
+        self.policy.actor.set_mirror(None)
+        options = [name for name, on in (("mirror_augmentation", self.mirror_augmentation),
+                                         ("symmetric_actor", symmetric_actor)) if on]
+        if not options:
             return
+        what = " and ".join(f"{name}=True" for name in options)
         if self._vec_normalize_env is not None:
-            raise ValueError("mirror_augmentation=True does not work with VecNormalize: its running mean and "
+            raise ValueError(f"{what} does not work with VecNormalize: its running mean and "
                              "variance are not mirror-symmetric, so a normalised observation has no mirror image")
         obs_space, action_space = self.observation_space, self.action_space
         if not (isinstance(obs_space, spaces.Box) and len(obs_space.shape) == 1):
-            raise ValueError(f"mirror_augmentation=True needs a flat Box observation space, got {obs_space}")
+            raise ValueError(f"{what} needs a flat Box observation space, got {obs_space}")
         if self.mirror_arrays is None:
             if self.env is None:
-                raise ValueError("mirror_augmentation=True needs the env (for its mirror_maps) or a saved model's maps")
+                raise ValueError(f"{what} needs the env (for its mirror_maps) or a saved model's maps")
             try:
                 maps = self.env.get_attr("mirror_maps", indices=0)[0]
             except AttributeError as error:
                 env_id = getattr(self.env.get_attr("spec", indices=0)[0], "id", "this env")
                 raise ValueError(
-                    "mirror_augmentation=True needs an env with a mirror_maps attribute (observation_perm, "
+                    f"{what} needs an env with a mirror_maps attribute (observation_perm, "
                     f"observation_sign, action_perm, action_sign); {env_id} has none"
                 ) from error
             names = ("observation_perm", "observation_sign", "action_perm", "action_sign")
@@ -310,12 +329,22 @@ class CrossQ(OffPolicyAlgorithm):
         low, high = action_space.low.reshape(-1), action_space.high.reshape(-1)  # type: ignore[attr-defined]
         if not (np.allclose(low, -high) and np.allclose(high[action_perm], high)):
             # the buffer holds actions scaled to [-1, 1]: the mirror commutes with that scaling only then
-            raise ValueError("mirror_augmentation=True needs an action box centred on 0 that the mirror maps onto "
+            raise ValueError(f"{what} needs an action box centred on 0 that the mirror maps onto "
                              f"itself, got low {low}, high {high}")
-        self._mirror = tuple(
+        if symmetric_actor:
+            for what_map, perm, sign in (("observation", obs_perm, obs_sign), ("action", action_perm, action_sign)):
+                if not (np.array_equal(perm[perm], np.arange(perm.size)) and np.all(sign[perm] * sign == 1)):
+                    raise ValueError(f"symmetric_actor=True needs the {what_map} mirror to be an involution "
+                                     "(mirroring twice gives the input back): perm[perm] must be the identity and "
+                                     f"sign[perm] * sign all +1, got perm {perm}, sign {sign}")
+        mirror = tuple(
             th.as_tensor(a, dtype=th.long if i % 2 == 0 else th.float32, device=self.device)
             for i, a in enumerate(self.mirror_arrays)
         )
+        if self.mirror_augmentation:
+            self._mirror = mirror
+        if symmetric_actor:
+            self.policy.actor.set_mirror(mirror)  # type: ignore[arg-type]
 
     def _mirror_batch(
         self, obs: th.Tensor, actions: th.Tensor, next_obs: th.Tensor
@@ -502,6 +531,7 @@ class CrossQ(OffPolicyAlgorithm):
         self._fused_actor = (
             self.use_fused_actor
             and type(self)._actor_loss is CrossQ._actor_loss
+            and self.actor.mirror is None
             and supports_fused_actor(self.actor, self.critic)
         )
         if compile_now and not self.use_sde:

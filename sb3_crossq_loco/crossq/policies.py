@@ -564,6 +564,22 @@ class Actor(_NormLayers, BasePolicy):
             self.mu = nn.Linear(last_layer_dim, action_dim)
             self.log_std = nn.Linear(last_layer_dim, action_dim)  # type: ignore[assignment]
         self._flat = _is_flat(self.features_extractor, observation_space)
+        self.mirror: tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor] | None = None
+
+    def set_mirror(self, mirror: tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor] | None) -> None:
+        """Make the actor mirror-equivariant, ``pi(M o) = M pi(o)``, or plain again (``None``).
+
+        With a mirror, the mean and the log-std of the action distribution are the averages of the network's output
+        for ``o`` and the mirror image of its output for ``M o`` (one pass over both, so the normalisation layers'
+        batch statistics are those of a mirror-symmetric batch). The mirror of ``x`` is ``sign * x[perm]``; both
+        maps must be involutions (mirroring twice gives ``x`` back), as a left-right mirror is.
+
+        :param mirror: ``(observation_perm, observation_sign, action_perm, action_sign)`` as tensors (permutations
+            as ``long``, signs as ``float``), or ``None``
+        """
+        if mirror is not None and self.use_sde:
+            raise ValueError("a mirror-equivariant actor does not work with gSDE (its noise is not mirrored)")
+        self.mirror = mirror
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -630,8 +646,17 @@ class Actor(_NormLayers, BasePolicy):
 
         :param obs: Observation batch
         :param train: See :meth:`latent`
-        :return: Mean, log standard deviation (clamped to [-20, 2], or the gSDE log-std) and extra keyword arguments
+        :return: Mean, log standard deviation (clamped to [-20, 2], or the gSDE log-std) and extra keyword arguments;
+            mirror-equivariant after :meth:`set_mirror`
         """
+        if self.mirror is not None:
+            obs_perm, obs_sign, action_perm, action_sign = self.mirror
+            n = obs.shape[0]  # type: ignore[union-attr]
+            latent_pi = self.latent(th.cat([obs, obs[:, obs_perm] * obs_sign]), train)  # type: ignore[index]
+            mean_actions, raw_log_std = self.mu(latent_pi), self.log_std(latent_pi)  # type: ignore[operator]
+            mean_actions = 0.5 * (mean_actions[:n] + mean_actions[n:, action_perm] * action_sign)
+            log_std = 0.5 * (raw_log_std[:n] + raw_log_std[n:, action_perm])
+            return mean_actions, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX), {}
         latent_pi = self.latent(obs, train)
         mean_actions = self.mu(latent_pi)
         if self.use_sde:
