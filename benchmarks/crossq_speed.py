@@ -52,6 +52,7 @@ def make_env(env_id: str) -> gym.Env:
 def algorithms(
     env_id: str, learning_starts: int, policy_delay: int = 3, autograd: bool = False, sbx: bool = False,
     mirror: bool = False,
+    symmetric_actor: bool = False,
 ) -> dict[str, Callable[[int], BaseAlgorithm]]:
     """Constructors of the compared algorithms (``seed -> model``).
 
@@ -64,6 +65,8 @@ def algorithms(
         networks (256x256 actor and critics, batch renormalisation in both, as ours)
     :param mirror: Also benchmark ``CrossQ(mirror_augmentation=True)`` (compiled updates, the env's mirror maps
         applied to half of each batch)
+    :param symmetric_actor: Also benchmark ``CrossQ(symmetric_actor=True)`` (compiled updates; the actor's pass over
+        each observation and its mirror image, through autograd)
     :return: Name -> constructor
     """
     crossq = dict(learning_rate=5e-3, batch_size=128, learning_starts=learning_starts, policy_delay=policy_delay)
@@ -103,6 +106,11 @@ def algorithms(
             "MlpPolicy", make_env(env_id), policy_kwargs=NET, seed=seed, use_compile=True, mirror_augmentation=True,
             **crossq
         )
+    if symmetric_actor:
+        algos["crossq (ours, symmetric actor)"] = lambda seed: CrossQ(
+            "MlpPolicy", make_env(env_id), policy_kwargs=NET, seed=seed, use_compile=True, symmetric_actor=True,
+            **crossq
+        )
     if autograd:
         algos["crossq (ours, autograd)"] = lambda seed: CrossQ(
             "MlpPolicy", make_env(env_id), policy_kwargs=NET, seed=seed, use_compile=False, use_fused_critic=False,
@@ -122,7 +130,8 @@ def bench(args: argparse.Namespace, threads: int) -> dict[str, Any]:
     models = {}
     # JAX takes every core whatever torch's thread count: SBX only in the turns with as many threads as cores
     sbx = args.sbx and threads == (os.cpu_count() or threads)
-    makers = algorithms(args.env, args.learning_starts, args.policy_delay, args.autograd, sbx, args.mirror)
+    makers = algorithms(args.env, args.learning_starts, args.policy_delay, args.autograd, sbx, args.mirror,
+                        args.symmetric_actor)
     if args.no_sac:
         makers.pop("SAC-20")
     for name, make in makers.items():
@@ -173,6 +182,7 @@ def main() -> None:
     parser.add_argument("--policy-delay", type=int, default=3, help="CrossQ policy_delay (3: sb3_contrib's default)")
     parser.add_argument("--no-sac", action="store_true", help="skip SAC-20 (slow)")
     parser.add_argument("--mirror", action="store_true", help="also time CrossQ(mirror_augmentation=True)")
+    parser.add_argument("--symmetric-actor", action="store_true", help="also time CrossQ(symmetric_actor=True)")
     parser.add_argument("--sbx", action="store_true",
                         help="also time SBX's JAX CrossQ (needs sbx-rl and jax; only with as many threads as cores)")
     parser.add_argument("--json", default=None, help="write the results to this file")

@@ -1,0 +1,108 @@
+"""CrossQ(symmetric_actor=True): an actor that is mirror-equivariant by construction, pi(M o) = M pi(o)."""
+
+import numpy as np
+import pytest
+import torch as th
+from test_crossq import FAST as SMALL  # the small CrossQ of the other CrossQ tests
+from test_crossq import one_thread  # noqa: F401  (autouse: one torch thread, as there)
+from test_crossq_mirror import RightOnlyBandit, _maps
+
+import honeybadger_gym  # noqa: F401  (registers the envs)
+from sb3_crossq_loco import CrossQ
+
+
+def _obs_batch(model, n=64, seed=0):
+    """Random observations of the model's size (well off any mirror-symmetric state)."""
+    dim = model.observation_space.shape[0]
+    return np.random.default_rng(seed).normal(size=(n, dim)).astype(np.float32)
+
+
+def _trained(env_id, **kwargs):
+    """A small model past its random phase, so the actor's weights and running statistics are not the initial ones."""
+    model = CrossQ("MlpPolicy", env_id, seed=0, **{**SMALL, "learning_starts": 50, **kwargs})
+    model.learn(150)
+    return model
+
+
+@pytest.mark.parametrize("env_id", ["HoneyBadger-TrackX-JTP-v0", "HoneyBadger-TrackXY-CPG-v0"])
+def test_the_mirrored_observation_gets_the_mirrored_action(env_id):
+    model = _trained(env_id, symmetric_actor=True)
+    maps = model.get_env().get_attr("mirror_maps")[0]
+    obs = _obs_batch(model)
+    actions = model.predict(obs, deterministic=True)[0]
+    mirrored = model.predict(maps.observation(obs).astype(np.float32), deterministic=True)[0]
+    np.testing.assert_allclose(mirrored, maps.action(actions), atol=1e-5)
+    assert np.abs(actions).max() > 0.05  # not the trivial symmetric answer, an action of 0
+
+    plain = _trained(env_id)  # the paper's actor has no such symmetry: the check above can fail
+    actions = plain.predict(obs, deterministic=True)[0]
+    mirrored = plain.predict(maps.observation(obs).astype(np.float32), deterministic=True)[0]
+    assert np.abs(mirrored - maps.action(actions)).max() > 0.05
+
+
+def test_the_distribution_is_mirrored_too_in_training_mode():
+    """The exploration distribution (training-mode normalisation, batch statistics) mirrors as well: the mirrored
+    noise gives the mirrored sample with the same log-probability, so exploration has no side either."""
+    model = _trained("HoneyBadger-TrackX-CPG-v0", symmetric_actor=True)
+    obs_perm, obs_sign, action_perm, action_sign = (th.as_tensor(a) for a in model.mirror_arrays)
+    obs = th.as_tensor(_obs_batch(model))
+    noise = th.randn(obs.shape[0], model.action_space.shape[0])
+    actor = model.actor
+    actions, log_prob = actor.action_log_prob(obs, train=True, noise=noise)
+    mirrored, mirrored_log_prob = actor.action_log_prob(obs[:, obs_perm] * obs_sign.float(), train=True,
+                                                        noise=noise[:, action_perm] * action_sign.float())
+    th.testing.assert_close(mirrored, actions[:, action_perm] * action_sign.float(), atol=1e-5, rtol=0)
+    th.testing.assert_close(mirrored_log_prob, log_prob, atol=1e-4, rtol=1e-5)
+
+
+def test_it_learns_and_acts_by_the_mirror_where_training_never_went():
+    """The one-sided bandit of the mirrored-replay tests: trained on x > 0 only, the equivariant actor learns the
+    rewarded action there (0.8) and, by construction, its mirror (-0.8) for x < 0."""
+    model = CrossQ("MlpPolicy", RightOnlyBandit(), seed=0, symmetric_actor=True, **SMALL)
+    model.learn(1000)
+    right = np.stack([np.linspace(0.2, 1.0, 5), np.full(5, 0.5)], axis=1).astype(np.float32)
+    left = right * np.array([-1, 1], np.float32)
+    a_right = model.predict(right, deterministic=True)[0][:, 0]
+    a_left = model.predict(left, deterministic=True)[0][:, 0]
+    assert np.all(a_right > 0.4), a_right
+    np.testing.assert_allclose(a_left, -a_right, atol=1e-6)
+
+
+def test_it_uses_the_autograd_actor_update_and_keeps_the_critic_path():
+    model = _trained("HoneyBadger-TrackX-JTP-v0", symmetric_actor=True)
+    assert model._fused_actor is False  # the hand-written actor update knows no mirror
+    assert model._mirror is None  # symmetric_actor alone does not mirror the replay batches
+    both = CrossQ("MlpPolicy", "HoneyBadger-TrackX-JTP-v0", symmetric_actor=True, mirror_augmentation=True, **SMALL)
+    assert both._mirror is not None and both.actor.mirror is not None
+    assert CrossQ("MlpPolicy", "HoneyBadger-TrackX-JTP-v0", **SMALL).actor.mirror is None  # off by default
+
+
+def test_a_saved_symmetric_model_loads_symmetric_and_acts_the_same(tmp_path):
+    model = _trained("HoneyBadger-TrackX-JTP-v0", symmetric_actor=True)
+    model.save(tmp_path / "model.zip")
+    loaded = CrossQ.load(tmp_path / "model.zip")  # no env: the maps come from the file
+    assert loaded.symmetric_actor and loaded.actor.mirror is not None
+    obs = _obs_batch(model)
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+
+
+class NotAnInvolutionEnv(RightOnlyBandit):
+    """A signed permutation that is no mirror: applied twice it negates the observation."""
+
+    mirror_maps = _maps([1, 0], [1, -1], [0], [-1])
+
+
+@pytest.mark.parametrize(("env", "kwargs", "message"), [
+    (NotAnInvolutionEnv, {}, "involution"),
+    (RightOnlyBandit, {"symmetric_actor": "yes"}, "True or False"),
+    (RightOnlyBandit, {"use_sde": True}, "gSDE"),
+])
+def test_what_cannot_be_made_symmetric_is_refused(env, kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        CrossQ("MlpPolicy", env(), **{"symmetric_actor": True, **kwargs})
+
+
+def test_an_involution_check_does_not_refuse_mirrored_replay_alone():
+    """Mirrored replay asks only for a signed permutation, as it did before the symmetric actor existed."""
+    model = CrossQ("MlpPolicy", NotAnInvolutionEnv(), mirror_augmentation=True, **SMALL)
+    assert model._mirror is not None and model.actor.mirror is None
