@@ -43,7 +43,7 @@ import honeybadger_gym
 from honeybadger_gym.constants import MAX_EPISODE_STEPS, STARTUP_STEPS
 from sb3_crossq_loco import CrossQ
 from sb3_crossq_loco.configs import load_hyperparams
-from sb3_crossq_loco.evaluation import plot_learning_curve, read_monitor
+from sb3_crossq_loco.evaluation import plot_learning_curve, read_monitor, turned
 
 #: What the paper reports for each env (its simulation results, facts sheet).
 PAPER = {
@@ -98,15 +98,6 @@ CRITERIA: dict[str, tuple[Criterion, ...]] = {
     "HoneyBadger-TrackXY-JTP-v0": (_TRACK_XY,),
     "HoneyBadger-TrackXY-CPG-v0": (_TRACK_XY,),
 }
-
-
-def turned(headings: list[float]) -> float:
-    """The total heading change of a sequence of headings, unwrapped (a full turn is 2 pi, not 0).
-
-    :param headings: headings (rad, each in (-pi, pi]), one per step, consecutive steps less than pi apart.
-    :return: the signed sum of the step-to-step changes, rad.
-    """
-    return float(sum(math.remainder(b - a, 2 * math.pi) for a, b in zip(headings, headings[1:])))
 
 
 def evaluate(model: CrossQ, env_id: str, env_kwargs: dict[str, Any], seed: int,

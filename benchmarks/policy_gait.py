@@ -16,6 +16,8 @@ frequency is fixed, so for the CPG the frequency read is the offsets'.
 from __future__ import annotations
 
 import argparse
+import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +28,7 @@ import honeybadger_gym  # noqa: F401  (registers the envs)
 from honeybadger_gym import constants as C
 from sb3_crossq_loco import CrossQ
 from sb3_crossq_loco.configs import load_hyperparams
+from sb3_crossq_loco.evaluation import turned
 
 #: An action at least this far out (of the box's [-1, 1]) counts as at the box's edge.
 SATURATED = 0.95
@@ -60,23 +63,52 @@ def gait_figures(actions: np.ndarray, control_hz: float = C.CONTROL_FREQUENCY) -
     }
 
 
-def rollout(model: CrossQ, env: gym.Env, seed: int) -> tuple[np.ndarray, list[float]]:
+def mirror_figures(actions: np.ndarray, action_perm: np.ndarray, action_sign: np.ndarray,
+                   max_lag: int | None = None) -> dict[str, Any]:
+    """How a sequence of actions relates to its left-right mirror image ``M a = sign * a[perm]``.
+
+    A symmetric gait that moves both sides together (a bound, a pronk) has ``a(t) = M a(t)``; a trot whose second
+    half-cycle mirrors the first has ``a(t + T/2) = M a(t)``, so its yaw in one half is undone in the other. A turning
+    gait has neither.
+
+    :param actions: ``(steps, action_dim)`` actions in [-1, 1] (the start already left out).
+    :param action_perm: the action mirror's permutation.
+    :param action_sign: the action mirror's signs.
+    :param max_lag: the longest lag tried (control steps; default: half the sequence).
+    :return: ``residual_at_0`` (mean |a(t) - M a(t)|, in units of the box), ``mirror_lag_steps`` (the lag k >= 1
+        with the smallest mean |a(t + k) - M a(t)|) and ``mirror_residual`` (that mean).
+    """
+    a = np.asarray(actions, dtype=float)
+    perm, sign = np.asarray(action_perm), np.asarray(action_sign, dtype=float)
+    if a.ndim != 2 or a.shape[0] < 4 or perm.shape != (a.shape[1],) or sign.shape != (a.shape[1],):
+        raise ValueError(f"mirror_figures needs (steps >= 4, action_dim) actions and action_dim-long maps, got "
+                         f"actions {a.shape}, perm {perm.shape}, sign {sign.shape}")
+    mirrored = a[:, perm] * sign
+    max_lag = min(max_lag or a.shape[0] // 2, a.shape[0] - 2)
+    residuals = [float(np.abs(a[k:] - mirrored[:a.shape[0] - k]).mean()) for k in range(max_lag + 1)]
+    lag = 1 + int(np.argmin(residuals[1:]))
+    return {"residual_at_0": residuals[0], "mirror_lag_steps": lag, "mirror_residual": residuals[lag]}
+
+
+def rollout(model: CrossQ, env: gym.Env, seed: int) -> tuple[np.ndarray, list[float], float]:
     """One deterministic episode.
 
     :param model: the trained model.
     :param env: the env.
     :param seed: the episode's seed.
-    :return: the actions ``(steps, action_dim)`` and the forward velocities (m/s, body frame), one per step.
+    :return: the actions ``(steps, action_dim)``, the forward velocities (m/s, body frame), one per step, and the
+        yaw drift (deg, the |total heading change| of the episode, unwrapped).
     """
-    obs, _ = env.reset(seed=seed)
-    actions, vx, done = [], [], False
+    obs, info = env.reset(seed=seed)
+    actions, vx, headings, done = [], [], [info["heading"]], False
     while not done:
         action, _ = model.predict(obs, deterministic=True)
         obs, _, terminated, truncated, info = env.step(action)
         actions.append(np.asarray(action, dtype=float).copy())
         vx.append(float(info["velocity"][0]))
+        headings.append(info["heading"])
         done = terminated or truncated
-    return np.array(actions), vx
+    return np.array(actions), vx, abs(math.degrees(turned(headings)))
 
 
 def plot(actions: np.ndarray, names: list[str], path: Path, title: str, control_hz: float) -> None:
@@ -118,12 +150,21 @@ def main() -> None:
     parser.add_argument("--env", default="HoneyBadger-MaxX-JTP-v0")
     parser.add_argument("--seeds", type=int, nargs="+", default=[10_000], help="episode seeds")
     parser.add_argument("--png", type=Path, default=None, help="draw the last episode's actions here")
+    parser.add_argument("--env-kwargs", default=None,
+                        help="env keywords over the config's, as JSON (e.g. '{\"observation_noise\": \"robot\"}')")
     args = parser.parse_args()
     if not args.model.is_file():
         parser.error(f"no model file at {args.model}")
+    try:
+        overrides = json.loads(args.env_kwargs) if args.env_kwargs else {}
+    except json.JSONDecodeError as error:
+        parser.error(f"--env-kwargs is not JSON: {error}")
+    if not isinstance(overrides, dict):
+        parser.error(f"--env-kwargs must be a JSON object, got {args.env_kwargs}")
 
-    env_kwargs = load_hyperparams(args.env)[1]
+    env_kwargs = {**load_hyperparams(args.env)[1], **overrides}
     env = gym.make(args.env, **env_kwargs)
+    maps = env.unwrapped.mirror_maps
     model = CrossQ.load(args.model, device="cpu")
     hz = C.CONTROL_FREQUENCY
     dim = env.action_space.shape[0]
@@ -132,15 +173,20 @@ def main() -> None:
     names = [f"{leg}_{axis}" for leg in C.LEG_NAMES for axis in per_leg]
     actions = np.zeros((0, dim))
     for seed in args.seeds:
-        actions, vx = rollout(model, env, seed)
+        actions, vx, drift = rollout(model, env, seed)
         if len(actions) <= C.STARTUP_STEPS + 4:
             print(f"seed {seed}: the episode ended after {len(actions)} steps, too short for a gait")
             continue
-        g = gait_figures(actions[C.STARTUP_STEPS:], hz)
+        steady = actions[C.STARTUP_STEPS:]  # the envs act in [-1, 1]: units of the box
+        g = gait_figures(steady, hz)
+        m = mirror_figures(steady, maps.action_perm, maps.action_sign, max_lag=int(hz))
         freq = "none (the actions do not change)" if g["frequency_hz"] is None else (
             f"{g['frequency_hz']:.2f} Hz ({g['period_steps']:.1f} control steps per cycle)")
         print(f"seed {seed}: {len(actions)} steps, mean v_x after the first second {np.mean(vx[C.STARTUP_STEPS:]):.3f} "
-              f"m/s; gait {freq}; actions at the box's edge {100 * g['saturated_all']:.1f} % of the time")
+              f"m/s; yaw drift {drift:.1f} deg; gait {freq}; actions at the box's edge "
+              f"{100 * g['saturated_all']:.1f} % of the time")
+        print(f"  mirror     |a(t) - M a(t)| {m['residual_at_0']:.3f}; a(t + k) = M a(t) closest at k = "
+              f"{m['mirror_lag_steps']} control steps, |a(t + k) - M a(t)| {m['mirror_residual']:.3f}")
         for label in ("half_range", "mean", "saturated"):
             print(f"  {label:10s} " + " ".join(f"{n}={x:+.2f}" for n, x in zip(names, g[label])))
     env.close()

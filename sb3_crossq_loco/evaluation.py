@@ -7,6 +7,7 @@ these helpers only read them, so they work with any algorithm and any env that d
 from __future__ import annotations
 
 import csv
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -14,6 +15,15 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
+
+
+def turned(headings: Sequence[float]) -> float:
+    """The total heading change of a sequence of headings, unwrapped (a full turn is 2 pi, not 0).
+
+    :param headings: headings (rad, each in (-pi, pi]), one per step, consecutive steps less than pi apart.
+    :return: the signed sum of the step-to-step changes, rad.
+    """
+    return float(sum(math.remainder(b - a, 2 * math.pi) for a, b in zip(headings, headings[1:])))
 
 
 def evaluate_locomotion(
@@ -34,26 +44,33 @@ def evaluate_locomotion(
     :param commands: TrackXY: evaluate these commands (v_x, v_y), passed as ``reset(options=...)``.
     :return: a summary: ``mean_vx``, ``mean_vy``, ``max_vx`` (m/s), ``tracking_error`` (mean
         |v_xy - command| in m/s, None for MaxX), ``falls``, ``safety_triggers``, ``action_rate`` (mean
-        squared action-rate norm), ``mean_episode_steps`` and, with ``commands``, ``per_command`` errors.
+        squared action-rate norm), ``mean_episode_steps``, ``yaw_drift_deg`` (the mean |total heading change| of an
+        episode, unwrapped, :func:`turned`; None if the env's ``info`` has no ``heading``, as the real robot's) and,
+        with ``commands``, ``per_command`` errors.
     """
     env = gym.make(env_id, **(env_kwargs or {}))
     plan: list[dict[str, Any] | None] = (
         [{"command": c} for c in commands] if commands is not None else [None] * episodes
     )
-    velocities, errors, rates, lengths, per_command = [], [], [], [], []
+    velocities, errors, rates, lengths, per_command, drifts = [], [], [], [], [], []
     falls = safety = 0
     tracks = "MaxX" not in env_id
     for i, options in enumerate(plan):
         obs, info = env.reset(seed=seed + i, options=options)
+        headings = [info["heading"]] if "heading" in info else None
         done, steps, episode_errors = False, 0, []
         while not done:
             action, _ = model.predict(obs, deterministic=True)
             obs, _, terminated, truncated, info = env.step(action)
             done, steps = terminated or truncated, steps + 1
+            if headings is not None:
+                headings.append(info["heading"])
             velocities.append(info["velocity"][:2])
             rates.append(info["action_rate"])
             if tracks:
                 episode_errors.append(float(np.linalg.norm(info["velocity"][:2] - info["command"])))
+        if headings is not None:
+            drifts.append(abs(math.degrees(turned(headings))))
         falls += int(info.get("fell", False))
         safety += int(info.get("safety_trigger") is not None)
         lengths.append(steps)
@@ -73,6 +90,7 @@ def evaluate_locomotion(
         "safety_triggers": safety,
         "action_rate": float(np.mean(rates)),
         "mean_episode_steps": float(np.mean(lengths)),
+        "yaw_drift_deg": float(np.mean(drifts)) if drifts else None,
     }
     if per_command:
         summary["per_command"] = per_command

@@ -41,6 +41,26 @@ def test_the_frequency_is_the_strongest_one_and_none_for_a_held_pose(gait):
         gait.gait_figures(np.zeros(12), 40.0)
 
 
+def test_a_mirrored_trot_is_told_from_a_bound_and_from_a_turn(gait):
+    """Two legs' worth of (j0, j1): the mirror swaps the legs and flips j0. A trot whose second half-cycle mirrors
+    its first (period 8) is found at lag 4 with nothing left over; a bound is its own mirror; a biased trot is
+    neither."""
+    perm, sign = np.array([2, 3, 0, 1]), np.array([-1.0, 1.0, -1.0, 1.0])
+    half = np.random.default_rng(0).uniform(-1, 1, (4, 4))
+    cycle = np.concatenate([half, half[:, perm] * sign])  # a(t + 4) = M a(t), and M M = 1: period 8
+    trot = np.tile(cycle, (20, 1))
+    m = gait.mirror_figures(trot, perm, sign, max_lag=12)
+    assert m["mirror_lag_steps"] == 4 and m["mirror_residual"] == pytest.approx(0.0, abs=1e-12)
+    assert m["residual_at_0"] > 0.3
+    bound_half = np.random.default_rng(1).uniform(-1, 1, (8, 2))
+    bound = np.tile(np.concatenate([bound_half * [-1, 1], bound_half], axis=1), (20, 1))  # the left leg mirrors
+    assert gait.mirror_figures(bound, perm, sign)["residual_at_0"] == pytest.approx(0.0, abs=1e-12)
+    biased = trot + np.array([0.3, 0.0, 0.3, 0.0])  # both j0 to the same side: a turn, mirrored at no lag
+    assert gait.mirror_figures(biased, perm, sign, max_lag=12)["mirror_residual"] == pytest.approx(0.3)
+    with pytest.raises(ValueError, match="maps"):
+        gait.mirror_figures(trot, perm[:3], sign)
+
+
 def test_command_line_reads_a_saved_model(tmp_path):
     import gymnasium as gym
 
@@ -53,10 +73,15 @@ def test_command_line_reads_a_saved_model(tmp_path):
     model.save(tmp_path / "model.zip")
     png = tmp_path / "gait.png"
     result = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / "model.zip"), "--env", env_id,
-                             "--seeds", "3", "--png", str(png)], capture_output=True, text=True, timeout=300)
+                             "--seeds", "3", "--png", str(png), "--env-kwargs", '{"observation_noise": "robot"}'],
+                            capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "seed 3: " in result.stdout and "fr_j0=" in result.stdout and "at the box's edge" in result.stdout
+    assert "yaw drift" in result.stdout and "a(t + k) = M a(t) closest at k = " in result.stdout
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     missing = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / "none.zip")], capture_output=True,
                              text=True, timeout=120)
     assert missing.returncode == 2 and "no model file at" in missing.stderr
+    not_json = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / "model.zip"), "--env-kwargs", "{noise}"],
+                              capture_output=True, text=True, timeout=120)
+    assert not_json.returncode == 2 and "--env-kwargs is not JSON" in not_json.stderr
