@@ -293,7 +293,7 @@ class CrossQ(OffPolicyAlgorithm):
         ``symmetric_actor``; give the actor its mirror if ``symmetric_actor``.
         """
         self._mirror = None
-        symmetric_actor = getattr(self, "symmetric_actor", False)  # models saved before it have no such attribute
+        symmetric_actor = self.symmetric_actor
         self.policy.actor.set_mirror(None)
         options = [name for name, on in (("mirror_augmentation", self.mirror_augmentation),
                                          ("symmetric_actor", symmetric_actor)) if on]
