@@ -38,7 +38,7 @@ _POLICY_KWARGS_NAMES = {"__builtins__": {}, "dict": dict, "nn": th.nn, "th": th}
 
 
 def is_config_name(config: str | Path) -> bool:
-    """Whether ``config`` names a shipped config (``"crossq"``, ``"crossq_mirror"``) rather than a file: a string
+    """Whether ``config`` names a shipped config (``"crossq"``, ``"crossq_mirror"``, ...) rather than a file: a string
     without a suffix or a folder that is not a file here.
 
     :param config: what the user gave as the config

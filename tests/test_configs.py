@@ -4,8 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import gymnasium as gym
 import pytest
 
+import honeybadger_gym  # noqa: F401  (registers the envs)
+from sb3_crossq_loco import CrossQ
 from sb3_crossq_loco.configs import ZOO_CONFIGS, config_path, load_hyperparams, read_config, split_entry
 
 
@@ -70,3 +73,19 @@ def test_the_mirror_config_is_the_papers_with_mirrored_replay_and_nothing_else()
         assert entry == {**paper[env_id], "mirror_augmentation": True}, env_id
     kwargs, env_kwargs, steps = load_hyperparams("HoneyBadger-TrackXY-CPG-v0", "crossq_mirror")
     assert kwargs["mirror_augmentation"] is True and steps == 50_000 and env_kwargs["reward_scale"] == 10
+
+
+def test_the_symmetric_config_is_the_papers_with_the_symmetric_actor_and_the_mirrors_replay():
+    """``crossq_symmetric.yml``: ``crossq.yml``'s entry with ``symmetric_actor: true`` added, and for the CPG envs
+    mirrored replay too (``crossq_mirror.yml``'s entry); not for MaxX-JTP, where it did not help."""
+    paper, mirror, symmetric = read_config("crossq"), read_config("crossq_mirror"), read_config("crossq_symmetric")
+    assert {"HoneyBadger-TrackX-JTP-v0", "HoneyBadger-TrackX-CPG-v0", "HoneyBadger-MaxX-CPG-v0",
+            "HoneyBadger-TrackXY-CPG-v0"} <= set(symmetric) <= set(paper)
+    assert "HoneyBadger-MaxX-JTP-v0" not in symmetric
+    for env_id, entry in symmetric.items():
+        base = mirror[env_id] if "CPG" in env_id else paper[env_id]
+        assert entry == {**base, "symmetric_actor": True}, env_id
+    kwargs, env_kwargs, steps = load_hyperparams("HoneyBadger-TrackX-JTP-v0", "crossq_symmetric")
+    assert kwargs["symmetric_actor"] is True and "mirror_augmentation" not in kwargs and steps == 20_000
+    model = CrossQ("MlpPolicy", gym.make("HoneyBadger-TrackX-JTP-v0", **env_kwargs), **kwargs)
+    assert model.actor.mirror is not None and model._mirror is None

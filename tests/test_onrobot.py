@@ -196,6 +196,20 @@ def test_a_session_from_the_mirror_config_mirrors_with_the_envs_maps_and_resumes
     assert resumed.run()["updates"] == 100
 
 
+def test_a_session_from_the_symmetric_config_acts_by_the_mirror_and_resumes_so(tmp_path):
+    """``-conf crossq_symmetric`` on the robot: the actor built on the spaces-only env is mirror-equivariant with the
+    session env's maps, before and after a resume."""
+    first = session(tmp_path, total_steps=150, config_file="crossq_symmetric")
+    maps = first.env.unwrapped.mirror_maps
+    obs = np.random.default_rng(0).normal(size=(8, first.env.observation_space.shape[0])).astype(np.float32)
+    assert first.model.symmetric_actor is True and first.run()["updates"] == 50
+    resumed = OnRobotSession.resume(tmp_path / "run", total_steps=200, console="none", log_formats=("csv",))
+    for model in (first.model, resumed.model):
+        actions = model.predict(obs, deterministic=True)[0]
+        mirrored = model.predict(maps.observation(obs).astype(np.float32), deterministic=True)[0]
+        np.testing.assert_allclose(mirrored, maps.action(actions), atol=1e-5)
+
+
 @pytest.mark.realtime
 def test_sigkill_mid_run_loses_at_most_one_checkpoint_interval(tmp_path):
     run_dir, every = tmp_path / "killed", 200

@@ -54,7 +54,8 @@ def parser() -> argparse.ArgumentParser:
                        help="when the learner falls behind the loop, wait for it between episodes (the robot in "
                             f"damping) for at most this long (default {C.ONROBOT_CATCH_UP_LIMIT:g}; 0: never)")
     train.add_argument("-conf", "--conf-file", default=None,
-                       help="rl_zoo3 config: a file, or a shipped one's name (crossq_mirror: with mirrored replay) "
+                       help="rl_zoo3 config: a file, or a shipped one's name (crossq_mirror: with mirrored replay; "
+                            "crossq_symmetric: with a mirror-equivariant actor) "
                             "(default: zoo_configs/crossq.yml)")
     train.add_argument("-params", "--hyperparams", nargs="+", action=StoreDict, default=None, metavar="KEY:VALUE",
                        help="override hyperparameters, e.g. -params batch_size:128 learning_rate:0.005")

@@ -1,0 +1,43 @@
+# CrossQ with a mirror-equivariant actor (`symmetric_actor: true`, sb3_crossq_loco's CrossQ only: pi(M o) = M pi(o)
+# by construction, with the env's left-right mirror maps), and for the CPG envs mirrored replay as in
+# crossq_mirror.yml. Each entry is zoo_configs/crossq.yml's entry for the env with those keys added
+# (tests/test_configs.py checks it). From results/sim_results.md ("Found on 2026-12-18"), 20,000 steps, 8 seeds:
+# - TrackX-JTP walks straight: yaw drift median 3 deg per 10 s episode (2 to 24) against 58 deg for the same
+#   seeds with crossq.yml; 8 of 8 seeds in the 0.5 to 1.0 m/s band; half the falls in training (15.5 against 29).
+# - TrackX-CPG walks straight: median 3.5 deg (1 to 15) against 128 (crossq.yml) and 55 (crossq_mirror.yml);
+#   7 of 8 seeds in the band (seed 7 walks at 0.39).
+# - MaxX-CPG (4 seeds): as fast or faster and straighter, fewer falls in training.
+# - TrackXY-CPG (2 seeds, 50,000 steps): tracking error 0.18 and 0.26, and a third of the falls in training.
+# Not for MaxX-JTP: no faster, and seed 0 fell in two of its three eval episodes.
+# Use: sb3-crossq-zoo train --env HoneyBadger-TrackX-JTP-v0 -conf crossq_symmetric
+#      python benchmarks/paper_sim.py --config crossq_symmetric --envs HoneyBadger-TrackX-JTP-v0 --out results/symmetric
+crossq-honeybadger: &crossq
+  n_timesteps: 20000
+  policy: 'MlpPolicy'
+  learning_rate: 0.005
+  batch_size: 128
+  buffer_size: 1000000
+  learning_starts: 1000
+  gamma: 0.99
+  train_freq: 1
+  gradient_steps: 1
+  policy_delay: 1
+  ent_coef: 'auto'
+  symmetric_actor: true
+  policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]))"
+  monitor_kwargs: "dict(info_keywords=('fell',))"
+  env_kwargs: &filter
+    action_filter: one_euro
+    reward_scale: 10
+
+HoneyBadger-TrackX-JTP-v0: *crossq
+HoneyBadger-TrackX-CPG-v0: &mirrored
+  <<: *crossq
+  mirror_augmentation: true
+HoneyBadger-MaxX-CPG-v0: *mirrored
+
+HoneyBadger-TrackXY-CPG-v0:
+  <<: *mirrored
+  n_timesteps: 50000
+  target_entropy: -6.0
+  policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]), renorm_warmup_steps=1000)"
