@@ -1,14 +1,14 @@
 # CrossQ with a mirror-equivariant actor (`symmetric_actor: true`, sb3_crossq_loco's CrossQ only: pi(M o) = M pi(o)
 # by construction, with the env's left-right mirror maps), and for the CPG envs mirrored replay as in
 # crossq_mirror.yml. Each entry is zoo_configs/crossq.yml's entry for the env with those keys added
-# (tests/test_configs.py checks it). From results/sim_results.md ("Found on 2026-12-18"), 20,000 steps, 8 seeds:
-# - TrackX-JTP walks straight: yaw drift median 3 deg per 10 s episode (2 to 24) against 58 deg for the same
-#   seeds with crossq.yml; 8 of 8 seeds in the 0.5 to 1.0 m/s band; half the falls in training (15.5 against 29).
-# - TrackX-CPG walks straight: median 3.5 deg (1 to 15) against 128 (crossq.yml) and 55 (crossq_mirror.yml);
-#   7 of 8 seeds in the band (seed 7 walks at 0.39).
-# - MaxX-CPG (4 seeds): as fast or faster and straighter, fewer falls in training.
-# - TrackXY-CPG (2 seeds, 50,000 steps): tracking error 0.18 and 0.26, and a third of the falls in training.
-# Not for MaxX-JTP: no faster, and seed 0 fell in two of its three eval episodes.
+# (tests/test_configs.py checks it). From results/sim_results.md ("Found on 2026-12-18"; TrackX: 8 seeds of 20,000 steps):
+# - TrackX-JTP walks straight: yaw drift median 3 deg per 10 s episode (2 to 24) against 70 deg for the same
+#   seeds with crossq.yml; 8 of 8 seeds in the 0.5 to 1.0 m/s band; half the falls in training (15.5 against 29.5).
+# - TrackX-CPG walks straight: median 3 deg (1 to 15) against 105 (crossq.yml) and 55 (crossq_mirror.yml);
+#   7 of 8 seeds in the band (seed 7 walks at 0.39); 14 falls in training against 22.
+# - MaxX-CPG (4 seeds): 0.93 m/s against 0.88, straight, 19.5 falls in training against 36.5.
+# - TrackXY-CPG (50,000 steps): see the results file; a third of the falls in training.
+# Not for MaxX-JTP: slower (1.21 against 1.31 m/s, 4 seeds), and seed 0 fell in two of its three eval episodes.
 # Use: sb3-crossq-zoo train --env HoneyBadger-TrackX-JTP-v0 -conf crossq_symmetric
 #      python benchmarks/paper_sim.py --config crossq_symmetric --envs HoneyBadger-TrackX-JTP-v0 --out results/symmetric
 crossq-honeybadger: &crossq
