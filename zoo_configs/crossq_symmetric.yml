@@ -7,8 +7,10 @@
 # - TrackX-CPG walks straight: median 3 deg (1 to 15) against 105 (crossq.yml) and 55 (crossq_mirror.yml);
 #   7 of 8 seeds in the band (seed 7 walks at 0.39); 14 falls in training against 22.
 # - MaxX-CPG (4 seeds): 0.93 m/s against 0.88, straight, 19.5 falls in training against 36.5.
-# - TrackXY-CPG (50,000 steps): see the results file; a third of the falls in training.
-# Not for MaxX-JTP: slower (1.21 against 1.31 m/s, 4 seeds), and seed 0 fell in two of its three eval episodes.
+# - TrackXY-CPG (4 seeds of 50,000 steps): tracking error 0.22 as with mirrored replay alone (0.20), with a third
+#   of the falls in training (13.5 against 43 for crossq.yml and 32.5 for crossq_mirror.yml).
+# Not for MaxX-JTP: slower (1.21 against 1.31 m/s, 4 seeds), and seed 0 fell in two of its three eval episodes;
+# nor for TrackXY-JTP: no better than mirrored replay alone (0.38 and 0.44 against 0.34 and 0.38, 2 seeds).
 # Use: sb3-crossq-zoo train --env HoneyBadger-TrackX-JTP-v0 -conf crossq_symmetric
 #      python benchmarks/paper_sim.py --config crossq_symmetric --envs HoneyBadger-TrackX-JTP-v0 --out results/symmetric
 crossq-honeybadger: &crossq
