@@ -90,25 +90,57 @@ def mirror_figures(actions: np.ndarray, action_perm: np.ndarray, action_sign: np
     return {"residual_at_0": residuals[0], "mirror_lag_steps": lag, "mirror_residual": residuals[lag]}
 
 
-def rollout(model: CrossQ, env: gym.Env, seed: int) -> tuple[np.ndarray, list[float], float]:
+def rollout(model: CrossQ, env: gym.Env, seed: int) -> tuple[np.ndarray, list[float], float, np.ndarray]:
     """One deterministic episode.
 
     :param model: the trained model.
     :param env: the env.
     :param seed: the episode's seed.
-    :return: the actions ``(steps, action_dim)``, the forward velocities (m/s, body frame), one per step, and the
-        yaw drift (deg, the |total heading change| of the episode, unwrapped).
+    :return: the actions ``(steps, action_dim)``, the forward velocities (m/s, body frame), one per step, the
+        yaw drift (deg, the |total heading change| of the episode, unwrapped) and the trunk's path on the ground
+        ``(steps + 1, 2)`` (m), from the start and in the start's heading frame (x ahead, y to the left).
     """
     obs, info = env.reset(seed=seed)
-    actions, vx, headings, done = [], [], [info["heading"]], False
+    actions, vx, headings, positions, done = [], [], [info["heading"]], [info["position"][:2].copy()], False
     while not done:
         action, _ = model.predict(obs, deterministic=True)
         obs, _, terminated, truncated, info = env.step(action)
         actions.append(np.asarray(action, dtype=float).copy())
         vx.append(float(info["velocity"][0]))
         headings.append(info["heading"])
+        positions.append(info["position"][:2].copy())
         done = terminated or truncated
-    return np.array(actions), vx, abs(math.degrees(turned(headings)))
+    c, s = math.cos(headings[0]), math.sin(headings[0])
+    path = (np.array(positions) - positions[0]) @ np.array([[c, -s], [s, c]])
+    return np.array(actions), vx, abs(math.degrees(turned(headings))), path
+
+
+def plot_paths(paths: list[np.ndarray], labels: list[str], path: Path, title: str) -> None:
+    """Draw each episode's path on the ground, from the start, in the start's heading frame (equal axes).
+
+    :param paths: ``(steps + 1, 2)`` per episode (:func:`rollout`).
+    :param labels: one label per episode.
+    :param path: the PNG to write.
+    :param title: the figure's title.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.4))
+    for xy, label in zip(paths, labels):
+        ax.plot(xy[:, 0], xy[:, 1], label=label)
+    ax.plot(0, 0, "ko", ms=4)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x along the start heading (m)")
+    ax.set_ylabel("y to its left (m)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=60)
+    plt.close(fig)
 
 
 def plot(actions: np.ndarray, names: list[str], path: Path, title: str, control_hz: float) -> None:
@@ -150,6 +182,7 @@ def main() -> None:
     parser.add_argument("--env", default="HoneyBadger-MaxX-JTP-v0")
     parser.add_argument("--seeds", type=int, nargs="+", default=[10_000], help="episode seeds")
     parser.add_argument("--png", type=Path, default=None, help="draw the last episode's actions here")
+    parser.add_argument("--path-png", type=Path, default=None, help="draw every episode's path on the ground here")
     parser.add_argument("--env-kwargs", default=None,
                         help="env keywords over the config's, as JSON (e.g. '{\"observation_noise\": \"robot\"}')")
     args = parser.parse_args()
@@ -172,8 +205,11 @@ def main() -> None:
     per_leg = ("j0", "j1", "j2") if env.unwrapped.control == "jtp" else ("x", "y", "z")
     names = [f"{leg}_{axis}" for leg in C.LEG_NAMES for axis in per_leg]
     actions = np.zeros((0, dim))
+    paths, labels = [], []
     for seed in args.seeds:
-        actions, vx, drift = rollout(model, env, seed)
+        actions, vx, drift, xy = rollout(model, env, seed)
+        paths.append(xy)
+        labels.append(f"seed {seed}: {drift:.0f} deg turned")
         if len(actions) <= C.STARTUP_STEPS + 4:
             print(f"seed {seed}: the episode ended after {len(actions)} steps, too short for a gait")
             continue
@@ -193,6 +229,9 @@ def main() -> None:
     if args.png is not None and len(actions):
         plot(actions, names, args.png, f"{args.env}, {args.model.name}, seed {args.seeds[-1]}", hz)
         print(f"wrote {args.png}")
+    if args.path_png is not None and paths:
+        plot_paths(paths, labels, args.path_png, f"{args.env}, {args.model.name}: the trunk's path")
+        print(f"wrote {args.path_png}")
 
 
 if __name__ == "__main__":

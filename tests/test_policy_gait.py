@@ -73,12 +73,14 @@ def test_command_line_reads_a_saved_model(tmp_path):
     model.save(tmp_path / "model.zip")
     png = tmp_path / "gait.png"
     result = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / "model.zip"), "--env", env_id,
-                             "--seeds", "3", "--png", str(png), "--env-kwargs", '{"observation_noise": "robot"}'],
+                             "--seeds", "3", "--png", str(png), "--env-kwargs", '{"observation_noise": "robot"}',
+                             "--path-png", str(tmp_path / "path.png")],
                             capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "seed 3: " in result.stdout and "fr_j0=" in result.stdout and "at the box's edge" in result.stdout
     assert "yaw drift" in result.stdout and "a(t + k) = M a(t) closest at k = " in result.stdout
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (tmp_path / "path.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     missing = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / "none.zip")], capture_output=True,
                              text=True, timeout=120)
     assert missing.returncode == 2 and "no model file at" in missing.stderr
