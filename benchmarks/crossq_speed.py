@@ -70,15 +70,16 @@ def algorithms(
     :return: Name -> constructor
     """
     crossq = dict(learning_rate=5e-3, batch_size=128, learning_starts=learning_starts, policy_delay=policy_delay)
+
+    def ours(**options: Any) -> Callable[[int], BaseAlgorithm]:
+        """Our CrossQ with the shared settings and ``options`` on top."""
+        return lambda seed: CrossQ("MlpPolicy", make_env(env_id), policy_kwargs=NET, seed=seed, **options, **crossq)
+
     algos: dict[str, Callable[[int], BaseAlgorithm]] = {
         # What learn() of 10,000 updates or more runs by default (use_compile="auto"): the compiled updates
-        "crossq (ours)": lambda seed: CrossQ(
-            "MlpPolicy", make_env(env_id), policy_kwargs=NET, seed=seed, use_compile=True, **crossq
-        ),
+        "crossq (ours)": ours(use_compile=True),
         # What shorter learn() calls run by default: the same updates, eagerly
-        "crossq (ours, eager)": lambda seed: CrossQ(
-            "MlpPolicy", make_env(env_id), policy_kwargs=NET, seed=seed, use_compile=False, **crossq
-        ),
+        "crossq (ours, eager)": ours(use_compile=False),
         "sb3_contrib CrossQ": lambda seed: sb3_contrib.CrossQ(
             "MlpPolicy", make_env(env_id), policy_kwargs=NET, seed=seed, **crossq
         ),
@@ -102,20 +103,11 @@ def algorithms(
             seed=seed, **crossq
         )
     if mirror:
-        algos["crossq (ours, mirrored)"] = lambda seed: CrossQ(
-            "MlpPolicy", make_env(env_id), policy_kwargs=NET, seed=seed, use_compile=True, mirror_augmentation=True,
-            **crossq
-        )
+        algos["crossq (ours, mirrored)"] = ours(use_compile=True, mirror_augmentation=True)
     if symmetric_actor:
-        algos["crossq (ours, symmetric actor)"] = lambda seed: CrossQ(
-            "MlpPolicy", make_env(env_id), policy_kwargs=NET, seed=seed, use_compile=True, symmetric_actor=True,
-            **crossq
-        )
+        algos["crossq (ours, symmetric actor)"] = ours(use_compile=True, symmetric_actor=True)
     if autograd:
-        algos["crossq (ours, autograd)"] = lambda seed: CrossQ(
-            "MlpPolicy", make_env(env_id), policy_kwargs=NET, seed=seed, use_compile=False, use_fused_critic=False,
-            use_fused_actor=False, **crossq
-        )
+        algos["crossq (ours, autograd)"] = ours(use_compile=False, use_fused_critic=False, use_fused_actor=False)
     return algos
 
 
