@@ -293,10 +293,9 @@ class CrossQ(OffPolicyAlgorithm):
         ``symmetric_actor``; give the actor its mirror if ``symmetric_actor``.
         """
         self._mirror = None
-        symmetric_actor = self.symmetric_actor
         self.policy.actor.set_mirror(None)
         options = [name for name, on in (("mirror_augmentation", self.mirror_augmentation),
-                                         ("symmetric_actor", symmetric_actor)) if on]
+                                         ("symmetric_actor", self.symmetric_actor)) if on]
         if not options:
             return
         what = " and ".join(f"{name}=True" for name in options)
@@ -331,7 +330,7 @@ class CrossQ(OffPolicyAlgorithm):
             # the buffer holds actions scaled to [-1, 1]: the mirror commutes with that scaling only then
             raise ValueError(f"{what} needs an action box centred on 0 that the mirror maps onto "
                              f"itself, got low {low}, high {high}")
-        if symmetric_actor:
+        if self.symmetric_actor:
             for what_map, perm, sign in (("observation", obs_perm, obs_sign), ("action", action_perm, action_sign)):
                 if not (np.array_equal(perm[perm], np.arange(perm.size)) and np.all(sign[perm] * sign == 1)):
                     raise ValueError(f"symmetric_actor=True needs the {what_map} mirror to be an involution "
@@ -343,7 +342,7 @@ class CrossQ(OffPolicyAlgorithm):
         )
         if self.mirror_augmentation:
             self._mirror = mirror
-        if symmetric_actor:
+        if self.symmetric_actor:
             self.policy.actor.set_mirror(mirror)  # type: ignore[arg-type]
 
     def _mirror_batch(
