@@ -35,15 +35,14 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
-import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.monitor import Monitor
 
 import honeybadger_gym
-from honeybadger_gym.constants import MAX_EPISODE_STEPS, STARTUP_STEPS
+from honeybadger_gym.constants import MAX_EPISODE_STEPS
 from sb3_crossq_loco import CrossQ
 from sb3_crossq_loco.configs import load_hyperparams
-from sb3_crossq_loco.evaluation import plot_learning_curve, read_monitor, turned
+from sb3_crossq_loco.evaluation import evaluate_locomotion, plot_learning_curve, read_monitor
 
 #: What the paper reports for each env (its simulation results, facts sheet).
 PAPER = {
@@ -100,85 +99,14 @@ CRITERIA: dict[str, tuple[Criterion, ...]] = {
 }
 
 
-def evaluate(model: CrossQ, env_id: str, env_kwargs: dict[str, Any], seed: int,
-             commands: list[tuple[float, float]] | None, episodes: int = 3) -> dict[str, Any]:
-    """Run the deterministic policy; the figures of the module docstring, averaged over episodes.
-
-    :param model: the trained model.
-    :param env_id: the env to evaluate on.
-    :param env_kwargs: keywords of ``gym.make`` (no curriculum: commands are set).
-    :param seed: the first episode's seed (episode i uses ``seed + i``).
-    :param commands: TrackXY: one episode per command (v_x, v_y); None: ``episodes`` episodes.
-    :param episodes: number of episodes without ``commands``.
-    :return: ``mean_vx``, ``max_vx``, ``steady_vx`` (the mean after each episode's first second, the start from
-        standing), ``tracking_error`` (None for MaxX), ``yaw_drift_deg`` (mean
-        |total heading change| per episode, unwrapped), ``lateral_drift`` (forward tasks), ``falls``,
-        ``safety_triggers``, ``action_rate``, ``mean_episode_steps``, ``early_ends`` (each episode that a fall
-        or a safety trigger ended: its index, length and cause) and, with commands, ``per_command`` tracking errors.
-    """
-    env = gym.make(env_id, **env_kwargs)
-    plan: list[dict[str, Any] | None] = [{"command": c} for c in commands] if commands else [None] * episodes
-    vx, steady_vx, errors, rates, lengths, drifts, laterals, per_command = [], [], [], [], [], [], [], []
-    early_ends: list[dict[str, Any]] = []
-    falls = safety = 0
-    tracks = "MaxX" not in env_id
-    for i, options in enumerate(plan):
-        obs, info = env.reset(seed=seed + i, options=options)
-        heading0, position0 = info["heading"], info["position"][:2].copy()
-        headings = [heading0]
-        done, steps, episode_errors = False, 0, []
-        while not done:
-            action, _ = model.predict(obs, deterministic=True)
-            obs, _, terminated, truncated, info = env.step(action)
-            done, steps = terminated or truncated, steps + 1
-            vx.append(float(info["velocity"][0]))
-            if steps > STARTUP_STEPS:
-                steady_vx.append(vx[-1])
-            headings.append(info["heading"])
-            rates.append(info["action_rate"])
-            if tracks:
-                episode_errors.append(float(np.linalg.norm(info["velocity"][:2] - info["command"])))
-        # the total turn over the episode (a wrapped first-to-last difference would read 310 deg as 50)
-        drifts.append(abs(math.degrees(turned(headings))))
-        shift = info["position"][:2] - position0
-        along = shift[0] * math.cos(heading0) + shift[1] * math.sin(heading0)
-        across = -shift[0] * math.sin(heading0) + shift[1] * math.cos(heading0)
-        if along > 0.1:
-            laterals.append(abs(across) / along)
-        falls += int(info.get("fell", False))
-        safety += int(info.get("safety_trigger") is not None)
-        if terminated:
-            cause = info.get("fall_cause") or info.get("safety_trigger")
-            early_ends.append({"episode": i, "steps": steps,
-                               "cause": f"fall: {cause}" if info.get("fell") else f"safety: {cause}"})
-        lengths.append(steps)
-        errors.extend(episode_errors)
-        if options is not None:
-            per_command.append({"command": [round(c, 3) for c in options["command"]],
-                                "tracking_error": float(np.mean(episode_errors)), "steps": steps})
-    env.close()
-    summary: dict[str, Any] = {
-        "env": env_id, "episodes": len(plan), "mean_vx": float(np.mean(vx)), "max_vx": float(np.max(vx)),
-        "steady_vx": float(np.mean(steady_vx)) if steady_vx else None,
-        "tracking_error": float(np.mean(errors)) if errors else None,
-        "yaw_drift_deg": float(np.mean(drifts)),
-        "lateral_drift": float(np.mean(laterals)) if laterals and commands is None else None,
-        "falls": falls, "safety_triggers": safety, "action_rate": float(np.mean(rates)),
-        "mean_episode_steps": float(np.mean(lengths)), "early_ends": early_ends,
-    }
-    if per_command:
-        summary["per_command"] = per_command
-    return summary
-
-
-#: The figures a checkpoint evaluation keeps (the headline ones; :func:`evaluate` has them all).
-CHECKPOINT_KEYS = ("mean_vx", "max_vx", "steady_vx", "tracking_error", "yaw_drift_deg", "falls", "safety_triggers",
-                   "action_rate")
+#: The figures a checkpoint evaluation keeps (the headline ones; :func:`evaluate_locomotion` has them all).
+CHECKPOINT_KEYS = ("mean_vx", "max_vx", "steady_vx", "tracking_error", "mean_velocity_error", "yaw_drift_deg", "falls",
+                   "safety_triggers", "action_rate")
 
 
 class CheckpointEvaluation(BaseCallback):
     """Evaluate the policy every ``every`` steps from step ``start`` on (before that step's update) with the final
-    evaluation's :func:`evaluate`; the last step is left to the final evaluation itself.
+    evaluation's :func:`~sb3_crossq_loco.evaluation.evaluate_locomotion`; the last step is left to the final one.
 
     :param env_id: the env.
     :param env_kwargs: its keywords (no curriculum).
@@ -205,7 +133,8 @@ class CheckpointEvaluation(BaseCallback):
         step = self.num_timesteps
         if step >= self.start and step % self.every == 0 and step < self.total:
             begin = time.perf_counter()
-            summary = evaluate(self.model, self.env_id, self.env_kwargs, self.seed, self.commands)
+            summary = evaluate_locomotion(self.model, self.env_id, seed=self.seed, env_kwargs=self.env_kwargs,
+                                          commands=self.commands)
             self.seconds += time.perf_counter() - begin
             self.results.append({"step": step, **{key: summary[key] for key in CHECKPOINT_KEYS}})
             print(f"step {step}: eval mean v_x {summary['mean_vx']:.3f} m/s"
@@ -277,7 +206,7 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
         models.mkdir(parents=True, exist_ok=True)
         model.save(models / f"{env_id}_s{seed}.zip")
     episodes = read_monitor(f"{monitor}.monitor.csv")
-    summary = evaluate(model, env_id, eval_kwargs, 10_000 + seed, commands)
+    summary = evaluate_locomotion(model, env_id, seed=10_000 + seed, env_kwargs=eval_kwargs, commands=commands)
     summary.update(seed=seed, config=str(config), env_overrides=env_overrides or {},
                    algo_overrides=algo_overrides or {},
                    train_steps=total,
@@ -416,6 +345,11 @@ def write_report(results: dict[str, list[dict[str, Any]]], out: Path) -> Path:
                                      + (f", {causes[i]})" if i in causes else ")"))
                                   for i, c in enumerate(r["per_command"]))
                 lines += ["", f"`{env_id}` seed {r['seed']}, tracking error per command (v_x, v_y) in m/s: {cells}."]
+                if r.get("mean_velocity_error") is not None:  # runs since 2026-12-18 have the steady figures
+                    lines += ["", f"`{env_id}` seed {r['seed']}, after the first second from standing: tracking "
+                                  f"error {r['steady_tracking_error']:.3f} m/s per step, error of each episode's "
+                                  f"mean velocity {r['mean_velocity_error']:.3f} m/s (the gait's ripple averaged "
+                                  f"out; over the whole episodes, per step: {r['tracking_error']:.3f})."]
             if "MaxX" in env_id and r.get("steady_vx") is not None:  # the paper's "reaches": once up to speed
                 lines += ["", f"`{env_id}` seed {r['seed']}, eval v_x after the first second from standing: "
                               f"{r['steady_vx']:.2f} m/s (over the whole episodes {r['mean_vx']:.2f})."]

@@ -16,6 +16,8 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
 
+from honeybadger_gym.constants import STARTUP_STEPS
+
 
 def turned(headings: Sequence[float]) -> float:
     """The total heading change of a sequence of headings, unwrapped (a full turn is 2 pi, not 0).
@@ -33,8 +35,13 @@ def evaluate_locomotion(
     seed: int = 0,
     env_kwargs: dict[str, Any] | None = None,
     commands: Sequence[tuple[float, float]] | None = None,
+    startup_steps: int = STARTUP_STEPS,
 ) -> dict[str, Any]:
     """Run the deterministic policy and measure velocity, tracking error, falls and smoothness.
+
+    The "steady" figures leave out each episode's first ``startup_steps`` steps, the start from standing. The
+    tracking error is per step, so a gait that tracks its command on average still pays its own speed ripple;
+    ``mean_velocity_error`` is the error of the episode's mean velocity, with the ripple averaged out.
 
     :param model: a trained SB3 model (anything with ``predict``).
     :param env_id: the env to evaluate on.
@@ -42,41 +49,79 @@ def evaluate_locomotion(
     :param seed: the first episode's seed (episode i uses ``seed + i``).
     :param env_kwargs: keywords of ``gym.make``.
     :param commands: TrackXY: evaluate these commands (v_x, v_y), passed as ``reset(options=...)``.
-    :return: a summary: ``mean_vx``, ``mean_vy``, ``max_vx`` (m/s), ``tracking_error`` (mean
-        |v_xy - command| in m/s, None for MaxX), ``falls``, ``safety_triggers``, ``action_rate`` (mean
-        squared action-rate norm), ``mean_episode_steps``, ``yaw_drift_deg`` (the mean |total heading change| of an
-        episode, unwrapped, :func:`turned`; None if the env's ``info`` has no ``heading``, as the real robot's) and,
-        with ``commands``, ``per_command`` errors.
+    :param startup_steps: the steps at the start of each episode that the steady figures leave out (default: the
+        first second at the envs' 40 Hz).
+    :return: a summary:
+
+        - ``mean_vx``, ``mean_vy``, ``max_vx`` (m/s) over every step, ``steady_vx`` (m/s, after the start-up; None
+          if no episode lasted longer);
+        - ``tracking_error``: the mean per-step |v_xy - command| (m/s; None for MaxX), ``steady_tracking_error``:
+          the same after the start-up, ``mean_velocity_error``: the mean over episodes of |mean v_xy after the
+          start-up - command| (both None for MaxX, or if no episode outlasted the start-up);
+        - ``yaw_drift_deg``: the mean |total heading change| of an episode, unwrapped (:func:`turned`); None if the
+          env's ``info`` has no ``heading``, as the real robot's;
+        - ``lateral_drift``: without ``commands``, the mean sideways displacement per metre walked along the start
+          heading (episodes that walked more than 0.1 m; None without ``info["position"]`` and ``heading``);
+        - ``falls``, ``safety_triggers``, ``action_rate`` (mean squared action-rate norm), ``mean_episode_steps``;
+        - ``early_ends``: each episode a fall or a safety trigger ended (``episode``, ``steps``, ``cause``);
+        - with ``commands``, ``per_command``: each command's ``tracking_error``, ``steady_tracking_error``,
+          ``mean_velocity_error`` (None if the episode ended within the start-up) and ``steps``.
     """
     env = gym.make(env_id, **(env_kwargs or {}))
     plan: list[dict[str, Any] | None] = (
         [{"command": c} for c in commands] if commands is not None else [None] * episodes
     )
-    velocities, errors, rates, lengths, per_command, drifts = [], [], [], [], [], []
+    velocities, steady_vx, errors, steady_errors, mean_errors = [], [], [], [], []
+    rates, lengths, per_command, drifts, laterals = [], [], [], [], []
+    early_ends: list[dict[str, Any]] = []
     falls = safety = 0
     tracks = "MaxX" not in env_id
     for i, options in enumerate(plan):
         obs, info = env.reset(seed=seed + i, options=options)
         headings = [info["heading"]] if "heading" in info else None
-        done, steps, episode_errors = False, 0, []
+        start = info["position"][:2].copy() if "position" in info and headings is not None else None
+        done, steps, episode_errors, episode_velocities = False, 0, [], []
         while not done:
             action, _ = model.predict(obs, deterministic=True)
             obs, _, terminated, truncated, info = env.step(action)
             done, steps = terminated or truncated, steps + 1
             if headings is not None:
                 headings.append(info["heading"])
-            velocities.append(info["velocity"][:2])
+            velocity = np.asarray(info["velocity"][:2], dtype=float)
+            velocities.append(velocity)
+            episode_velocities.append(velocity)
             rates.append(info["action_rate"])
             if tracks:
-                episode_errors.append(float(np.linalg.norm(info["velocity"][:2] - info["command"])))
+                episode_errors.append(float(np.linalg.norm(velocity - info["command"])))
+        steady = np.array(episode_velocities[startup_steps:]).reshape(-1, 2)
+        steady_vx.extend(steady[:, 0].tolist())
+        errors.extend(episode_errors)
+        steady_error = mean_error = None
+        if tracks and len(steady):
+            steady_error = float(np.mean(episode_errors[startup_steps:]))
+            mean_error = float(np.linalg.norm(steady.mean(axis=0) - info["command"]))
+            steady_errors.extend(episode_errors[startup_steps:])
+            mean_errors.append(mean_error)
         if headings is not None:
             drifts.append(abs(math.degrees(turned(headings))))
-        falls += int(info.get("fell", False))
-        safety += int(info.get("safety_trigger") is not None)
+            if start is not None:
+                shift, heading0 = info["position"][:2] - start, headings[0]
+                along = shift[0] * math.cos(heading0) + shift[1] * math.sin(heading0)
+                across = -shift[0] * math.sin(heading0) + shift[1] * math.cos(heading0)
+                if along > 0.1:
+                    laterals.append(abs(across) / along)
+        fell, trigger = bool(info.get("fell", False)), info.get("safety_trigger")
+        falls += int(fell)
+        safety += int(trigger is not None)
+        if terminated:
+            cause = info.get("fall_cause") or trigger
+            early_ends.append({"episode": i, "steps": steps, "cause": f"fall: {cause}" if fell else f"safety: {cause}"})
         lengths.append(steps)
-        errors.extend(episode_errors)
         if options is not None:
-            per_command.append({"command": list(options["command"]), "tracking_error": float(np.mean(episode_errors))})
+            per_command.append({"command": [float(c) for c in options["command"]],
+                                "tracking_error": float(np.mean(episode_errors)),
+                                "steady_tracking_error": steady_error, "mean_velocity_error": mean_error,
+                                "steps": steps})
     env.close()
     v = np.array(velocities)
     summary: dict[str, Any] = {
@@ -85,12 +130,17 @@ def evaluate_locomotion(
         "mean_vx": float(v[:, 0].mean()),
         "mean_vy": float(v[:, 1].mean()),
         "max_vx": float(v[:, 0].max()),
+        "steady_vx": float(np.mean(steady_vx)) if steady_vx else None,
         "tracking_error": float(np.mean(errors)) if errors else None,
+        "steady_tracking_error": float(np.mean(steady_errors)) if steady_errors else None,
+        "mean_velocity_error": float(np.mean(mean_errors)) if mean_errors else None,
+        "yaw_drift_deg": float(np.mean(drifts)) if drifts else None,
+        "lateral_drift": float(np.mean(laterals)) if laterals and commands is None else None,
         "falls": falls,
         "safety_triggers": safety,
         "action_rate": float(np.mean(rates)),
         "mean_episode_steps": float(np.mean(lengths)),
-        "yaw_drift_deg": float(np.mean(drifts)) if drifts else None,
+        "early_ends": early_ends,
     }
     if per_command:
         summary["per_command"] = per_command

@@ -56,3 +56,68 @@ def test_turned_unwraps_and_keeps_the_sign():
     assert turned(headings) == pytest.approx(9.9, rel=1e-9)
     assert turned([-h for h in headings]) == pytest.approx(-9.9, rel=1e-9)
     assert turned([1.0]) == 0.0
+    # a wobble that ends where it began has turned nothing
+    wobble = [0.05 * math.sin(2 * math.pi * 2 * k / 40) for k in range(401)]
+    assert turned(wobble) == pytest.approx(wobble[-1] - wobble[0], abs=1e-12)
+
+
+class RipplingEnv(gym.Env):
+    """Stands for the first second, then trots at its command on average: the command plus a speed ripple of
+    +-0.2 m/s along x that flips every step, while it drifts sideways 0.1 m per metre; it reports position and
+    heading (0). ``length`` steps per episode."""
+
+    observation_space = gym.spaces.Box(-1, 1, (1,), np.float32)
+    action_space = gym.spaces.Box(-1, 1, (1,), np.float32)
+
+    def __init__(self, length: int = 400) -> None:
+        self.length = length
+
+    def _info(self) -> dict:
+        moving = self.t > 40
+        ripple = 0.2 if self.t % 2 else -0.2
+        velocity = np.array([self.command[0] + ripple, self.command[1], 0.0]) if moving else np.zeros(3)
+        self.position += velocity[:2] / 40 + np.array([0.0, abs(velocity[0]) / 400])
+        return {"velocity": velocity, "command": self.command.copy(), "action_rate": 0.0, "heading": 0.0,
+                "position": np.array([*self.position, 0.4])}
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t, self.position = 0, np.zeros(2)
+        self.command = np.array((options or {}).get("command", (0.5, 0.0)), dtype=float)
+        return np.zeros(1, np.float32), self._info()
+
+    def step(self, action):
+        self.t += 1
+        return np.zeros(1, np.float32), 0.0, False, self.t >= self.length, self._info()
+
+
+gym.register("RipplingStub-v0", entry_point=RipplingEnv)
+
+
+def test_the_steady_figures_leave_out_the_start_and_the_mean_velocity_error_the_ripple():
+    """40 steps standing, then 360 steps at the command +-0.2 m/s: per step the error is 0.5 then 0.2, so 0.23 over
+    the episode and 0.2 after the start; the episode's mean velocity after the start is the command exactly."""
+    summary = evaluate_locomotion(StandStill(), "RipplingStub-v0", commands=[(0.5, 0.0), (0.0, -0.5)])
+    assert summary["tracking_error"] == pytest.approx((40 * 0.5 + 360 * 0.2) / 400)
+    assert summary["steady_tracking_error"] == pytest.approx(0.2)
+    assert summary["mean_velocity_error"] == pytest.approx(0.0, abs=1e-12)
+    assert [c["steps"] for c in summary["per_command"]] == [400, 400]
+    assert summary["per_command"][1]["command"] == [0.0, -0.5]
+    assert summary["per_command"][1]["steady_tracking_error"] == pytest.approx(np.hypot(0.2, 0.0))
+    assert summary["lateral_drift"] is None  # commanded directions: no "sideways" to speak of
+    forward = evaluate_locomotion(StandStill(), "RipplingStub-v0", episodes=2)
+    assert forward["steady_vx"] == pytest.approx(0.5) and forward["mean_vx"] == pytest.approx(0.5 * 360 / 400)
+    # 0.1 m sideways per metre of |v_x|, which the ripple makes 0.7 and 0.3 m/s in turn: 0.1 per metre walked
+    assert forward["lateral_drift"] == pytest.approx(0.1, rel=1e-9)
+    assert forward["early_ends"] == [] and forward["yaw_drift_deg"] == 0.0
+
+
+def test_an_episode_shorter_than_the_start_has_no_steady_figures():
+    short = evaluate_locomotion(StandStill(), "RipplingStub-v0", commands=[(0.5, 0.0)], env_kwargs={"length": 30})
+    assert short["steady_vx"] is None and short["steady_tracking_error"] is None
+    assert short["mean_velocity_error"] is None and short["per_command"][0]["mean_velocity_error"] is None
+    assert short["tracking_error"] == pytest.approx(0.5)
+    # the start-up is a keyword: with none, every step counts as steady
+    none = evaluate_locomotion(StandStill(), "RipplingStub-v0", commands=[(0.5, 0.0)], env_kwargs={"length": 30},
+                               startup_steps=0)
+    assert none["steady_tracking_error"] == pytest.approx(0.5) and none["mean_velocity_error"] == pytest.approx(0.5)

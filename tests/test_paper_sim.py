@@ -8,6 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from honeybadger_gym.constants import STARTUP_STEPS
+from sb3_crossq_loco.evaluation import evaluate_locomotion
+
 SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "paper_sim.py"
 ENV = "HoneyBadger-TrackXY-CPG-v0"
 
@@ -71,21 +74,6 @@ def test_algo_kwargs_merge_over_the_config_and_policy_kwargs_key_by_key(load_ben
     assert paper_sim.merge_algo_kwargs(kwargs, None) == kwargs
 
 
-def test_yaw_drift_counts_whole_turns(load_benchmark):
-    """A robot circling at 0.54 rad/s turns 310 deg in 10 s; a wrapped difference would read 50 deg."""
-    import math
-
-    paper_sim = load_benchmark("paper_sim")
-    rate, dt = 0.54, 1 / 40
-    headings = [math.remainder(0.3 + rate * dt * k, 2 * math.pi) for k in range(401)]
-    assert math.degrees(paper_sim.turned(headings)) == pytest.approx(math.degrees(rate * 10), rel=1e-9)
-    assert math.degrees(paper_sim.turned([-h for h in headings])) == pytest.approx(-309.4, abs=0.1)
-    # a wobble that ends where it began has turned nothing
-    wobble = [0.05 * math.sin(2 * math.pi * 2 * dt * k) for k in range(401)]
-    assert paper_sim.turned(wobble) == pytest.approx(wobble[-1] - wobble[0], abs=1e-12)
-    assert paper_sim.turned([1.0]) == 0.0
-
-
 def test_curriculum_openings_are_read_from_the_monitor_file(tmp_path, load_benchmark):
     """The steps at which the curriculum's bins opened, from the Monitor's ``curriculum_open_bins`` column."""
     paper_sim = load_benchmark("paper_sim")
@@ -127,20 +115,18 @@ def test_evaluation_names_why_an_episode_ended_early(tmp_path, load_benchmark):
     says which episode ended when and why, for the forward tasks as for TrackXY."""
     paper_sim = load_benchmark("paper_sim")
     onto_the_limit = [1, -1, 0, 1, 1, -1, 0, 1, -1, 1, 0, -1]
-    summary = paper_sim.evaluate(_ConstantPolicy(onto_the_limit), "HoneyBadger-TrackXY-CPG-v0", {}, 0,
-                                 paper_sim.COMPASS[:2])
+    summary = evaluate_locomotion(_ConstantPolicy(onto_the_limit), "HoneyBadger-TrackXY-CPG-v0",
+                                  commands=paper_sim.COMPASS[:2])
     assert [e["cause"] for e in summary["early_ends"]] == ["safety: joint_limit:rr_j1"] * 2
     assert [e["steps"] for e in summary["early_ends"]] == [c["steps"] for c in summary["per_command"]]
     assert all(20 <= e["steps"] <= 40 for e in summary["early_ends"])
     assert summary["safety_triggers"] == 2 and summary["falls"] == 0
-    tipped = paper_sim.evaluate(_ConstantPolicy(onto_the_limit), "HoneyBadger-TrackX-CPG-v0", {}, 0, None, episodes=2)
+    tipped = evaluate_locomotion(_ConstantPolicy(onto_the_limit), "HoneyBadger-TrackX-CPG-v0", episodes=2)
     assert [e["cause"] for e in tipped["early_ends"]] == ["fall: tilt"] * 2 and tipped["falls"] == 2
-    in_place = paper_sim.evaluate(_ConstantPolicy([1, -1, 1] * 4), "HoneyBadger-TrackX-CPG-v0", {}, 0, None,
-                                  episodes=1)
+    in_place = evaluate_locomotion(_ConstantPolicy([1, -1, 1] * 4), "HoneyBadger-TrackX-CPG-v0", episodes=1)
     assert in_place["early_ends"] == [] and in_place["mean_episode_steps"] == paper_sim.MAX_EPISODE_STEPS
     # the steady speed leaves out the first second from standing: the start-up is what tells it from the mean
-    start_up = paper_sim.STARTUP_STEPS
-    assert start_up == 40 and tipped["steady_vx"] is None  # both episodes ended within 40 steps
+    assert STARTUP_STEPS == 40 and tipped["steady_vx"] is None  # both episodes ended within 40 steps
     assert in_place["steady_vx"] is not None and in_place["steady_vx"] != pytest.approx(in_place["mean_vx"])
 
     def run(env_id, summary, seed):
@@ -159,6 +145,14 @@ def test_evaluation_names_why_an_episode_ended_early(tmp_path, load_benchmark):
     assert f"(+0.50, +0.00): {summary['per_command'][0]['tracking_error']:.2f} (ended at step " \
            f"{summary['per_command'][0]['steps']}, safety: joint_limit:rr_j1)" in report
     assert "| eval falls | eval safety stops |" in report
+    # both TrackXY episodes ended within the first second: no steady figures to print
+    assert summary["mean_velocity_error"] is None and "seed 5, after the first second" not in report
+    steady = {**run("HoneyBadger-TrackXY-CPG-v0", summary, 8), "steady_tracking_error": 0.1234,
+              "mean_velocity_error": 0.0567, "tracking_error": 0.2}
+    (tmp_path / "xy").mkdir()
+    xy_report = paper_sim.write_report({"HoneyBadger-TrackXY-CPG-v0": [steady]}, tmp_path / "xy").read_text()
+    assert ("seed 8, after the first second from standing: tracking error 0.123 m/s per step, error of each "
+            "episode's mean velocity 0.057 m/s") in xy_report
     maxx = {**run("HoneyBadger-MaxX-JTP-v0", in_place, 6), "steady_vx": 1.514, "mean_vx": 1.476}
     (tmp_path / "maxx").mkdir()
     maxx_report = paper_sim.write_report({"HoneyBadger-MaxX-JTP-v0": [maxx]}, tmp_path / "maxx").read_text()
