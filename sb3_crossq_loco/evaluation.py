@@ -65,7 +65,8 @@ def evaluate_locomotion(
         - ``falls``, ``safety_triggers``, ``action_rate`` (mean squared action-rate norm), ``mean_episode_steps``;
         - ``early_ends``: each episode a fall or a safety trigger ended (``episode``, ``steps``, ``cause``);
         - with ``commands``, ``per_command``: each command's ``tracking_error``, ``steady_tracking_error``,
-          ``mean_velocity_error`` (None if the episode ended within the start-up) and ``steps``.
+          ``mean_velocity_error``, ``mean_velocity`` (the (v_x, v_y) it walked after the start-up; these three None
+          if the episode ended within the start-up) and ``steps``.
     """
     env = gym.make(env_id, **(env_kwargs or {}))
     plan: list[dict[str, Any] | None] = (
@@ -96,10 +97,11 @@ def evaluate_locomotion(
         steady = np.array(episode_velocities[startup_steps:]).reshape(-1, 2)
         steady_vx.extend(steady[:, 0].tolist())
         errors.extend(episode_errors)
-        steady_error = mean_error = None
+        steady_error = mean_error = mean_velocity = None
         if tracks and len(steady):
+            mean_velocity = steady.mean(axis=0)
             steady_error = float(np.mean(episode_errors[startup_steps:]))
-            mean_error = float(np.linalg.norm(steady.mean(axis=0) - info["command"]))
+            mean_error = float(np.linalg.norm(mean_velocity - info["command"]))
             steady_errors.extend(episode_errors[startup_steps:])
             mean_errors.append(mean_error)
         if headings is not None:
@@ -121,6 +123,7 @@ def evaluate_locomotion(
             per_command.append({"command": [float(c) for c in options["command"]],
                                 "tracking_error": float(np.mean(episode_errors)),
                                 "steady_tracking_error": steady_error, "mean_velocity_error": mean_error,
+                                "mean_velocity": None if mean_velocity is None else mean_velocity.tolist(),
                                 "steps": steps})
     env.close()
     v = np.array(velocities)

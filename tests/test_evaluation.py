@@ -103,6 +103,7 @@ def test_the_steady_figures_leave_out_the_start_and_the_mean_velocity_error_the_
     assert summary["mean_velocity_error"] == pytest.approx(0.0, abs=1e-12)
     assert [c["steps"] for c in summary["per_command"]] == [400, 400]
     assert summary["per_command"][1]["command"] == [0.0, -0.5]
+    assert summary["per_command"][1]["mean_velocity"] == pytest.approx([0.0, -0.5], abs=1e-12)
     assert summary["per_command"][1]["steady_tracking_error"] == pytest.approx(np.hypot(0.2, 0.0))
     assert summary["lateral_drift"] is None  # commanded directions: no "sideways" to speak of
     forward = evaluate_locomotion(StandStill(), "RipplingStub-v0", episodes=2)
@@ -116,6 +117,7 @@ def test_an_episode_shorter_than_the_start_has_no_steady_figures():
     short = evaluate_locomotion(StandStill(), "RipplingStub-v0", commands=[(0.5, 0.0)], env_kwargs={"length": 30})
     assert short["steady_vx"] is None and short["steady_tracking_error"] is None
     assert short["mean_velocity_error"] is None and short["per_command"][0]["mean_velocity_error"] is None
+    assert short["per_command"][0]["mean_velocity"] is None
     assert short["tracking_error"] == pytest.approx(0.5)
     # the start-up is a keyword: with none, every step counts as steady
     none = evaluate_locomotion(StandStill(), "RipplingStub-v0", commands=[(0.5, 0.0)], env_kwargs={"length": 30},
