@@ -1,0 +1,35 @@
+"""benchmarks/tracking_breakdown.py: a walked velocity split along and across its command, and the CLI's refusals."""
+
+import math
+import sys
+from pathlib import Path
+
+import pytest
+
+
+def test_a_velocity_splits_along_and_across_the_command(load_benchmark):
+    tb = load_benchmark("tracking_breakdown")
+    assert tb.along_across((0.0, 0.5), (0.1, 0.3)) == pytest.approx((0.3, -0.1))  # v_x is to the right of "left"
+    assert tb.along_across((0.5, 0.0), (0.4, 0.2)) == pytest.approx((0.4, 0.2))
+    diagonal = tb.COMPASS[1]
+    assert diagonal == pytest.approx((0.5 / math.sqrt(2), 0.5 / math.sqrt(2)))
+    assert tb.along_across(diagonal, diagonal) == pytest.approx((0.5, 0.0), abs=1e-12)
+    assert tb.along_across(diagonal, (0.3, 0.0)) == pytest.approx((0.3 / math.sqrt(2), -0.3 / math.sqrt(2)))
+    with pytest.raises(ValueError, match="zero command"):
+        tb.along_across((0.0, 0.0), (0.1, 0.0))
+
+
+def test_a_model_is_named_after_its_env_and_seed(load_benchmark, tmp_path, monkeypatch, capsys):
+    tb = load_benchmark("tracking_breakdown")
+    assert tb.model_name(Path("out/HoneyBadger-TrackXY-CPG-v0_s12.zip")) == ("HoneyBadger-TrackXY-CPG-v0", 12)
+    with pytest.raises(ValueError, match="<env>_s<seed>.zip"):
+        tb.model_name(Path("best_model.zip"))
+    forward, unnamed = tmp_path / "HoneyBadger-TrackX-CPG-v0_s0.zip", tmp_path / "model.zip"
+    forward.write_bytes(b"")
+    unnamed.write_bytes(b"")
+    for path, message in ((tmp_path / "HoneyBadger-TrackXY-CPG-v0_s1.zip", "no model file"),
+                          (forward, "only TrackXY models"), (unnamed, "is not named <env>_s<seed>.zip")):
+        monkeypatch.setattr(sys, "argv", ["tracking_breakdown.py", str(path)])
+        with pytest.raises(SystemExit):
+            tb.main()
+        assert message in capsys.readouterr().err
