@@ -1,14 +1,19 @@
 """What a TrackXY policy's tracking error is made of: the speed it walks along and across each command.
 
-Evaluates saved models on the 8 compass commands at 0.5 m/s (the same episodes as ``paper_sim.py``'s evaluation,
-from seed 10,000 + the model's seed) and prints, per model, three errors and, per command, the mean velocity walked
-after the first second from standing, split into the part along the command and the part across it:
+Evaluates saved models on the 8 compass commands (at 0.5 m/s, as ``paper_sim.py``; ``--speeds`` adds others), the
+same episodes as ``paper_sim.py``'s evaluation (from seed 10,000 + the model's seed), and prints, per model and
+speed, three errors and, per command, the mean velocity walked after the first second from standing, split into the
+part along the command and the part across it:
 
 - the tracking error per step over the whole episodes (``paper_sim.py``'s figure, the paper's criterion);
 - the same after the first second (what the start from standing adds is the difference);
 - the error of each episode's mean velocity (what the gait's own speed ripple adds is the difference).
 
+``--png`` draws the speed walked along the command against the speed commanded, one line per direction, over the
+paper's r_track full-reward band (the commanded speed to twice it).
+
     python benchmarks/tracking_breakdown.py models/HoneyBadger-TrackXY-CPG-v0_s0.zip --config crossq_symmetric
+    python benchmarks/tracking_breakdown.py models/*TrackXY-CPG*.zip --speeds 0.1 0.2 0.3 0.4 0.5 --png speeds.png
 
 The model's env and seed are read from its file name, ``<env>_s<seed>.zip`` (``paper_sim.py --models``).
 """
@@ -22,13 +27,26 @@ import re
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from sb3_crossq_loco import CrossQ
 from sb3_crossq_loco.configs import load_hyperparams
 from sb3_crossq_loco.evaluation import evaluate_locomotion
 
-#: The 8 compass commands at 0.5 m/s, as ``paper_sim.py`` evaluates TrackXY.
-COMPASS = [(0.5 * math.cos(k * math.pi / 4), 0.5 * math.sin(k * math.pi / 4)) for k in range(8)]
+#: The directions of the compass commands, from forward (+x) counter-clockwise.
+DIRECTIONS = ("forward", "forward-left", "left", "back-left", "backward", "back-right", "right", "forward-right")
+
+
+def compass(speed: float = 0.5) -> list[tuple[float, float]]:
+    """The 8 compass commands at one speed (``paper_sim.py`` evaluates TrackXY at 0.5 m/s).
+
+    :param speed: the commanded speed (m/s), positive.
+    :return: the (v_x, v_y) commands, from forward counter-clockwise (:data:`DIRECTIONS`).
+    """
+    if not speed > 0:
+        raise ValueError(f"a compass command needs a positive speed, got {speed}")
+    return [(speed * math.cos(k * math.pi / 4), speed * math.sin(k * math.pi / 4)) for k in range(8)]
 
 
 def along_across(command: tuple[float, float], velocity: tuple[float, float]) -> tuple[float, float]:
@@ -57,22 +75,60 @@ def model_name(path: Path) -> tuple[str, int]:
     return match.group(1), int(match.group(2))
 
 
-def breakdown(model_path: Path, config: str) -> dict[str, Any]:
-    """Evaluate one saved model on the compass commands.
+def breakdown(model: Any, env_id: str, seed: int, config: str, speed: float = 0.5) -> dict[str, Any]:
+    """Evaluate one model on the compass commands at one speed.
 
-    :param model_path: the model (``<env>_s<seed>.zip``).
+    :param model: the model (anything with ``predict``).
+    :param env_id: its env.
+    :param seed: its training seed (the episodes start from seed 10,000 + seed, as ``paper_sim.py``'s).
     :param config: the zoo config it was trained with (its env keywords are used; the curriculum is left out).
-    :return: the evaluation summary (:func:`~sb3_crossq_loco.evaluation.evaluate_locomotion`) with ``seed`` and,
-        per command, ``along`` and ``across`` (m/s; None for an episode that ended within the first second).
+    :param speed: the commanded speed (m/s).
+    :return: the evaluation summary (:func:`~sb3_crossq_loco.evaluation.evaluate_locomotion`) with ``seed``,
+        ``config``, ``speed`` and, per command, ``along`` and ``across`` (m/s; None for an episode that ended
+        within the first second).
     """
-    env_id, seed = model_name(model_path)
     env_kwargs = {k: v for k, v in load_hyperparams(env_id, config)[1].items() if k != "curriculum"}
-    summary = evaluate_locomotion(CrossQ.load(model_path, device="cpu"), env_id, seed=10_000 + seed,
-                                  env_kwargs=env_kwargs, commands=COMPASS)
+    summary = evaluate_locomotion(model, env_id, seed=10_000 + seed, env_kwargs=env_kwargs, commands=compass(speed))
     for c in summary["per_command"]:
         split = None if c["mean_velocity"] is None else along_across(c["command"], c["mean_velocity"])
         c["along"], c["across"] = split if split is not None else (None, None)
-    return {**summary, "seed": seed, "config": config}
+    return {**summary, "seed": seed, "config": config, "speed": speed}
+
+
+def plot_speeds(results: list[dict[str, Any]], path: Path, title: str) -> None:
+    """The speed walked along each command against the speed commanded, over r_track's full-reward band.
+
+    :param results: :func:`breakdown` summaries (any models, any speeds).
+    :param path: the PNG to write.
+    :param title: the figure's title.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    top = max(r["speed"] for r in results)
+    grid = np.array([0.0, top * 1.05])
+    ax.fill_between(grid, grid, 2 * grid, color="tab:green", alpha=0.12, label="r_track pays in full")
+    ax.plot(grid, grid, "k--", lw=0.8, label="walked = commanded")
+    colours = plt.get_cmap("tab10")
+    for k, direction in enumerate(DIRECTIONS):
+        points = sorted((r["speed"], r["per_command"][k]["along"]) for r in results
+                        if r["per_command"][k]["along"] is not None)
+        if points:
+            xs, ys = zip(*points)
+            ax.plot(xs, ys, "o", ms=3, alpha=0.6, color=colours(k), label=direction)
+    ax.set_xlabel("commanded speed (m/s)")
+    ax.set_ylabel("walked along the command (m/s)")
+    ax.set_xlim(0, top * 1.05)
+    ax.set_ylim(min(0.0, *(c["along"] for r in results for c in r["per_command"] if c["along"] is not None)),
+                top * 1.3)
+    ax.set_title(title)
+    ax.legend(fontsize=7, ncol=2, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
 
 
 def _figure(value: float | None) -> str:
@@ -80,12 +136,16 @@ def _figure(value: float | None) -> str:
 
 
 def main() -> None:
-    """Print each model's errors and what it walked per command; optionally keep them as JSON lines."""
+    """Print each model's errors and what it walked per command; optionally keep them as JSON lines and draw them."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("models", type=Path, nargs="+", help="saved models, <env>_s<seed>.zip")
     parser.add_argument("--config", default="crossq", help="the zoo config the models were trained with")
-    parser.add_argument("--jsonl", type=Path, default=None, help="append each model's figures here")
+    parser.add_argument("--speeds", type=float, nargs="+", default=[0.5], help="commanded speeds (m/s)")
+    parser.add_argument("--jsonl", type=Path, default=None, help="append each evaluation's figures here")
+    parser.add_argument("--png", type=Path, default=None, help="draw walked against commanded speed here")
     args = parser.parse_args()
+    if any(not s > 0 for s in args.speeds):
+        parser.error(f"--speeds must be positive, got {args.speeds}")
     for path in args.models:
         if not path.is_file():
             parser.error(f"no model file at {path}")
@@ -95,17 +155,25 @@ def main() -> None:
             parser.error(str(error))
         if "TrackXY" not in env_id:
             parser.error(f"{path.name}: only TrackXY models have commands to break down")
+    results = []
     for path in args.models:
-        s = breakdown(path, args.config)
-        walked = " ".join("ended" if c["along"] is None else f"{c['along']:+.2f}/{c['across']:+.2f}"
-                          for c in s["per_command"])
-        print(f"{path.name} ({args.config}): tracking error per step {_figure(s['tracking_error'])}, after the "
-              f"first second {_figure(s['steady_tracking_error'])}, of the mean velocity "
-              f"{_figure(s['mean_velocity_error'])} m/s; "
-              f"along/across per command from (+0.5, 0) counter-clockwise: {walked}", flush=True)
-        if args.jsonl is not None:
-            with args.jsonl.open("a", encoding="utf-8") as f:
-                f.write(json.dumps(s) + "\n")
+        env_id, seed = model_name(path)
+        model = CrossQ.load(path, device="cpu")
+        for speed in args.speeds:
+            s = breakdown(model, env_id, seed, args.config, speed)
+            results.append(s)
+            walked = " ".join("ended" if c["along"] is None else f"{c['along']:+.2f}/{c['across']:+.2f}"
+                              for c in s["per_command"])
+            print(f"{path.name} ({args.config}) at {speed:g} m/s: tracking error per step "
+                  f"{_figure(s['tracking_error'])}, after the first second {_figure(s['steady_tracking_error'])}, "
+                  f"of the mean velocity {_figure(s['mean_velocity_error'])} m/s; along/across per command from "
+                  f"forward counter-clockwise: {walked}", flush=True)
+            if args.jsonl is not None:
+                with args.jsonl.open("a", encoding="utf-8") as f:
+                    f.write(json.dumps(s) + "\n")
+    if args.png is not None:
+        plot_speeds(results, args.png, f"{len(args.models)} model(s), {args.config}: speed walked per direction")
+        print(f"wrote {args.png}")
 
 
 if __name__ == "__main__":

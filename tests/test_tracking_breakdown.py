@@ -11,8 +11,13 @@ def test_a_velocity_splits_along_and_across_the_command(load_benchmark):
     tb = load_benchmark("tracking_breakdown")
     assert tb.along_across((0.0, 0.5), (0.1, 0.3)) == pytest.approx((0.3, -0.1))  # v_x is to the right of "left"
     assert tb.along_across((0.5, 0.0), (0.4, 0.2)) == pytest.approx((0.4, 0.2))
-    diagonal = tb.COMPASS[1]
-    assert diagonal == pytest.approx((0.5 / math.sqrt(2), 0.5 / math.sqrt(2)))
+    commands = tb.compass(0.5)
+    diagonal, left = commands[1], commands[2]
+    assert diagonal == pytest.approx((0.5 / math.sqrt(2), 0.5 / math.sqrt(2))) and left == pytest.approx((0.0, 0.5))
+    assert len(commands) == len(tb.DIRECTIONS) == 8 and tb.DIRECTIONS[2] == "left"
+    assert tb.compass(0.2)[4] == pytest.approx((-0.2, 0.0))
+    with pytest.raises(ValueError, match="positive speed"):
+        tb.compass(0.0)
     assert tb.along_across(diagonal, diagonal) == pytest.approx((0.5, 0.0), abs=1e-12)
     assert tb.along_across(diagonal, (0.3, 0.0)) == pytest.approx((0.3 / math.sqrt(2), -0.3 / math.sqrt(2)))
     with pytest.raises(ValueError, match="zero command"):
@@ -27,9 +32,21 @@ def test_a_model_is_named_after_its_env_and_seed(load_benchmark, tmp_path, monke
     forward, unnamed = tmp_path / "HoneyBadger-TrackX-CPG-v0_s0.zip", tmp_path / "model.zip"
     forward.write_bytes(b"")
     unnamed.write_bytes(b"")
-    for path, message in ((tmp_path / "HoneyBadger-TrackXY-CPG-v0_s1.zip", "no model file"),
-                          (forward, "only TrackXY models"), (unnamed, "is not named <env>_s<seed>.zip")):
-        monkeypatch.setattr(sys, "argv", ["tracking_breakdown.py", str(path)])
+    for argv, message in (([str(tmp_path / "HoneyBadger-TrackXY-CPG-v0_s1.zip")], "no model file"),
+                          ([str(forward)], "only TrackXY models"), ([str(unnamed)], "is not named <env>_s<seed>.zip"),
+                          ([str(forward), "--speeds", "0.5", "-0.1"], "--speeds must be positive")):
+        monkeypatch.setattr(sys, "argv", ["tracking_breakdown.py", *argv])
         with pytest.raises(SystemExit):
             tb.main()
         assert message in capsys.readouterr().err
+
+
+def test_the_speed_plot_draws_every_direction_and_skips_an_episode_that_ended(load_benchmark, tmp_path):
+    tb = load_benchmark("tracking_breakdown")
+    results = []
+    for speed in (0.2, 0.5):
+        per_command = [{"along": min(speed, 0.35), "across": 0.0} for _ in tb.DIRECTIONS]
+        per_command[4] = {"along": None, "across": None}  # backward ended within the first second
+        results.append({"speed": speed, "per_command": per_command})
+    tb.plot_speeds(results, tmp_path / "speeds.png", "test")
+    assert (tmp_path / "speeds.png").read_bytes()[:4] == b"\x89PNG"
