@@ -42,7 +42,7 @@ import honeybadger_gym
 from honeybadger_gym.constants import MAX_EPISODE_STEPS
 from sb3_crossq_loco import CrossQ
 from sb3_crossq_loco.configs import load_hyperparams
-from sb3_crossq_loco.evaluation import evaluate_locomotion, plot_learning_curve, read_monitor
+from sb3_crossq_loco.evaluation import compass, evaluate_locomotion, plot_learning_curve, read_monitor
 
 #: What the paper reports for each env (its simulation results, facts sheet).
 PAPER = {
@@ -53,7 +53,7 @@ PAPER = {
     "HoneyBadger-TrackXY-JTP-v0": "tracks x and y only with the curriculum (fails and falls up to 30x without)",
     "HoneyBadger-TrackXY-CPG-v0": "tracks both directions",
 }
-COMPASS = [(0.5 * math.cos(k * math.pi / 4), 0.5 * math.sin(k * math.pi / 4)) for k in range(8)]
+COMPASS = compass(0.5)
 
 
 @dataclass(frozen=True)

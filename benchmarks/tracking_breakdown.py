@@ -32,21 +32,7 @@ import numpy as np
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from sb3_crossq_loco import CrossQ
 from sb3_crossq_loco.configs import load_hyperparams
-from sb3_crossq_loco.evaluation import evaluate_locomotion
-
-#: The directions of the compass commands, from forward (+x) counter-clockwise.
-DIRECTIONS = ("forward", "forward-left", "left", "back-left", "backward", "back-right", "right", "forward-right")
-
-
-def compass(speed: float = 0.5) -> list[tuple[float, float]]:
-    """The 8 compass commands at one speed (``paper_sim.py`` evaluates TrackXY at 0.5 m/s).
-
-    :param speed: the commanded speed (m/s), positive.
-    :return: the (v_x, v_y) commands, from forward counter-clockwise (:data:`DIRECTIONS`).
-    """
-    if not speed > 0:
-        raise ValueError(f"a compass command needs a positive speed, got {speed}")
-    return [(speed * math.cos(k * math.pi / 4), speed * math.sin(k * math.pi / 4)) for k in range(8)]
+from sb3_crossq_loco.evaluation import COMPASS_DIRECTIONS, compass, evaluate_locomotion
 
 
 def along_across(command: tuple[float, float], velocity: tuple[float, float]) -> tuple[float, float]:
@@ -113,7 +99,7 @@ def plot_speeds(results: list[dict[str, Any]], path: Path, title: str) -> None:
     ax.fill_between(grid, grid, 2 * grid, color="tab:green", alpha=0.12, label="r_track pays in full")
     ax.plot(grid, grid, "k--", lw=0.8, label="walked = commanded")
     colours = plt.get_cmap("tab10")
-    for k, direction in enumerate(DIRECTIONS):
+    for k, direction in enumerate(COMPASS_DIRECTIONS):
         points = sorted((r["speed"], r["per_command"][k]["along"]) for r in results
                         if r["per_command"][k]["along"] is not None)
         if points:

@@ -18,6 +18,22 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 
 from honeybadger_gym.constants import STARTUP_STEPS
 
+#: The directions of :func:`compass`'s commands, from forward (+x) counter-clockwise.
+COMPASS_DIRECTIONS: tuple[str, ...] = (
+    "forward", "forward-left", "left", "back-left", "backward", "back-right", "right", "forward-right",
+)
+
+
+def compass(speed: float = 0.5) -> list[tuple[float, float]]:
+    """The 8 compass commands at one speed: the omnidirectional task's evaluation (0.5 m/s in ``paper_sim.py``).
+
+    :param speed: the commanded speed (m/s), positive.
+    :return: the (v_x, v_y) commands, from forward counter-clockwise (:data:`COMPASS_DIRECTIONS`).
+    """
+    if not speed > 0:
+        raise ValueError(f"a compass command needs a positive speed, got {speed}")
+    return [(speed * math.cos(k * math.pi / 4), speed * math.sin(k * math.pi / 4)) for k in range(8)]
+
 
 def turned(headings: Sequence[float]) -> float:
     """The total heading change of a sequence of headings, unwrapped (a full turn is 2 pi, not 0).

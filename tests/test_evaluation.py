@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from sb3_crossq_loco.evaluation import evaluate_locomotion, turned
+from sb3_crossq_loco.evaluation import COMPASS_DIRECTIONS, compass, evaluate_locomotion, turned
 
 
 class CirclingEnv(gym.Env):
@@ -123,3 +123,14 @@ def test_an_episode_shorter_than_the_start_has_no_steady_figures():
     none = evaluate_locomotion(StandStill(), "RipplingStub-v0", commands=[(0.5, 0.0)], env_kwargs={"length": 30},
                                startup_steps=0)
     assert none["steady_tracking_error"] == pytest.approx(0.5) and none["mean_velocity_error"] == pytest.approx(0.5)
+
+
+def test_the_compass_runs_counter_clockwise_from_forward_at_one_speed():
+    commands = compass(0.5)
+    assert len(commands) == len(COMPASS_DIRECTIONS) == 8 and COMPASS_DIRECTIONS[2] == "left"
+    assert commands[0] == pytest.approx((0.5, 0.0)) and commands[2] == pytest.approx((0.0, 0.5), abs=1e-12)
+    assert commands[1] == pytest.approx((0.5 / math.sqrt(2), 0.5 / math.sqrt(2)))
+    assert commands[6] == pytest.approx((0.0, -0.5), abs=1e-12) and compass(0.2)[4] == pytest.approx((-0.2, 0.0))
+    assert all(math.hypot(*c) == pytest.approx(0.3) for c in compass(0.3))
+    with pytest.raises(ValueError, match="positive speed"):
+        compass(0.0)

@@ -6,18 +6,14 @@ from pathlib import Path
 
 import pytest
 
+from sb3_crossq_loco.evaluation import COMPASS_DIRECTIONS, compass
+
 
 def test_a_velocity_splits_along_and_across_the_command(load_benchmark):
     tb = load_benchmark("tracking_breakdown")
     assert tb.along_across((0.0, 0.5), (0.1, 0.3)) == pytest.approx((0.3, -0.1))  # v_x is to the right of "left"
     assert tb.along_across((0.5, 0.0), (0.4, 0.2)) == pytest.approx((0.4, 0.2))
-    commands = tb.compass(0.5)
-    diagonal, left = commands[1], commands[2]
-    assert diagonal == pytest.approx((0.5 / math.sqrt(2), 0.5 / math.sqrt(2))) and left == pytest.approx((0.0, 0.5))
-    assert len(commands) == len(tb.DIRECTIONS) == 8 and tb.DIRECTIONS[2] == "left"
-    assert tb.compass(0.2)[4] == pytest.approx((-0.2, 0.0))
-    with pytest.raises(ValueError, match="positive speed"):
-        tb.compass(0.0)
+    diagonal = compass(0.5)[1]
     assert tb.along_across(diagonal, diagonal) == pytest.approx((0.5, 0.0), abs=1e-12)
     assert tb.along_across(diagonal, (0.3, 0.0)) == pytest.approx((0.3 / math.sqrt(2), -0.3 / math.sqrt(2)))
     with pytest.raises(ValueError, match="zero command"):
@@ -45,7 +41,7 @@ def test_the_speed_plot_draws_every_direction_and_skips_an_episode_that_ended(lo
     tb = load_benchmark("tracking_breakdown")
     results = []
     for speed in (0.2, 0.5):
-        per_command = [{"along": min(speed, 0.35), "across": 0.0} for _ in tb.DIRECTIONS]
+        per_command = [{"along": min(speed, 0.35), "across": 0.0} for _ in COMPASS_DIRECTIONS]
         per_command[4] = {"along": None, "across": None}  # backward ended within the first second
         results.append({"speed": speed, "per_command": per_command})
     tb.plot_speeds(results, tmp_path / "speeds.png", "test")
