@@ -84,6 +84,8 @@ def evaluate_locomotion(
           ``mean_velocity_error``, ``mean_velocity`` (the (v_x, v_y) it walked after the start-up; these three None
           if the episode ended within the start-up) and ``steps``.
     """
+    if startup_steps < 0:
+        raise ValueError(f"startup_steps must be 0 or more, got {startup_steps}")
     env = gym.make(env_id, **(env_kwargs or {}))
     plan: list[dict[str, Any] | None] = (
         [{"command": c} for c in commands] if commands is not None else [None] * episodes

@@ -123,6 +123,8 @@ def test_an_episode_shorter_than_the_start_has_no_steady_figures():
     none = evaluate_locomotion(StandStill(), "RipplingStub-v0", commands=[(0.5, 0.0)], env_kwargs={"length": 30},
                                startup_steps=0)
     assert none["steady_tracking_error"] == pytest.approx(0.5) and none["mean_velocity_error"] == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="startup_steps must be 0 or more"):
+        evaluate_locomotion(StandStill(), "RipplingStub-v0", startup_steps=-1)
 
 
 def test_the_compass_runs_counter_clockwise_from_forward_at_one_speed():
