@@ -61,24 +61,33 @@ def model_name(path: Path) -> tuple[str, int]:
     return match.group(1), int(match.group(2))
 
 
-def breakdown(model: Any, env_id: str, seed: int, config: str, speed: float = 0.5) -> dict[str, Any]:
+def eval_env_kwargs(env_id: str, config: str) -> dict[str, Any]:
+    """The env keywords a model trained with ``config`` is evaluated with: the config's, without the curriculum.
+
+    :param env_id: the env.
+    :param config: the zoo config (a shipped one's name or a YAML file).
+    :return: keywords of ``gym.make``.
+    """
+    return {k: v for k, v in load_hyperparams(env_id, config)[1].items() if k != "curriculum"}
+
+
+def breakdown(model: Any, env_id: str, seed: int, env_kwargs: dict[str, Any], speed: float = 0.5) -> dict[str, Any]:
     """Evaluate one model on the compass commands at one speed.
 
     :param model: the model (anything with ``predict``).
     :param env_id: its env.
     :param seed: its training seed (the episodes start from seed 10,000 + seed, as ``paper_sim.py``'s).
-    :param config: the zoo config it was trained with (its env keywords are used; the curriculum is left out).
+    :param env_kwargs: the env keywords to evaluate with (:func:`eval_env_kwargs`).
     :param speed: the commanded speed (m/s).
     :return: the evaluation summary (:func:`~sb3_crossq_loco.evaluation.evaluate_locomotion`) with ``seed``,
-        ``config``, ``speed`` and, per command, ``along`` and ``across`` (m/s; None for an episode that ended
-        within the first second).
+        ``speed`` and, per command, ``along`` and ``across`` (m/s; None for an episode that ended within the first
+        second).
     """
-    env_kwargs = {k: v for k, v in load_hyperparams(env_id, config)[1].items() if k != "curriculum"}
     summary = evaluate_locomotion(model, env_id, seed=10_000 + seed, env_kwargs=env_kwargs, commands=compass(speed))
     for c in summary["per_command"]:
         split = None if c["mean_velocity"] is None else along_across(c["command"], c["mean_velocity"])
         c["along"], c["across"] = split if split is not None else (None, None)
-    return {**summary, "seed": seed, "config": config, "speed": speed}
+    return {**summary, "seed": seed, "speed": speed}
 
 
 def plot_speeds(results: list[dict[str, Any]], path: Path, title: str) -> None:
@@ -144,9 +153,9 @@ def main() -> None:
     results = []
     for path in args.models:
         env_id, seed = model_name(path)
-        model = CrossQ.load(path, device="cpu")
+        model, env_kwargs = CrossQ.load(path, device="cpu"), eval_env_kwargs(env_id, args.config)
         for speed in args.speeds:
-            s = breakdown(model, env_id, seed, args.config, speed)
+            s = {**breakdown(model, env_id, seed, env_kwargs, speed), "config": args.config}
             results.append(s)
             walked = " ".join("ended" if c["along"] is None else f"{c['along']:+.2f}/{c['across']:+.2f}"
                               for c in s["per_command"])

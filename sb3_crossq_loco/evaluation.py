@@ -107,20 +107,21 @@ def evaluate_locomotion(
             if headings is not None:
                 headings.append(info["heading"])
             velocity = np.asarray(info["velocity"][:2], dtype=float)
-            velocities.append(velocity)
             episode_velocities.append(velocity)
             rates.append(info["action_rate"])
             if tracks:
                 episode_errors.append(float(np.linalg.norm(velocity - info["command"])))
+        velocities.extend(episode_velocities)
         steady = np.array(episode_velocities[startup_steps:]).reshape(-1, 2)
         steady_vx.extend(steady[:, 0].tolist())
         errors.extend(episode_errors)
         steady_error = mean_error = mean_velocity = None
         if tracks and len(steady):
+            episode_steady_errors = episode_errors[startup_steps:]
             mean_velocity = steady.mean(axis=0)
-            steady_error = float(np.mean(episode_errors[startup_steps:]))
+            steady_error = float(np.mean(episode_steady_errors))
             mean_error = float(np.linalg.norm(mean_velocity - info["command"]))
-            steady_errors.extend(episode_errors[startup_steps:])
+            steady_errors.extend(episode_steady_errors)
             mean_errors.append(mean_error)
         if headings is not None:
             drifts.append(abs(math.degrees(turned(headings))))
