@@ -28,7 +28,7 @@ import honeybadger_gym  # noqa: F401  (registers the envs)
 from honeybadger_gym import constants as C
 from sb3_crossq_loco import CrossQ
 from sb3_crossq_loco.configs import load_hyperparams
-from sb3_crossq_loco.evaluation import turned
+from sb3_crossq_loco.evaluation import along_across, turned
 
 #: An action at least this far out (of the box's [-1, 1]) counts as at the box's edge.
 SATURATED = 0.95
@@ -110,8 +110,8 @@ def rollout(model: CrossQ, env: gym.Env, seed: int) -> tuple[np.ndarray, list[fl
         headings.append(info["heading"])
         positions.append(info["position"][:2].copy())
         done = terminated or truncated
-    c, s = math.cos(headings[0]), math.sin(headings[0])
-    path = (np.array(positions) - positions[0]) @ np.array([[c, -s], [s, c]])
+    path = np.stack(along_across(np.array(positions) - positions[0], (math.cos(headings[0]), math.sin(headings[0]))),
+                    axis=-1)
     return np.array(actions), vx, abs(math.degrees(turned(headings))), path
 
 

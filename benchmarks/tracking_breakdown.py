@@ -32,11 +32,11 @@ import numpy as np
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from sb3_crossq_loco import CrossQ
 from sb3_crossq_loco.configs import load_hyperparams
-from sb3_crossq_loco.evaluation import COMPASS_DIRECTIONS, compass, evaluate_locomotion
+from sb3_crossq_loco.evaluation import COMPASS_DIRECTIONS, along_across, compass, evaluate_locomotion
 
 
-def along_across(command: tuple[float, float], velocity: tuple[float, float]) -> tuple[float, float]:
-    """A velocity split along a command's direction and across it (positive: to the command's left).
+def command_split(command: tuple[float, float], velocity: tuple[float, float]) -> tuple[float, float]:
+    """A walked velocity split along its command's direction and across it (positive: to the command's left).
 
     :param command: the commanded (v_x, v_y), not zero (m/s).
     :param velocity: the walked (v_x, v_y) (m/s).
@@ -45,8 +45,8 @@ def along_across(command: tuple[float, float], velocity: tuple[float, float]) ->
     speed = math.hypot(*command)
     if speed == 0:
         raise ValueError("a zero command has no direction to split a velocity along")
-    ux, uy = command[0] / speed, command[1] / speed
-    return velocity[0] * ux + velocity[1] * uy, -velocity[0] * uy + velocity[1] * ux
+    along, across = along_across(velocity, (command[0] / speed, command[1] / speed))
+    return float(along), float(across)
 
 
 def model_name(path: Path) -> tuple[str, int]:
@@ -85,7 +85,7 @@ def breakdown(model: Any, env_id: str, seed: int, env_kwargs: dict[str, Any], sp
     """
     summary = evaluate_locomotion(model, env_id, seed=10_000 + seed, env_kwargs=env_kwargs, commands=compass(speed))
     for c in summary["per_command"]:
-        split = None if c["mean_velocity"] is None else along_across(c["command"], c["mean_velocity"])
+        split = None if c["mean_velocity"] is None else command_split(c["command"], c["mean_velocity"])
         c["along"], c["across"] = split if split is not None else (None, None)
     return {**summary, "seed": seed, "speed": speed}
 

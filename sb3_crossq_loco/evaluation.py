@@ -35,6 +35,18 @@ def compass(speed: float = 0.5) -> list[tuple[float, float]]:
     return [(speed * math.cos(k * math.pi / 4), speed * math.sin(k * math.pi / 4)) for k in range(8)]
 
 
+def along_across(vector: Any, direction: tuple[float, float]) -> tuple[Any, Any]:
+    """A planar vector split along a direction and across it (positive across: to the direction's left).
+
+    :param vector: an (x, y) pair, or an array of them ``(..., 2)``.
+    :param direction: the direction as a unit vector (x, y), e.g. ``(cos(heading), sin(heading))``.
+    :return: (along, across), each a float or an array of the vector's leading shape.
+    """
+    v = np.asarray(vector, dtype=float)
+    ux, uy = direction
+    return v[..., 0] * ux + v[..., 1] * uy, -v[..., 0] * uy + v[..., 1] * ux
+
+
 def turned(headings: Sequence[float]) -> float:
     """The total heading change of a sequence of headings, unwrapped (a full turn is 2 pi, not 0).
 
@@ -126,9 +138,8 @@ def evaluate_locomotion(
         if headings is not None:
             drifts.append(abs(math.degrees(turned(headings))))
             if start is not None:
-                shift, heading0 = info["position"][:2] - start, headings[0]
-                along = shift[0] * math.cos(heading0) + shift[1] * math.sin(heading0)
-                across = -shift[0] * math.sin(heading0) + shift[1] * math.cos(heading0)
+                heading0 = headings[0]
+                along, across = along_across(info["position"][:2] - start, (math.cos(heading0), math.sin(heading0)))
                 if along > 0.1:
                     laterals.append(abs(across) / along)
         fell, trigger = bool(info.get("fell", False)), info.get("safety_trigger")

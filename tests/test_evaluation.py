@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from sb3_crossq_loco.evaluation import COMPASS_DIRECTIONS, compass, evaluate_locomotion, turned
+from sb3_crossq_loco.evaluation import COMPASS_DIRECTIONS, along_across, compass, evaluate_locomotion, turned
 
 
 class CirclingEnv(gym.Env):
@@ -136,3 +136,14 @@ def test_the_compass_runs_counter_clockwise_from_forward_at_one_speed():
     assert all(math.hypot(*c) == pytest.approx(0.3) for c in compass(0.3))
     with pytest.raises(ValueError, match="positive speed"):
         compass(0.0)
+
+
+def test_along_across_splits_a_vector_or_a_path_in_a_heading_frame():
+    north = (math.cos(math.pi / 2), math.sin(math.pi / 2))
+    along, across = along_across((0.3, 1.0), north)  # facing +y, +x is to the right
+    assert (along, across) == pytest.approx((1.0, -0.3))
+    path = np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 0.0]])
+    along, across = along_across(path, (math.sqrt(0.5), math.sqrt(0.5)))
+    assert along == pytest.approx([0.0, math.sqrt(2), math.sqrt(2)])
+    assert across == pytest.approx([0.0, 0.0, -math.sqrt(2)])
+    assert np.hypot(along, across) == pytest.approx(np.hypot(path[:, 0], path[:, 1]))  # a rotation keeps lengths

@@ -11,13 +11,14 @@ from sb3_crossq_loco.evaluation import COMPASS_DIRECTIONS, compass
 
 def test_a_velocity_splits_along_and_across_the_command(load_benchmark):
     tb = load_benchmark("tracking_breakdown")
-    assert tb.along_across((0.0, 0.5), (0.1, 0.3)) == pytest.approx((0.3, -0.1))  # v_x is to the right of "left"
-    assert tb.along_across((0.5, 0.0), (0.4, 0.2)) == pytest.approx((0.4, 0.2))
+    assert tb.command_split((0.0, 0.5), (0.1, 0.3)) == pytest.approx((0.3, -0.1))  # v_x is to the right of "left"
+    assert tb.command_split((0.5, 0.0), (0.4, 0.2)) == pytest.approx((0.4, 0.2))
     diagonal = compass(0.5)[1]
-    assert tb.along_across(diagonal, diagonal) == pytest.approx((0.5, 0.0), abs=1e-12)
-    assert tb.along_across(diagonal, (0.3, 0.0)) == pytest.approx((0.3 / math.sqrt(2), -0.3 / math.sqrt(2)))
+    assert tb.command_split(diagonal, diagonal) == pytest.approx((0.5, 0.0), abs=1e-12)
+    assert tb.command_split(diagonal, (0.3, 0.0)) == pytest.approx((0.3 / math.sqrt(2), -0.3 / math.sqrt(2)))
+    assert tb.command_split((0.0, -0.2), (0.1, -0.1)) == pytest.approx((0.1, 0.1))  # its length scales nothing
     with pytest.raises(ValueError, match="zero command"):
-        tb.along_across((0.0, 0.0), (0.1, 0.0))
+        tb.command_split((0.0, 0.0), (0.1, 0.0))
 
 
 def test_a_model_is_named_after_its_env_and_seed(load_benchmark, tmp_path, monkeypatch, capsys):
