@@ -28,7 +28,7 @@ import honeybadger_gym  # noqa: F401  (registers the envs)
 from honeybadger_gym import constants as C
 from sb3_crossq_loco import CrossQ
 from sb3_crossq_loco.configs import load_hyperparams
-from sb3_crossq_loco.evaluation import along_across, turned
+from sb3_crossq_loco.evaluation import along_across, evaluate_locomotion
 
 #: An action at least this far out (of the box's [-1, 1]) counts as at the box's edge.
 SATURATED = 0.95
@@ -90,29 +90,23 @@ def mirror_figures(actions: np.ndarray, action_perm: np.ndarray, action_sign: np
     return {"residual_at_0": residuals[0], "mirror_lag_steps": lag, "mirror_residual": residuals[lag]}
 
 
-def rollout(model: CrossQ, env: gym.Env, seed: int) -> tuple[np.ndarray, list[float], float, np.ndarray]:
-    """One deterministic episode.
+def rollout(model: CrossQ, env_id: str, env_kwargs: dict[str, Any], seed: int
+            ) -> tuple[np.ndarray, list[float], float, np.ndarray]:
+    """One deterministic episode, through :func:`~sb3_crossq_loco.evaluation.evaluate_locomotion`.
 
     :param model: the trained model.
-    :param env: the env.
+    :param env_id: the env.
+    :param env_kwargs: its keywords.
     :param seed: the episode's seed.
     :return: the actions ``(steps, action_dim)``, the forward velocities (m/s, body frame), one per step, the
         yaw drift (deg, the |total heading change| of the episode, unwrapped) and the trunk's path on the ground
         ``(steps + 1, 2)`` (m), from the start and in the start's heading frame (x ahead, y to the left).
     """
-    obs, info = env.reset(seed=seed)
-    actions, vx, headings, positions, done = [], [], [info["heading"]], [info["position"][:2].copy()], False
-    while not done:
-        action, _ = model.predict(obs, deterministic=True)
-        obs, _, terminated, truncated, info = env.step(action)
-        actions.append(np.asarray(action, dtype=float).copy())
-        vx.append(float(info["velocity"][0]))
-        headings.append(info["heading"])
-        positions.append(info["position"][:2].copy())
-        done = terminated or truncated
-    path = np.stack(along_across(np.array(positions) - positions[0], (math.cos(headings[0]), math.sin(headings[0]))),
-                    axis=-1)
-    return np.array(actions), vx, abs(math.degrees(turned(headings))), path
+    summary = evaluate_locomotion(model, env_id, episodes=1, seed=seed, env_kwargs=env_kwargs, trajectories=True)
+    episode = summary["trajectories"][0]
+    heading0, positions = episode["heading"][0], episode["position"]
+    path = np.stack(along_across(positions - positions[0], (math.cos(heading0), math.sin(heading0))), axis=-1)
+    return episode["actions"], episode["velocity"][:, 0].tolist(), summary["yaw_drift_deg"], path
 
 
 def plot_paths(paths: list[np.ndarray], labels: list[str], path: Path, title: str) -> None:
@@ -207,7 +201,7 @@ def main() -> None:
     actions = np.zeros((0, dim))
     paths, labels = [], []
     for seed in args.seeds:
-        actions, vx, drift, xy = rollout(model, env, seed)
+        actions, vx, drift, xy = rollout(model, args.env, env_kwargs, seed)
         paths.append(xy)
         labels.append(f"seed {seed}: {drift:.0f} deg turned")
         if len(actions) <= C.STARTUP_STEPS + 4:

@@ -64,6 +64,7 @@ def evaluate_locomotion(
     env_kwargs: dict[str, Any] | None = None,
     commands: Sequence[tuple[float, float]] | None = None,
     startup_steps: int = STARTUP_STEPS,
+    trajectories: bool = False,
 ) -> dict[str, Any]:
     """Run the deterministic policy and measure velocity, tracking error, falls and smoothness.
 
@@ -79,6 +80,7 @@ def evaluate_locomotion(
     :param commands: TrackXY: evaluate these commands (v_x, v_y), passed as ``reset(options=...)``.
     :param startup_steps: the steps at the start of each episode that the steady figures leave out (default: the
         first second at the envs' 40 Hz).
+    :param trajectories: also keep every episode's steps (``trajectories`` in the summary).
     :return: a summary:
 
         - ``mean_vx``, ``mean_vy``, ``max_vx`` (m/s) over every step, ``steady_vx`` (m/s, after the start-up; None
@@ -94,7 +96,10 @@ def evaluate_locomotion(
         - ``early_ends``: each episode a fall or a safety trigger ended (``episode``, ``steps``, ``cause``);
         - with ``commands``, ``per_command``: each command's ``tracking_error``, ``steady_tracking_error``,
           ``mean_velocity_error``, ``mean_velocity`` (the (v_x, v_y) it walked after the start-up; these three None
-          if the episode ended within the start-up) and ``steps``.
+          if the episode ended within the start-up) and ``steps``;
+        - with ``trajectories``, ``trajectories``: per episode ``actions`` ``(steps, action_dim)``, ``velocity``
+          ``(steps, 2)`` (m/s, body frame), and, if the env's ``info`` has them, ``heading`` ``(steps + 1,)`` (rad)
+          and ``position`` ``(steps + 1, 2)`` (m, world frame; both from the reset on, else None).
     """
     if startup_steps < 0:
         raise ValueError(f"startup_steps must be 0 or more, got {startup_steps}")
@@ -105,6 +110,7 @@ def evaluate_locomotion(
     velocities, steady_vx, errors, steady_errors, mean_errors = [], [], [], [], []
     rates, lengths, per_command, drifts, laterals = [], [], [], [], []
     early_ends: list[dict[str, Any]] = []
+    kept: list[dict[str, Any]] = []
     falls = safety = 0
     tracks = "MaxX" not in env_id
     for i, options in enumerate(plan):
@@ -112,10 +118,16 @@ def evaluate_locomotion(
         headings = [info["heading"]] if "heading" in info else None
         start = info["position"][:2].copy() if "position" in info and headings is not None else None
         done, steps, episode_errors, episode_velocities = False, 0, [], []
+        episode_actions: list[np.ndarray] = []
+        positions = [info["position"][:2].copy()] if trajectories and "position" in info else None
         while not done:
             action, _ = model.predict(obs, deterministic=True)
             obs, _, terminated, truncated, info = env.step(action)
             done, steps = terminated or truncated, steps + 1
+            if trajectories:
+                episode_actions.append(np.array(action, dtype=float))
+                if positions is not None:
+                    positions.append(info["position"][:2].copy())
             if headings is not None:
                 headings.append(info["heading"])
             velocity = np.asarray(info["velocity"][:2], dtype=float)
@@ -149,6 +161,10 @@ def evaluate_locomotion(
             cause = info.get("fall_cause") or trigger
             early_ends.append({"episode": i, "steps": steps, "cause": f"fall: {cause}" if fell else f"safety: {cause}"})
         lengths.append(steps)
+        if trajectories:
+            kept.append({"actions": np.array(episode_actions), "velocity": np.array(episode_velocities),
+                         "heading": None if headings is None else np.array(headings),
+                         "position": None if positions is None else np.array(positions)})
         if options is not None:
             per_command.append({"command": [float(c) for c in options["command"]],
                                 "tracking_error": float(np.mean(episode_errors)),
@@ -177,6 +193,8 @@ def evaluate_locomotion(
     }
     if per_command:
         summary["per_command"] = per_command
+    if trajectories:
+        summary["trajectories"] = kept
     return summary
 
 

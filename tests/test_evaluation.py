@@ -147,3 +147,33 @@ def test_along_across_splits_a_vector_or_a_path_in_a_heading_frame():
     assert along == pytest.approx([0.0, math.sqrt(2), math.sqrt(2)])
     assert across == pytest.approx([0.0, 0.0, -math.sqrt(2)])
     assert np.hypot(along, across) == pytest.approx(np.hypot(path[:, 0], path[:, 1]))  # a rotation keeps lengths
+
+
+class Alternating:
+    """Acts +0.5 and -0.5 in turn, so each kept action says which step it was."""
+
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def predict(self, obs, deterministic=True):
+        self.calls += 1
+        return np.array([0.5 if self.calls % 2 else -0.5], np.float32), None
+
+
+def test_trajectories_keep_each_episodes_actions_velocities_and_path_from_the_reset():
+    summary = evaluate_locomotion(Alternating(), "RipplingStub-v0", commands=[(0.5, 0.0), (0.0, 0.3)],
+                                  env_kwargs={"length": 60}, trajectories=True)
+    first, second = summary["trajectories"]
+    assert first["actions"].shape == (60, 1) and first["actions"][:4, 0].tolist() == [0.5, -0.5, 0.5, -0.5]
+    assert second["actions"][0, 0] == 0.5  # the policy's 61st call: an episode's actions are its own
+    assert first["velocity"].shape == (60, 2) and np.all(first["velocity"][:40] == 0.0)
+    assert first["velocity"][40:, 0] == pytest.approx([0.5 + (0.2 if t % 2 else -0.2) for t in range(41, 61)])
+    assert second["velocity"][45] == pytest.approx([-0.2, 0.3])  # step 46: the command (0, 0.3), the ripple -0.2
+    assert first["heading"].shape == (61,) and first["position"].shape == (61, 2)
+    assert np.all(first["position"][0] == 0.0)  # the reset's position comes first
+    steps = np.diff(second["position"], axis=0)[40:]  # walking: 1/40 s of velocity plus the sideways drift
+    assert steps[:, 1] == pytest.approx(0.3 / 40 + np.abs(second["velocity"][40:, 0]) / 400)
+    assert "trajectories" not in evaluate_locomotion(StandStill(), "RipplingStub-v0", env_kwargs={"length": 5})
+    no_heading = evaluate_locomotion(StandStill(), "CirclingStub-v0", env_kwargs={"with_heading": False},
+                                     episodes=1, trajectories=True)["trajectories"][0]
+    assert no_heading["heading"] is None and no_heading["position"] is None and len(no_heading["actions"]) == 400
