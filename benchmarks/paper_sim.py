@@ -58,26 +58,33 @@ COMPASS = compass(0.5)
 
 @dataclass(frozen=True)
 class Criterion:
-    """One of the paper's figures as a check on a run: ``low <= run[key] <= high``.
+    """One of the paper's figures as a check on a run: ``low <= run[key] (+ run[k] for k in also) <= high``.
 
     :param label: what the figure says, for the report.
     :param key: the run summary's figure it checks.
     :param low: the least value that meets it (None: no lower bound).
     :param high: the greatest value that meets it (None: no upper bound).
+    :param also: further figures of the run added to ``key``'s (e.g. safety stops to falls).
     """
 
     label: str
     key: str
     low: float | None = None
     high: float | None = None
+    also: tuple[str, ...] = ()
+
+    def value(self, run: dict[str, Any]) -> float | None:
+        """:param run: a run's summary. :return: the figure checked; None if the run lacks any of its parts."""
+        parts = [run.get(key) for key in (self.key, *self.also)]
+        return None if any(part is None for part in parts) else sum(parts)
 
     def checked(self, runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
         """:param runs: run summaries. :return: those that have the figure (the others are not counted either way)."""
-        return [r for r in runs if r.get(self.key) is not None]
+        return [r for r in runs if self.value(r) is not None]
 
     def met(self, run: dict[str, Any]) -> bool | None:
         """:param run: a run's summary. :return: whether the run meets the figure; None if it lacks the figure."""
-        value = run.get(self.key)
+        value = self.value(run)
         if value is None:
             return None
         return (self.low is None or value >= self.low) and (self.high is None or value <= self.high)
@@ -87,6 +94,9 @@ _TRACK_X = Criterion("eval v_x in 0.45 to 1.0 m/s", "mean_vx", 0.45, 1.0)
 _NO_EVAL_FALL = Criterion("no eval fall", "falls", None, 0)
 _NO_TRAINING_FALL = Criterion("no fall in training", "falls_during_training", None, 0)
 _TRACK_XY = Criterion("mean tracking error at most 0.15 m/s", "tracking_error", None, 0.15)
+#: TrackXY's error is per step, so a command whose episode stops early weighs less in it: tracking all 8 commands
+#: means walking each for its whole episode.
+_EVERY_COMMAND_WALKED = Criterion("no eval fall or safety stop", "falls", None, 0, also=("safety_triggers",))
 #: The paper's simulation figures (issue 6 and the facts sheet) as checks; the first is each env's headline figure,
 #: the one :func:`plot_summary` draws. Walking straight has no figure to check: the yaw drift is reported.
 CRITERIA: dict[str, tuple[Criterion, ...]] = {
@@ -94,8 +104,8 @@ CRITERIA: dict[str, tuple[Criterion, ...]] = {
     "HoneyBadger-TrackX-CPG-v0": (_TRACK_X, _NO_EVAL_FALL, _NO_TRAINING_FALL),
     "HoneyBadger-MaxX-JTP-v0": (Criterion("eval v_x at least 1.5 m/s", "mean_vx", 1.5),),
     "HoneyBadger-MaxX-CPG-v0": (Criterion("eval v_x at least 0.75 m/s", "mean_vx", 0.75), _NO_TRAINING_FALL),
-    "HoneyBadger-TrackXY-JTP-v0": (_TRACK_XY,),
-    "HoneyBadger-TrackXY-CPG-v0": (_TRACK_XY,),
+    "HoneyBadger-TrackXY-JTP-v0": (_TRACK_XY, _EVERY_COMMAND_WALKED),
+    "HoneyBadger-TrackXY-CPG-v0": (_TRACK_XY, _EVERY_COMMAND_WALKED),
 }
 
 
@@ -332,7 +342,7 @@ def write_report(results: dict[str, list[dict[str, Any]]], out: Path) -> Path:
     for env_id, runs in results.items():
         for criterion in CRITERIA.get(env_id, ()):
             checked = criterion.checked(runs)
-            values, met = [r[criterion.key] for r in checked], sum(bool(criterion.met(r)) for r in checked)
+            values, met = [criterion.value(r) for r in checked], sum(bool(criterion.met(r)) for r in checked)
             figures = ", ".join(f"{v:g}" if isinstance(v, int) else f"{v:.2f}" for v in values)
             lines.append(f"| `{env_id}` | {criterion.label} | {met} of {len(values)} | {figures} |")
     plot_summary(results, out / "sim_summary.png")
@@ -407,7 +417,7 @@ def plot_summary(results: dict[str, list[dict[str, Any]]], path: Path) -> None:
     fig, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, 3.0 * rows), squeeze=False)
     for ax, (env_id, runs, criterion) in zip(axes.ravel(), panels):
         checked = criterion.checked(runs)
-        seeds, values = [r["seed"] for r in checked], [r[criterion.key] for r in checked]
+        seeds, values = [r["seed"] for r in checked], [criterion.value(r) for r in checked]
         met = [bool(criterion.met(r)) for r in checked]
         top = max(values + [criterion.low or 0.0, criterion.high or 0.0]) * 1.15 or 1.0
         ax.axhspan(criterion.low if criterion.low is not None else 0.0,

@@ -94,8 +94,13 @@ def test_the_papers_figures_are_checked_exactly_on_each_run(load_benchmark):
     assert speed.met({"tracking_error": 0.1}) is None  # a run without the figure is not counted either way
     (max_jtp,) = paper_sim.CRITERIA["HoneyBadger-MaxX-JTP-v0"]
     assert max_jtp.met({"mean_vx": 1.5}) and not max_jtp.met({"mean_vx": 1.49}) and max_jtp.met({"mean_vx": 2.5})
-    (track_xy,) = paper_sim.CRITERIA["HoneyBadger-TrackXY-CPG-v0"]
+    track_xy, walked = paper_sim.CRITERIA["HoneyBadger-TrackXY-CPG-v0"]
     assert track_xy.met({"tracking_error": 0.15}) and not track_xy.met({"tracking_error": 0.16})
+    # a command whose episode a safety stop ends after 20 steps weighs 20 of the per-step error's steps, not 400:
+    # the error can meet 0.15 while that direction is not walked, so the stop is a figure of its own
+    assert walked.met({"falls": 0, "safety_triggers": 0}) and walked.value({"falls": 0, "safety_triggers": 1}) == 1
+    assert not walked.met({"falls": 0, "safety_triggers": 1}) and not walked.met({"falls": 2, "safety_triggers": 0})
+    assert walked.met({"falls": 0}) is None  # a run without either part is not counted
     assert set(paper_sim.CRITERIA) == set(paper_sim.PAPER)  # every env has its figures checked
 
 
