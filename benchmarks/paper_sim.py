@@ -332,6 +332,8 @@ def write_report(results: dict[str, list[dict[str, Any]]], out: Path) -> Path:
                      f"{cell('action_rate')} | {cell('train_seconds', 0)} | {PAPER.get(env_id, '')} |")
         episodes = sorted((e for r in runs for e in r["episodes_log"]), key=lambda e: e["step"])
         plot_learning_curve(episodes, out / f"sim_{env_id}_curve.png", f"CrossQ on {env_id} ({len(runs)} seeds)")
+        if env_id in CRITERIA and any(r.get("checkpoint_evals") for r in runs):
+            plot_along_training(runs, CRITERIA[env_id][0], out / f"sim_{env_id}_along_training.png", env_id)
     other = [f"`{env_id}` seed {r['seed']}: {r['config']}" for env_id, runs in results.items() for r in runs
              if r.get("config", "crossq") != "crossq"]
     if other:
@@ -392,6 +394,52 @@ def write_report(results: dict[str, list[dict[str, Any]]], out: Path) -> Path:
             print(f"{path} had no notes marker: the old report is kept as {backup}")
     path.write_text("\n".join(lines) + "\n\n" + notes)
     return path
+
+
+def plot_along_training(runs: list[dict[str, Any]], criterion: Criterion, path: Path, title: str
+                        ) -> dict[int, list[tuple[int, float, bool]]]:
+    """Each run's headline figure at its checkpoint evaluations and at the end, against the paper's figure.
+
+    A line per seed (runs without checkpoint evaluations are left out); an evaluation in which an episode ended
+    early (a fall or a safety stop) is a hollow marker, and the band that meets the figure is shaded.
+
+    :param runs: one env's run summaries.
+    :param criterion: the figure drawn (the env's headline one, ``CRITERIA[env_id][0]``).
+    :param path: the PNG to write.
+    :param title: the figure's title (the env).
+    :return: what is drawn: per seed, (step, figure, whether an episode ended early) at each evaluation.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    top, drawn = 0.0, {}
+    for r in sorted((r for r in runs if r.get("checkpoint_evals")), key=lambda r: r["seed"]):
+        points = [*r["checkpoint_evals"], {**r, "step": r["train_steps"]}]
+        steps, values = [p["step"] for p in points], [p[criterion.key] for p in points]
+        ended = [p["falls"] + p["safety_triggers"] > 0 for p in points]
+        (line,) = ax.plot(steps, values, linewidth=1, label=f"seed {r['seed']}")
+        ax.scatter([s for s, e in zip(steps, ended) if not e], [v for v, e in zip(values, ended) if not e],
+                   color=line.get_color(), s=14, zorder=3)
+        ax.scatter([s for s, e in zip(steps, ended) if e], [v for v, e in zip(values, ended) if e],
+                   facecolors="none", edgecolors=line.get_color(), s=30, zorder=3)
+        top = max(top, *values)
+        drawn[r["seed"]] = list(zip(steps, values, ended))
+    top = max(top, criterion.low or 0.0, criterion.high or 0.0) * 1.15 or 1.0
+    ax.axhspan(criterion.low if criterion.low is not None else 0.0, criterion.high if criterion.high is not None
+               else top, color="tab:green", alpha=0.15, label=f"the paper's figure: {criterion.label}")
+    ax.set_ylim(0.0, top)
+    ax.set_xlabel("training step")
+    ax.set_ylabel(criterion.key.replace("_", " ").replace("mean vx", "eval mean v_x (m/s)")
+                  .replace("tracking error", "tracking error (m/s)"))
+    ax.set_title(f"{title}: evaluated along training (hollow: an episode ended early)", fontsize=10)
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return drawn
 
 
 def plot_summary(results: dict[str, list[dict[str, Any]]], path: Path) -> None:

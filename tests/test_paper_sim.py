@@ -186,5 +186,15 @@ def test_checkpoint_evaluations_leave_training_as_it_was(tmp_path, load_benchmar
                            f"{along['checkpoint_evals'][0]['mean_vx']:.2f}")
     assert f", 100: {along['checkpoint_evals'][1]['mean_vx']:.2f}" in line
     assert line.endswith(f"; at the end (150): {along['mean_vx']:.2f}.")
+    assert (tmp_path / "along" / f"sim_{env_id}_along_training.png").stat().st_size > 1000
+    paper_sim.write_report(paper_sim.load_runs(tmp_path / "plain"), tmp_path / "plain")
+    assert not (tmp_path / "plain" / f"sim_{env_id}_along_training.png").exists()  # nothing along the way to draw
+    stopped = {**along, "seed": 1, "checkpoint_evals": [{**along["checkpoint_evals"][0], "safety_triggers": 1}]}
+    drawn = paper_sim.plot_along_training([plain, along, stopped], paper_sim.CRITERIA[env_id][0],
+                                          tmp_path / "drawn.png", env_id)
+    assert set(drawn) == {0, 1}  # the run without checkpoint evaluations is left out
+    assert drawn[0] == [(50, along["checkpoint_evals"][0]["mean_vx"], False),
+                        (100, along["checkpoint_evals"][1]["mean_vx"], False), (150, along["mean_vx"], False)]
+    assert [ended for _, _, ended in drawn[1]] == [True, False]  # the safety stop is marked, the end is the run's
     with pytest.raises(ValueError, match="every > 0"):
         paper_sim.CheckpointEvaluation(env_id, {}, 0, None, 0, 0, 150)
