@@ -333,7 +333,8 @@ def write_report(results: dict[str, list[dict[str, Any]]], out: Path) -> Path:
         episodes = sorted((e for r in runs for e in r["episodes_log"]), key=lambda e: e["step"])
         plot_learning_curve(episodes, out / f"sim_{env_id}_curve.png", f"CrossQ on {env_id} ({len(runs)} seeds)")
         if env_id in CRITERIA and any(r.get("checkpoint_evals") for r in runs):
-            plot_along_training(runs, CRITERIA[env_id][0], out / f"sim_{env_id}_along_training.png", env_id)
+            plot_along_training(runs, CRITERIA[env_id][0], out / f"sim_{env_id}_along_training.png",
+                                env_id.removeprefix("HoneyBadger-").removesuffix("-v0"))
     other = [f"`{env_id}` seed {r['seed']}: {r['config']}" for env_id, runs in results.items() for r in runs
              if r.get("config", "crossq") != "crossq"]
     if other:
@@ -434,7 +435,8 @@ def plot_along_training(runs: list[dict[str, Any]], criterion: Criterion, path: 
     ax.set_xlabel("training step")
     ax.set_ylabel(criterion.key.replace("_", " ").replace("mean vx", "eval mean v_x (m/s)")
                   .replace("tracking error", "tracking error (m/s)"))
-    ax.set_title(f"{title}: evaluated along training (hollow: an episode ended early)", fontsize=10)
+    ax.set_title(f"{title}, evaluated along training\n(hollow: an episode ended on a fall or a safety stop)",
+                 fontsize=9)
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
     fig.savefig(path, dpi=80)
