@@ -94,9 +94,9 @@ _TRACK_X = Criterion("eval v_x in 0.45 to 1.0 m/s", "mean_vx", 0.45, 1.0)
 _NO_EVAL_FALL = Criterion("no eval fall", "falls", None, 0)
 _NO_TRAINING_FALL = Criterion("no fall in training", "falls_during_training", None, 0)
 _TRACK_XY = Criterion("mean tracking error at most 0.15 m/s", "tracking_error", None, 0.15)
-#: TrackXY's error is per step, so a command whose episode stops early weighs less in it: tracking all 8 commands
-#: means walking each for its whole episode.
-_EVERY_COMMAND_WALKED = Criterion("no eval fall or safety stop", "falls", None, 0, also=("safety_triggers",))
+#: The eval episodes a fall or a safety stop ended. TrackXY checks it beside the error: the error is per step, so a
+#: command whose episode stops early weighs less in it, and tracking all 8 commands means walking each to its end.
+_NO_EVAL_STOP = Criterion("no eval fall or safety stop", "falls", None, 0, also=("safety_triggers",))
 #: The paper's simulation figures (issue 6 and the facts sheet) as checks; the first is each env's headline figure,
 #: the one :func:`plot_summary` draws. Walking straight has no figure to check: the yaw drift is reported.
 CRITERIA: dict[str, tuple[Criterion, ...]] = {
@@ -104,8 +104,8 @@ CRITERIA: dict[str, tuple[Criterion, ...]] = {
     "HoneyBadger-TrackX-CPG-v0": (_TRACK_X, _NO_EVAL_FALL, _NO_TRAINING_FALL),
     "HoneyBadger-MaxX-JTP-v0": (Criterion("eval v_x at least 1.5 m/s", "mean_vx", 1.5),),
     "HoneyBadger-MaxX-CPG-v0": (Criterion("eval v_x at least 0.75 m/s", "mean_vx", 0.75), _NO_TRAINING_FALL),
-    "HoneyBadger-TrackXY-JTP-v0": (_TRACK_XY, _EVERY_COMMAND_WALKED),
-    "HoneyBadger-TrackXY-CPG-v0": (_TRACK_XY, _EVERY_COMMAND_WALKED),
+    "HoneyBadger-TrackXY-JTP-v0": (_TRACK_XY, _NO_EVAL_STOP),
+    "HoneyBadger-TrackXY-CPG-v0": (_TRACK_XY, _NO_EVAL_STOP),
 }
 
 
@@ -374,7 +374,7 @@ def write_report(results: dict[str, list[dict[str, Any]]], out: Path) -> Path:
                 key, name = (("tracking_error", "tracking error") if r.get("per_command") else ("mean_vx", "mean v_x"))
                 points = []
                 for c in r["checkpoint_evals"]:
-                    ended = c["falls"] + c["safety_triggers"]
+                    ended = _NO_EVAL_STOP.value(c)
                     points.append(f"{c['step']}: {c[key]:.2f}" + (f" ({ended} ended early)" if ended else ""))
                 along = ", ".join(points)
                 lines += ["", f"`{env_id}` seed {r['seed']}, eval {name} (m/s) along training: {along}; "
@@ -397,6 +397,23 @@ def write_report(results: dict[str, list[dict[str, Any]]], out: Path) -> Path:
     return path
 
 
+def _criterion_axis(ax: Any, criterion: Criterion, values: list[float], band_label: str) -> None:
+    """Shade the band that meets a figure and scale the y axis to it and to the values drawn.
+
+    :param ax: the matplotlib axes.
+    :param criterion: the figure.
+    :param values: the values drawn on the axes.
+    :param band_label: the band's legend entry.
+    """
+    top = max(values + [criterion.low or 0.0, criterion.high or 0.0]) * 1.15 or 1.0
+    ax.axhspan(criterion.low if criterion.low is not None else 0.0,
+               criterion.high if criterion.high is not None else top, color="tab:green", alpha=0.15,
+               label=band_label)
+    ax.set_ylim(0.0, top)
+    ax.set_ylabel(criterion.key.replace("_", " ").replace("mean vx", "eval mean v_x (m/s)")
+                  .replace("tracking error", "tracking error (m/s)"))
+
+
 def plot_along_training(runs: list[dict[str, Any]], criterion: Criterion, path: Path, title: str
                         ) -> dict[int, list[tuple[int, float, bool]]]:
     """Each run's headline figure at its checkpoint evaluations and at the end, against the paper's figure.
@@ -416,25 +433,20 @@ def plot_along_training(runs: list[dict[str, Any]], criterion: Criterion, path: 
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
-    top, drawn = 0.0, {}
+    drawn = {}
     for r in sorted((r for r in runs if r.get("checkpoint_evals")), key=lambda r: r["seed"]):
         points = [*r["checkpoint_evals"], {**r, "step": r["train_steps"]}]
         steps, values = [p["step"] for p in points], [p[criterion.key] for p in points]
-        ended = [p["falls"] + p["safety_triggers"] > 0 for p in points]
+        ended = [not _NO_EVAL_STOP.met(p) for p in points]
         (line,) = ax.plot(steps, values, linewidth=1, label=f"seed {r['seed']}")
         ax.scatter([s for s, e in zip(steps, ended) if not e], [v for v, e in zip(values, ended) if not e],
                    color=line.get_color(), s=14, zorder=3)
         ax.scatter([s for s, e in zip(steps, ended) if e], [v for v, e in zip(values, ended) if e],
                    facecolors="none", edgecolors=line.get_color(), s=30, zorder=3)
-        top = max(top, *values)
         drawn[r["seed"]] = list(zip(steps, values, ended))
-    top = max(top, criterion.low or 0.0, criterion.high or 0.0) * 1.15 or 1.0
-    ax.axhspan(criterion.low if criterion.low is not None else 0.0, criterion.high if criterion.high is not None
-               else top, color="tab:green", alpha=0.15, label=f"the paper's figure: {criterion.label}")
-    ax.set_ylim(0.0, top)
+    _criterion_axis(ax, criterion, [v for points in drawn.values() for _, v, _ in points],
+                    f"the paper's figure: {criterion.label}")
     ax.set_xlabel("training step")
-    ax.set_ylabel(criterion.key.replace("_", " ").replace("mean vx", "eval mean v_x (m/s)")
-                  .replace("tracking error", "tracking error (m/s)"))
     ax.set_title(f"{title}, evaluated along training\n(hollow: an episode ended on a fall or a safety stop)",
                  fontsize=9)
     ax.legend(fontsize=7, ncol=2)
@@ -469,21 +481,15 @@ def plot_summary(results: dict[str, list[dict[str, Any]]], path: Path) -> None:
         checked = criterion.checked(runs)
         seeds, values = [r["seed"] for r in checked], [criterion.value(r) for r in checked]
         met = [bool(criterion.met(r)) for r in checked]
-        top = max(values + [criterion.low or 0.0, criterion.high or 0.0]) * 1.15 or 1.0
-        ax.axhspan(criterion.low if criterion.low is not None else 0.0,
-                   criterion.high if criterion.high is not None else top, color="tab:green", alpha=0.15,
-                   label="the paper's figure")
+        _criterion_axis(ax, criterion, values, "the paper's figure")
         ax.scatter([s for s, m in zip(seeds, met) if m], [v for v, m in zip(values, met) if m], color="tab:blue",
                    zorder=3, label="meets it")
         ax.scatter([s for s, m in zip(seeds, met) if not m], [v for v, m in zip(values, met) if not m],
                    facecolors="none", edgecolors="tab:red", zorder=3, label="does not")
         if values:
             ax.axhline(statistics.median(values), color="gray", linestyle="--", linewidth=1, label="median")
-        ax.set_ylim(0.0, top)
         ax.set_xlabel("seed")
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-        ax.set_ylabel(criterion.key.replace("_", " ").replace("mean vx", "eval mean v_x (m/s)")
-                      .replace("tracking error", "tracking error (m/s)"))
         ax.set_title(f"{env_id.removeprefix('HoneyBadger-').removesuffix('-v0')}: {sum(met)} of {len(met)} seeds",
                      fontsize=10)
     for ax in axes.ravel()[len(panels):]:
