@@ -42,7 +42,13 @@ import honeybadger_gym
 from honeybadger_gym.constants import MAX_EPISODE_STEPS
 from sb3_crossq_loco import CrossQ
 from sb3_crossq_loco.configs import load_hyperparams
-from sb3_crossq_loco.evaluation import compass, evaluate_locomotion, plot_learning_curve, read_monitor
+from sb3_crossq_loco.evaluation import (
+    compass,
+    evaluate_locomotion,
+    evaluation_env_kwargs,
+    plot_learning_curve,
+    read_monitor,
+)
 
 #: What the paper reports for each env (its simulation results, facts sheet).
 PAPER = {
@@ -202,7 +208,7 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
     model = CrossQ("MlpPolicy", env, seed=seed, n_threads=n_threads, **kwargs)
     code = _code_version()  # the code this process runs (read before the run, which takes minutes)
     total = steps or config_steps
-    eval_kwargs = {k: v for k, v in env_kwargs.items() if k != "curriculum"}
+    eval_kwargs = evaluation_env_kwargs(env_kwargs)
     commands = COMPASS if "TrackXY" in env_id else None
     checkpoints = None
     if eval_every is not None:

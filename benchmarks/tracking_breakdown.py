@@ -32,7 +32,13 @@ import numpy as np
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from sb3_crossq_loco import CrossQ
 from sb3_crossq_loco.configs import load_hyperparams
-from sb3_crossq_loco.evaluation import COMPASS_DIRECTIONS, along_across, compass, evaluate_locomotion
+from sb3_crossq_loco.evaluation import (
+    COMPASS_DIRECTIONS,
+    along_across,
+    compass,
+    evaluate_locomotion,
+    evaluation_env_kwargs,
+)
 
 
 def command_split(command: tuple[float, float], velocity: tuple[float, float]) -> tuple[float, float]:
@@ -68,7 +74,7 @@ def eval_env_kwargs(env_id: str, config: str) -> dict[str, Any]:
     :param config: the zoo config (a shipped one's name or a YAML file).
     :return: keywords of ``gym.make``.
     """
-    return {k: v for k, v in load_hyperparams(env_id, config)[1].items() if k != "curriculum"}
+    return evaluation_env_kwargs(load_hyperparams(env_id, config)[1])
 
 
 def breakdown(model: Any, env_id: str, seed: int, env_kwargs: dict[str, Any], speed: float = 0.5) -> dict[str, Any]:

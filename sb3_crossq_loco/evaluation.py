@@ -35,6 +35,16 @@ def compass(speed: float = 0.5) -> list[tuple[float, float]]:
     return [(speed * math.cos(k * math.pi / 4), speed * math.sin(k * math.pi / 4)) for k in range(8)]
 
 
+def evaluation_env_kwargs(env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The env keywords of training as an evaluation takes them: without the curriculum (the evaluation sets the
+    commands itself).
+
+    :param env_kwargs: the keywords the model was trained with (e.g. a zoo config's ``env_kwargs``).
+    :return: a new dict of them, ``curriculum`` left out.
+    """
+    return {k: v for k, v in env_kwargs.items() if k != "curriculum"}
+
+
 def along_across(vector: Any, direction: tuple[float, float]) -> tuple[Any, Any]:
     """A planar vector split along a direction and across it (positive across: to the direction's left).
 

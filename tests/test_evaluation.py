@@ -6,7 +6,14 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from sb3_crossq_loco.evaluation import COMPASS_DIRECTIONS, along_across, compass, evaluate_locomotion, turned
+from sb3_crossq_loco.evaluation import (
+    COMPASS_DIRECTIONS,
+    along_across,
+    compass,
+    evaluate_locomotion,
+    evaluation_env_kwargs,
+    turned,
+)
 
 
 class CirclingEnv(gym.Env):
@@ -177,3 +184,10 @@ def test_trajectories_keep_each_episodes_actions_velocities_and_path_from_the_re
     no_heading = evaluate_locomotion(StandStill(), "CirclingStub-v0", env_kwargs={"with_heading": False},
                                      episodes=1, trajectories=True)["trajectories"][0]
     assert no_heading["heading"] is None and no_heading["position"] is None and len(no_heading["actions"]) == 400
+
+
+def test_evaluation_env_kwargs_leave_out_only_the_curriculum_and_copy():
+    trained = {"curriculum": True, "reward_scale": 10, "action_filter": "one_euro"}
+    kept = evaluation_env_kwargs(trained)
+    assert kept == {"reward_scale": 10, "action_filter": "one_euro"}
+    assert trained["curriculum"] is True and evaluation_env_kwargs({}) == {}  # the training keywords stay as they were
