@@ -523,7 +523,8 @@ def main() -> None:
                              '(e.g. \'{"target_entropy": -6.0, "policy_kwargs": {"renorm_warmup_steps": 1000}}\')')
     parser.add_argument("--config", default="crossq",
                         help="rl_zoo3 config: a shipped one's name (crossq, the paper's; crossq_mirror, with mirrored "
-                             "replay) or a YAML file (default: crossq)")
+                             "replay; crossq_symmetric, with the mirror-equivariant actor too) or a YAML file "
+                             "(default: crossq)")
     parser.add_argument("--eval-every", type=int, default=None,
                         help="also evaluate every N steps (of the second half of training, or from --eval-from)")
     parser.add_argument("--eval-from", type=int, default=None, help="the first step --eval-every evaluates")

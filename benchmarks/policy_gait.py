@@ -7,10 +7,14 @@ steps, since a policy's limit cycle can lock to the control rate), each joint's 
 action box, and how often each joint's action sits at the box's edge. Beside ``open_loop_gait.py`` (the fastest
 open-loop trot the action space allows) it tells a policy that is at the env's ceiling from one that settled in a
 slower gait. JTP's actions are joint offsets; the CPG's are foot offsets (x, y, z) on top of its own trot clock, whose
-frequency is fixed, so for the CPG the frequency read is the offsets'.
+frequency is fixed, so for the CPG the frequency read is the offsets'. A TrackXY model is run at the command given
+with ``--command VX VY`` (m/s, body frame; required for TrackXY, refused by the forward tasks), with the training's
+curriculum left out as in ``paper_sim.py``'s evaluation.
 
     python benchmarks/paper_sim.py --envs HoneyBadger-MaxX-JTP-v0 --seeds 6 --models models
     python benchmarks/policy_gait.py models/HoneyBadger-MaxX-JTP-v0_s6.zip --env HoneyBadger-MaxX-JTP-v0 --png gait.png
+    python benchmarks/policy_gait.py models/HoneyBadger-TrackXY-CPG-v0_s0.zip --env HoneyBadger-TrackXY-CPG-v0 \
+        --command 0 0.5 --path-png path.png
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ import honeybadger_gym  # noqa: F401  (registers the envs)
 from honeybadger_gym import constants as C
 from sb3_crossq_loco import CrossQ
 from sb3_crossq_loco.configs import load_hyperparams
-from sb3_crossq_loco.evaluation import along_across, evaluate_locomotion
+from sb3_crossq_loco.evaluation import along_across, evaluate_locomotion, evaluation_env_kwargs
 
 #: An action at least this far out (of the box's [-1, 1]) counts as at the box's edge.
 SATURATED = 0.95
@@ -90,23 +94,25 @@ def mirror_figures(actions: np.ndarray, action_perm: np.ndarray, action_sign: np
     return {"residual_at_0": residuals[0], "mirror_lag_steps": lag, "mirror_residual": residuals[lag]}
 
 
-def rollout(model: CrossQ, env_id: str, env_kwargs: dict[str, Any], seed: int
-            ) -> tuple[np.ndarray, list[float], float, np.ndarray]:
+def rollout(model: CrossQ, env_id: str, env_kwargs: dict[str, Any], seed: int,
+            command: tuple[float, float] | None = None) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
     """One deterministic episode, through :func:`~sb3_crossq_loco.evaluation.evaluate_locomotion`.
 
     :param model: the trained model.
     :param env_id: the env.
     :param env_kwargs: its keywords.
     :param seed: the episode's seed.
-    :return: the actions ``(steps, action_dim)``, the forward velocities (m/s, body frame), one per step, the
+    :param command: TrackXY: the episode's command (v_x, v_y) (m/s, body frame); None for the forward tasks.
+    :return: the actions ``(steps, action_dim)``, the planar velocities ``(steps, 2)`` (m/s, body frame), the
         yaw drift (deg, the |total heading change| of the episode, unwrapped) and the trunk's path on the ground
         ``(steps + 1, 2)`` (m), from the start and in the start's heading frame (x ahead, y to the left).
     """
-    summary = evaluate_locomotion(model, env_id, episodes=1, seed=seed, env_kwargs=env_kwargs, trajectories=True)
+    summary = evaluate_locomotion(model, env_id, episodes=1, seed=seed, env_kwargs=env_kwargs, trajectories=True,
+                                  commands=None if command is None else [command])
     episode = summary["trajectories"][0]
     heading0, positions = episode["heading"][0], episode["position"]
     path = np.stack(along_across(positions - positions[0], (math.cos(heading0), math.sin(heading0))), axis=-1)
-    return episode["actions"], episode["velocity"][:, 0].tolist(), summary["yaw_drift_deg"], path
+    return episode["actions"], episode["velocity"], summary["yaw_drift_deg"], path
 
 
 def plot_paths(paths: list[np.ndarray], labels: list[str], path: Path, title: str) -> None:
@@ -177,6 +183,8 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[10_000], help="episode seeds")
     parser.add_argument("--png", type=Path, default=None, help="draw the last episode's actions here")
     parser.add_argument("--path-png", type=Path, default=None, help="draw every episode's path on the ground here")
+    parser.add_argument("--command", type=float, nargs=2, default=None, metavar=("VX", "VY"),
+                        help="TrackXY: the command (v_x, v_y) to walk, m/s, body frame (required for TrackXY)")
     parser.add_argument("--env-kwargs", default=None,
                         help="env keywords over the config's, as JSON (e.g. '{\"observation_noise\": \"robot\"}')")
     args = parser.parse_args()
@@ -189,8 +197,13 @@ def main() -> None:
     if not isinstance(overrides, dict):
         parser.error(f"--env-kwargs must be a JSON object, got {args.env_kwargs}")
 
-    env_kwargs = {**load_hyperparams(args.env)[1], **overrides}
+    env_kwargs = evaluation_env_kwargs({**load_hyperparams(args.env)[1], **overrides})
     env = gym.make(args.env, **env_kwargs)
+    omni = env.unwrapped.task_name == "track_xy"
+    if omni and args.command is None:
+        parser.error(f"{args.env} tracks a command: give it with --command VX VY (m/s), e.g. --command 0 0.5")
+    if not omni and args.command is not None:
+        parser.error(f"{args.env} takes no command (only the TrackXY envs do); leave out --command")
     maps = env.unwrapped.mirror_maps
     model = CrossQ.load(args.model, device="cpu")
     hz = C.CONTROL_FREQUENCY
@@ -201,7 +214,8 @@ def main() -> None:
     actions = np.zeros((0, dim))
     paths, labels = [], []
     for seed in args.seeds:
-        actions, vx, drift, xy = rollout(model, args.env, env_kwargs, seed)
+        actions, velocity, drift, xy = rollout(model, args.env, env_kwargs, seed,
+                                               None if args.command is None else tuple(args.command))
         paths.append(xy)
         labels.append(f"seed {seed}: {drift:.0f} deg turned")
         if len(actions) <= C.STARTUP_STEPS + 4:
@@ -212,9 +226,12 @@ def main() -> None:
         m = mirror_figures(steady, maps.action_perm, maps.action_sign, max_lag=int(hz))
         freq = "none (the actions do not change)" if g["frequency_hz"] is None else (
             f"{g['frequency_hz']:.2f} Hz ({g['period_steps']:.1f} control steps per cycle)")
-        print(f"seed {seed}: {len(actions)} steps, mean v_x after the first second {np.mean(vx[C.STARTUP_STEPS:]):.3f} "
-              f"m/s; yaw drift {drift:.1f} deg; gait {freq}; actions at the box's edge "
-              f"{100 * g['saturated_all']:.1f} % of the time")
+        v = velocity[C.STARTUP_STEPS:].mean(axis=0)
+        walked = (f"mean (v_x, v_y) after the first second ({v[0]:+.3f}, {v[1]:+.3f}) m/s for the command "
+                  f"({args.command[0]:+.2f}, {args.command[1]:+.2f})" if omni
+                  else f"mean v_x after the first second {v[0]:.3f} m/s")
+        print(f"seed {seed}: {len(actions)} steps, {walked}; yaw drift {drift:.1f} deg; gait {freq}; actions at the "
+              f"box's edge {100 * g['saturated_all']:.1f} % of the time")
         print(f"  mirror     |a(t) - M a(t)| {m['residual_at_0']:.3f}; a(t + k) = M a(t) closest at k = "
               f"{m['mirror_lag_steps']} control steps, |a(t + k) - M a(t)| {m['mirror_residual']:.3f}")
         for label in ("half_range", "mean", "saturated"):
@@ -224,7 +241,8 @@ def main() -> None:
         plot(actions, names, args.png, f"{args.env}, {args.model.name}, seed {args.seeds[-1]}", hz)
         print(f"wrote {args.png}")
     if args.path_png is not None and paths:
-        plot_paths(paths, labels, args.path_png, f"{args.env}, {args.model.name}: the trunk's path")
+        walked = "" if args.command is None else f" at the command ({args.command[0]:+.2f}, {args.command[1]:+.2f})"
+        plot_paths(paths, labels, args.path_png, f"{args.env}, {args.model.name}: the trunk's path{walked}")
         print(f"wrote {args.path_png}")
 
 

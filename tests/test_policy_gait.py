@@ -87,3 +87,27 @@ def test_command_line_reads_a_saved_model(tmp_path):
     not_json = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / "model.zip"), "--env-kwargs", "{noise}"],
                               capture_output=True, text=True, timeout=120)
     assert not_json.returncode == 2 and "--env-kwargs is not JSON" in not_json.stderr
+
+
+def test_a_trackxy_model_walks_the_command_given_and_each_task_refuses_the_wrong_use(tmp_path):
+    """TrackXY runs at ``--command`` (the training's curriculum left out), and needs one; the forward tasks refuse
+    one."""
+    import gymnasium as gym
+
+    import honeybadger_gym  # noqa: F401
+    from sb3_crossq_loco import CrossQ
+
+    env_id = "HoneyBadger-TrackXY-JTP-v0"  # its config trains with the curriculum
+    model = CrossQ("MlpPolicy", gym.make(env_id), seed=0)
+    model.save(tmp_path / "model.zip")
+    result = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / "model.zip"), "--env", env_id,
+                             "--seeds", "4", "--command", "0", "-0.5"], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "for the command (+0.00, -0.50)" in result.stdout and "fr_j0=" in result.stdout
+    no_command = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / "model.zip"), "--env", env_id],
+                                capture_output=True, text=True, timeout=120)
+    assert no_command.returncode == 2 and "give it with --command VX VY" in no_command.stderr
+    forward = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / "model.zip"), "--env",
+                              "HoneyBadger-TrackX-JTP-v0", "--command", "0.5", "0"], capture_output=True, text=True,
+                             timeout=120)
+    assert forward.returncode == 2 and "takes no command" in forward.stderr
