@@ -148,7 +148,7 @@ def rollout(env: gym.Env, family: str, params: Sequence[float] | None, command: 
 
 
 def search(env: gym.Env, family: str, command: Sequence[float], iterations: int, population: int, elite: int,
-           seconds: float, seed: int, verbose: bool = True) -> tuple[list[float], float]:
+           seconds: float, seed: int, verbose: bool = True) -> tuple[list[float], float, list[float]]:
     """Cross-entropy search for the family's best gait.
 
     :param env: the unwrapped sim env.
@@ -160,7 +160,7 @@ def search(env: gym.Env, family: str, command: Sequence[float], iterations: int,
     :param seconds: episode length per trial (s).
     :param seed: seeds the sampling (and the trials' resets).
     :param verbose: print each round's best.
-    :return: the best gait's parameters and its score.
+    :return: the best gait's parameters, its score and the best score after each round (for :func:`still_rising`).
     """
     if not 0 < elite <= population:
         raise ValueError(f"need 0 < elite <= population, got elite {elite}, population {population}")
@@ -170,19 +170,36 @@ def search(env: gym.Env, family: str, command: Sequence[float], iterations: int,
     if family == "jtp":  # the abduction's amplitude: spread by the command's sideways share
         spread[spec["names"].index("a0")] = 0.8 * abs(float(command[1])) / max(float(np.hypot(*command)), 1e-9)
     rng = np.random.default_rng(seed)
-    best_params, best_score = [float(x) for x in mean], -math.inf
+    best_params, best_score, history = [float(x) for x in mean], -math.inf, []
     for round_ in range(iterations):
         candidates = np.clip(mean + spread * rng.standard_normal((population, len(mean))), low, high)
         scores = np.array([rollout(env, family, c, command, seconds, seed)["score"] for c in candidates])
         top = int(np.argmax(scores))
         if scores[top] > best_score:
             best_params, best_score = [float(x) for x in candidates[top]], float(scores[top])
+        history.append(best_score)
         chosen = candidates[np.argsort(scores)[-elite:]]
         mean, spread = chosen.mean(axis=0), chosen.std(axis=0) + 0.02 * (high - low) / (2 * math.pi)
         if verbose:
             shown = ", ".join(f"{n} {x:.2f}" for n, x in zip(spec["names"], best_params))
             print(f"round {round_ + 1}/{iterations}: best score {best_score:.3f} m/s ({shown})", flush=True)
-    return best_params, best_score
+    return best_params, best_score, history
+
+
+def still_rising(history: Sequence[float], tail: float = 0.25, tolerance: float = 0.01) -> float | None:
+    """Whether a search ended while its best score was still climbing.
+
+    :param history: the best score after each round (:func:`search`).
+    :param tail: the share of the rounds, at the end, looked at.
+    :param tolerance: the gain (m/s) over those rounds below which the search counts as settled.
+    :return: the gain over the last ``tail`` of the rounds if it exceeds ``tolerance``, else None (also for fewer
+        than 4 rounds, too few to tell).
+    """
+    if len(history) < 4 or not np.isfinite(history[0]):
+        return None
+    start = history[-1 - max(1, int(round(tail * len(history))))]
+    gain = float(history[-1] - start) if np.isfinite(start) else math.inf
+    return gain if gain > tolerance else None
 
 
 def main() -> None:
@@ -191,9 +208,9 @@ def main() -> None:
     parser.add_argument("--env", default="HoneyBadger-MaxX-JTP-v0")
     parser.add_argument("--command", type=float, nargs=2, default=None,
                         help="(v_x, v_y) to walk along (m/s); default forward, (0.5, 0)")
-    parser.add_argument("--iterations", type=int, default=6)
-    parser.add_argument("--population", type=int, default=50)
-    parser.add_argument("--elite", type=int, default=10)
+    parser.add_argument("--iterations", type=int, default=40, help="rounds of the search (40: about 3.5 min)")
+    parser.add_argument("--population", type=int, default=60, help="gaits tried per round")
+    parser.add_argument("--elite", type=int, default=12, help="the best gaits each round's next one is drawn around")
     parser.add_argument("--seconds", type=float, default=6.0, help="episode length of each trial (s)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--env-kwargs", type=json.loads, default={}, help="env keywords, as JSON")
@@ -205,7 +222,12 @@ def main() -> None:
     scale = float(load_hyperparams(args.env)[1].get("reward_scale", 1.0))
     print(f"{args.env}: open-loop {family.upper()} trot along {tuple(command)}; "
           f"{args.iterations} x {args.population} trials of {args.seconds:g} s")
-    params, _ = search(env, family, command, args.iterations, args.population, args.elite, args.seconds, args.seed)
+    params, _, history = search(env, family, command, args.iterations, args.population, args.elite, args.seconds,
+                                args.seed)
+    gain = still_rising(history)
+    if gain is not None:
+        print(f"note: the search was still improving when it stopped (+{gain:.3f} m/s over its last quarter of "
+              f"rounds): a faster gait may be in reach with more --iterations")
     names = FAMILIES[family]["names"]
     print("best gait: " + json.dumps({n: round(x, 3) for n, x in zip(names, params)}))
     for label, gait in (("zero action (baseline)", None), ("best open-loop gait", params)):

@@ -96,13 +96,24 @@ def test_rollout_scores_the_zero_action_and_a_fall(gait):
 def test_search_returns_its_best_trial_and_rejects_a_bad_elite(gait):
     env = gym.make("HoneyBadger-MaxX-JTP-v0", reset_noise_scale=0.0).unwrapped
     try:
-        params, score = gait.search(env, "jtp", (0.5, 0.0), iterations=1, population=3, elite=2, seconds=2.5,
-                                    seed=0, verbose=False)
+        params, score, history = gait.search(env, "jtp", (0.5, 0.0), iterations=2, population=3, elite=2,
+                                             seconds=2.5, seed=0, verbose=False)
         assert score == pytest.approx(gait.rollout(env, "jtp", params, (0.5, 0.0), 2.5, 0)["score"])
+        assert len(history) == 2 and history[0] <= history[1] == score  # the best so far, round by round
         with pytest.raises(ValueError, match="elite"):
             gait.search(env, "jtp", (0.5, 0.0), 1, 3, 5, 2.5, 0)
     finally:
         env.close()
+
+
+def test_a_search_still_climbing_at_its_end_is_told_from_a_settled_one(gait):
+    # the sideways JTP search of 2026-12-18: 0.392 m/s at round 30 of 40, 0.413 at round 40
+    climbing = [0.102 + 0.01 * k for k in range(30)] + [0.392 + 0.0021 * k for k in range(1, 11)]
+    assert gait.still_rising(climbing) == pytest.approx(0.021)
+    settled = [0.5, 1.2, 1.5] + [1.56] * 37
+    assert gait.still_rising(settled) is None
+    assert gait.still_rising([0.1, 0.2, 0.3]) is None  # too few rounds to tell
+    assert gait.still_rising([-math.inf] * 5) is None
 
 
 def test_script_prints_the_baseline_and_the_best_gait():
