@@ -41,7 +41,7 @@ import honeybadger_gym  # noqa: F401  (registers the envs)
 from honeybadger_gym import constants as C
 from honeybadger_gym.control.cpg import OFFSET_SPACES
 from honeybadger_gym.kinematics import HoneyBadgerKinematics
-from sb3_crossq_loco.configs import load_hyperparams
+from sb3_crossq_loco.configs import json_keywords, load_hyperparams
 
 #: Each family's parameters, with the search's bounds and its starting mean and spread.
 FAMILIES: dict[str, dict[str, Any]] = {
@@ -213,7 +213,7 @@ def main() -> None:
     parser.add_argument("--elite", type=int, default=12, help="the best gaits each round's next one is drawn around")
     parser.add_argument("--seconds", type=float, default=6.0, help="episode length of each trial (s)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--env-kwargs", type=json.loads, default={}, help="env keywords, as JSON")
+    parser.add_argument("--env-kwargs", type=json_keywords, default={}, help="env keywords, as JSON")
     args = parser.parse_args()
 
     env = gym.make(args.env, reset_noise_scale=0.0, **args.env_kwargs).unwrapped

@@ -41,7 +41,7 @@ from stable_baselines3.common.monitor import Monitor
 import honeybadger_gym
 from honeybadger_gym.constants import MAX_EPISODE_STEPS
 from sb3_crossq_loco import CrossQ
-from sb3_crossq_loco.configs import load_hyperparams
+from sb3_crossq_loco.configs import json_keywords, load_hyperparams
 from sb3_crossq_loco.evaluation import (
     compass,
     evaluate_locomotion,
@@ -516,9 +516,9 @@ def main() -> None:
     parser.add_argument("--learning-starts", type=int, default=None, help="override the config's random steps")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (0: torch's default)")
     parser.add_argument("--models", type=Path, default=None, help="save the trained models in this folder")
-    parser.add_argument("--env-kwargs", type=json.loads, default=None,
+    parser.add_argument("--env-kwargs", type=json_keywords, default=None,
                         help='env keywords over the config\'s, as JSON (e.g. \'{"action_filter": "none"}\')')
-    parser.add_argument("--algo-kwargs", type=json.loads, default=None,
+    parser.add_argument("--algo-kwargs", type=json_keywords, default=None,
                         help="CrossQ keywords over the config's, as JSON; policy_kwargs merge key by key "
                              '(e.g. \'{"target_entropy": -6.0, "policy_kwargs": {"renorm_warmup_steps": 1000}}\')')
     parser.add_argument("--config", default="crossq",

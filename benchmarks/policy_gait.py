@@ -20,7 +20,6 @@ curriculum left out as in ``paper_sim.py``'s evaluation.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 from pathlib import Path
 from typing import Any
@@ -31,7 +30,7 @@ import numpy as np
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from honeybadger_gym import constants as C
 from sb3_crossq_loco import CrossQ
-from sb3_crossq_loco.configs import load_hyperparams
+from sb3_crossq_loco.configs import json_keywords, load_hyperparams
 from sb3_crossq_loco.evaluation import along_across, evaluate_locomotion, evaluation_env_kwargs
 
 #: An action at least this far out (of the box's [-1, 1]) counts as at the box's edge.
@@ -185,19 +184,12 @@ def main() -> None:
     parser.add_argument("--path-png", type=Path, default=None, help="draw every episode's path on the ground here")
     parser.add_argument("--command", type=float, nargs=2, default=None, metavar=("VX", "VY"),
                         help="TrackXY: the command (v_x, v_y) to walk, m/s, body frame (required for TrackXY)")
-    parser.add_argument("--env-kwargs", default=None,
+    parser.add_argument("--env-kwargs", type=json_keywords, default={},
                         help="env keywords over the config's, as JSON (e.g. '{\"observation_noise\": \"robot\"}')")
     args = parser.parse_args()
     if not args.model.is_file():
         parser.error(f"no model file at {args.model}")
-    try:
-        overrides = json.loads(args.env_kwargs) if args.env_kwargs else {}
-    except json.JSONDecodeError as error:
-        parser.error(f"--env-kwargs is not JSON: {error}")
-    if not isinstance(overrides, dict):
-        parser.error(f"--env-kwargs must be a JSON object, got {args.env_kwargs}")
-
-    env_kwargs = evaluation_env_kwargs({**load_hyperparams(args.env)[1], **overrides})
+    env_kwargs = evaluation_env_kwargs({**load_hyperparams(args.env)[1], **args.env_kwargs})
     env = gym.make(args.env, **env_kwargs)
     omni = env.unwrapped.task_name == "track_xy"
     if omni and args.command is None:

@@ -31,7 +31,7 @@ import numpy as np
 
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from sb3_crossq_loco import CrossQ
-from sb3_crossq_loco.configs import load_hyperparams
+from sb3_crossq_loco.configs import json_keywords, load_hyperparams
 from sb3_crossq_loco.evaluation import (
     COMPASS_DIRECTIONS,
     along_across,
@@ -67,14 +67,15 @@ def model_name(path: Path) -> tuple[str, int]:
     return match.group(1), int(match.group(2))
 
 
-def eval_env_kwargs(env_id: str, config: str) -> dict[str, Any]:
+def eval_env_kwargs(env_id: str, config: str, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """The env keywords a model trained with ``config`` is evaluated with: the config's, without the curriculum.
 
     :param env_id: the env.
     :param config: the zoo config (a shipped one's name or a YAML file).
+    :param overrides: keywords the model was trained with over the config's (``paper_sim.py --env-kwargs``).
     :return: keywords of ``gym.make``.
     """
-    return evaluation_env_kwargs(load_hyperparams(env_id, config)[1])
+    return evaluation_env_kwargs({**load_hyperparams(env_id, config)[1], **(overrides or {})})
 
 
 def breakdown(model: Any, env_id: str, seed: int, env_kwargs: dict[str, Any], speed: float = 0.5) -> dict[str, Any]:
@@ -141,6 +142,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("models", type=Path, nargs="+", help="saved models, <env>_s<seed>.zip")
     parser.add_argument("--config", default="crossq", help="the zoo config the models were trained with")
+    parser.add_argument("--env-kwargs", type=json_keywords, default={},
+                        help="env keywords the models were trained with over the config's, as JSON (e.g. "
+                             "'{\"action_filter\": \"none\"}')")
     parser.add_argument("--speeds", type=float, nargs="+", default=[0.5], help="commanded speeds (m/s)")
     parser.add_argument("--jsonl", type=Path, default=None, help="append each evaluation's figures here")
     parser.add_argument("--png", type=Path, default=None, help="draw walked against commanded speed here")
@@ -159,9 +163,10 @@ def main() -> None:
     results = []
     for path in args.models:
         env_id, seed = model_name(path)
-        model, env_kwargs = CrossQ.load(path, device="cpu"), eval_env_kwargs(env_id, args.config)
+        model, env_kwargs = CrossQ.load(path, device="cpu"), eval_env_kwargs(env_id, args.config, args.env_kwargs)
         for speed in args.speeds:
-            s = {**breakdown(model, env_id, seed, env_kwargs, speed), "config": args.config}
+            s = {**breakdown(model, env_id, seed, env_kwargs, speed), "config": args.config,
+                 "env_overrides": args.env_kwargs}
             results.append(s)
             walked = " ".join("ended" if c["along"] is None else f"{c['along']:+.2f}/{c['across']:+.2f}"
                               for c in s["per_command"])

@@ -12,14 +12,16 @@ constructor keywords, the env's keywords and the training length::
 
 from __future__ import annotations
 
+import argparse
+import json
 from pathlib import Path
 from typing import Any
 
 import torch as th
 import yaml
 
-__all__ = ["ZOO_CONFIGS", "config_entry_id", "config_path", "is_config_name", "load_entry", "load_hyperparams",
-           "read_config", "split_entry"]
+__all__ = ["ZOO_CONFIGS", "config_entry_id", "config_path", "is_config_name", "json_keywords", "load_entry",
+           "load_hyperparams", "read_config", "split_entry"]
 
 #: The project's rl_zoo3 hyperparameter files, shipped with the package (``zoo_configs/`` in the repo).
 ZOO_CONFIGS = Path(__file__).resolve().parent / "zoo_configs"
@@ -35,6 +37,24 @@ _INTEGER_KEYS = ("buffer_size", "learning_starts", "batch_size", "train_freq", "
 
 #: What the ``policy_kwargs`` expression (rl_zoo3 writes it as Python) may name; nothing else, no builtins.
 _POLICY_KWARGS_NAMES = {"__builtins__": {}, "dict": dict, "nn": th.nn, "th": th}
+
+
+def json_keywords(text: str) -> dict[str, Any]:
+    """Keywords given on a command line as a JSON object, over a config's (``--env-kwargs``, ``--algo-kwargs``).
+
+    Meant as an argparse ``type=``: a bad value becomes argparse's usage error naming the option.
+
+    :param text: the option's value, e.g. ``'{"action_filter": "none"}'``.
+    :return: the keywords.
+    :raises argparse.ArgumentTypeError: if ``text`` is not JSON, or is JSON but not an object.
+    """
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise argparse.ArgumentTypeError(f"not JSON ({error}): {text}") from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"must be a JSON object of keywords, {{\"name\": value, ...}}, got {text}")
+    return value
 
 
 def is_config_name(config: str | Path) -> bool:

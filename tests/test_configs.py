@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 import gymnasium as gym
@@ -9,7 +10,14 @@ import pytest
 
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from sb3_crossq_loco import CrossQ
-from sb3_crossq_loco.configs import ZOO_CONFIGS, config_path, load_hyperparams, read_config, split_entry
+from sb3_crossq_loco.configs import (
+    ZOO_CONFIGS,
+    config_path,
+    json_keywords,
+    load_hyperparams,
+    read_config,
+    split_entry,
+)
 
 
 def test_each_env_entry_splits_into_algorithm_env_and_length():
@@ -48,6 +56,19 @@ def test_every_algorithm_has_its_file_and_a_wrong_name_lists_them():
     assert config_path("droq") == ZOO_CONFIGS / "droq.yml"
     with pytest.raises(FileNotFoundError, match=r"crosq\.yml.*'crossq'"):
         read_config("crosq")
+
+
+def test_keywords_on_the_command_line_must_be_a_json_object():
+    assert json_keywords('{"action_filter": "none", "action_filter_kwargs": {"mincutoff": 5.0}}') == {
+        "action_filter": "none", "action_filter_kwargs": {"mincutoff": 5.0}}
+    with pytest.raises(argparse.ArgumentTypeError, match=r"not JSON .*\{noise\}"):
+        json_keywords("{noise}")
+    with pytest.raises(argparse.ArgumentTypeError, match="must be a JSON object"):
+        json_keywords('["action_filter", "none"]')
+    parser = argparse.ArgumentParser(prog="demo")
+    parser.add_argument("--env-kwargs", type=json_keywords, default={})
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--env-kwargs", "3"])
 
 
 def test_counts_become_ints_and_the_policy_expression_cannot_reach_builtins(tmp_path: Path):

@@ -86,7 +86,7 @@ def test_command_line_reads_a_saved_model(tmp_path):
     assert missing.returncode == 2 and "no model file at" in missing.stderr
     not_json = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / "model.zip"), "--env-kwargs", "{noise}"],
                               capture_output=True, text=True, timeout=120)
-    assert not_json.returncode == 2 and "--env-kwargs is not JSON" in not_json.stderr
+    assert not_json.returncode == 2 and "argument --env-kwargs: not JSON" in not_json.stderr
 
 
 def test_a_trackxy_model_walks_the_command_given_and_each_task_refuses_the_wrong_use(tmp_path):
