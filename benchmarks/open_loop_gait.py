@@ -197,8 +197,8 @@ def still_rising(history: Sequence[float], tail: float = 0.25, tolerance: float 
     """
     if len(history) < 4 or not np.isfinite(history[0]):
         return None
-    start = history[-1 - max(1, int(round(tail * len(history))))]
-    gain = float(history[-1] - start) if np.isfinite(start) else math.inf
+    # the best so far never falls, so with the first round's finite every later one is
+    gain = float(history[-1] - history[-1 - max(1, int(round(tail * len(history))))])
     return gain if gain > tolerance else None
 
 
