@@ -24,6 +24,10 @@ the reward scale of ``zoo_configs/crossq.yml``.
 
     python benchmarks/open_loop_gait.py --env HoneyBadger-MaxX-JTP-v0
     python benchmarks/open_loop_gait.py --env HoneyBadger-TrackXY-CPG-v0 --command 0 0.5
+    python benchmarks/open_loop_gait.py --env HoneyBadger-MaxX-JTP-v0 --fix f=5.0   # the best trot at 5 Hz
+
+``--fix NAME=VALUE`` holds a parameter instead of searching it: with the frequency held, the search finds the
+fastest trot at that frequency, e.g. at one of the periods the 40 Hz control allows (5 Hz: 8 steps, 4.44 Hz: 9).
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -147,8 +151,35 @@ def rollout(env: gym.Env, family: str, params: Sequence[float] | None, command: 
             "return": total, "terms": {name: value / done for name, value in terms.items()}}
 
 
+def starting_distribution(family: str, command: Sequence[float], fixed: Mapping[str, float] | None = None
+                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The search's bounds and its first round's mean and spread.
+
+    :param family: ``"jtp"`` or ``"cpg"``.
+    :param command: the commanded (v_x, v_y); JTP's abduction is searched in proportion to its sideways share.
+    :param fixed: parameters held at a value, by name: their bounds close on it and their spread is 0.
+    :return: (low, high, mean, spread), one entry per parameter of ``FAMILIES[family]["names"]``.
+    :raises ValueError: a fixed name the family does not have, or a value outside its bounds.
+    """
+    spec = FAMILIES[family]
+    low, high = np.array(spec["low"], dtype=float), np.array(spec["high"], dtype=float)
+    mean, spread = np.array(spec["mean"], dtype=float), np.array(spec["spread"], dtype=float)
+    if family == "jtp":  # the abduction's amplitude: spread by the command's sideways share
+        spread[spec["names"].index("a0")] = 0.8 * abs(float(command[1])) / max(float(np.hypot(*command)), 1e-9)
+    for name, value in (fixed or {}).items():
+        if name not in spec["names"]:
+            raise ValueError(f"cannot fix {name!r}: the {family} family's parameters are {', '.join(spec['names'])}")
+        i = spec["names"].index(name)
+        if not low[i] <= value <= high[i]:
+            raise ValueError(f"cannot fix {name} at {value:g}: outside its bounds [{low[i]:g}, {high[i]:g}]")
+        low[i] = high[i] = mean[i] = float(value)
+        spread[i] = 0.0
+    return low, high, mean, spread
+
+
 def search(env: gym.Env, family: str, command: Sequence[float], iterations: int, population: int, elite: int,
-           seconds: float, seed: int, verbose: bool = True) -> tuple[list[float], float, list[float]]:
+           seconds: float, seed: int, verbose: bool = True,
+           fixed: Mapping[str, float] | None = None) -> tuple[list[float], float, list[float]]:
     """Cross-entropy search for the family's best gait.
 
     :param env: the unwrapped sim env.
@@ -160,15 +191,14 @@ def search(env: gym.Env, family: str, command: Sequence[float], iterations: int,
     :param seconds: episode length per trial (s).
     :param seed: seeds the sampling (and the trials' resets).
     :param verbose: print each round's best.
+    :param fixed: parameters held at a value instead of searched, by name (e.g. ``{"f": 5.0}``: the best trot at
+        5 Hz); each value must lie in the family's bounds.
     :return: the best gait's parameters, its score and the best score after each round (for :func:`still_rising`).
     """
     if not 0 < elite <= population:
         raise ValueError(f"need 0 < elite <= population, got elite {elite}, population {population}")
     spec = FAMILIES[family]
-    low, high = np.array(spec["low"]), np.array(spec["high"])
-    mean, spread = np.array(spec["mean"]), np.array(spec["spread"], dtype=float)
-    if family == "jtp":  # the abduction's amplitude: spread by the command's sideways share
-        spread[spec["names"].index("a0")] = 0.8 * abs(float(command[1])) / max(float(np.hypot(*command)), 1e-9)
+    low, high, mean, spread = starting_distribution(family, command, fixed)
     rng = np.random.default_rng(seed)
     best_params, best_score, history = [float(x) for x in mean], -math.inf, []
     for round_ in range(iterations):
@@ -179,6 +209,7 @@ def search(env: gym.Env, family: str, command: Sequence[float], iterations: int,
             best_params, best_score = [float(x) for x in candidates[top]], float(scores[top])
         history.append(best_score)
         chosen = candidates[np.argsort(scores)[-elite:]]
+        # a fixed parameter has low == high, so its spread stays 0
         mean, spread = chosen.mean(axis=0), chosen.std(axis=0) + 0.02 * (high - low) / (2 * math.pi)
         if verbose:
             shown = ", ".join(f"{n} {x:.2f}" for n, x in zip(spec["names"], best_params))
@@ -202,6 +233,24 @@ def still_rising(history: Sequence[float], tail: float = 0.25, tolerance: float 
     return gain if gain > tolerance else None
 
 
+def fixed_parameter(text: str) -> tuple[str, float]:
+    """Parse ``--fix NAME=VALUE`` (argparse type).
+
+    :param text: the option's argument.
+    :return: (name, value).
+    """
+    name, sep, value = text.partition("=")
+    try:
+        if not sep or not name.strip():
+            raise ValueError
+        number = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE with a number, e.g. f=5.0, got {text!r}") from None
+    if not math.isfinite(number):
+        raise argparse.ArgumentTypeError(f"{name.strip()}'s value must be finite, got {value!r}")
+    return name.strip(), number
+
+
 def main() -> None:
     """Search, then report the best gait against the zero action."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -214,16 +263,25 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=6.0, help="episode length of each trial (s)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--env-kwargs", type=json_keywords, default={}, help="env keywords, as JSON")
+    parser.add_argument("--fix", type=fixed_parameter, action="append", default=[], metavar="NAME=VALUE",
+                        help="hold a gait parameter at a value instead of searching it, e.g. f=5.0 (the trot's "
+                             "frequency, Hz); repeatable")
     args = parser.parse_args()
 
     env = gym.make(args.env, reset_noise_scale=0.0, **args.env_kwargs).unwrapped
     family = env.control
     command = args.command or (C.TARGET_VELOCITY, 0.0)
+    fixed = dict(args.fix)
+    try:  # a name or value the family refuses is a usage error, before any trial runs
+        starting_distribution(family, command, fixed)
+    except ValueError as error:
+        parser.error(f"--fix: {error}")
     scale = float(load_hyperparams(args.env)[1].get("reward_scale", 1.0))
+    held = "".join(f"; {name} held at {value:g}" for name, value in fixed.items())
     print(f"{args.env}: open-loop {family.upper()} trot along {tuple(command)}; "
-          f"{args.iterations} x {args.population} trials of {args.seconds:g} s")
+          f"{args.iterations} x {args.population} trials of {args.seconds:g} s{held}")
     params, _, history = search(env, family, command, args.iterations, args.population, args.elite, args.seconds,
-                                args.seed)
+                                args.seed, fixed=fixed)
     gain = still_rising(history)
     if gain is not None:
         print(f"note: the search was still improving when it stopped (+{gain:.3f} m/s over its last quarter of "

@@ -1,5 +1,6 @@
 """benchmarks/open_loop_gait.py: its gait families are trots, and a known gait walks at its measured speed."""
 
+import argparse
 import math
 import subprocess
 import sys
@@ -104,6 +105,41 @@ def test_search_returns_its_best_trial_and_rejects_a_bad_elite(gait):
             gait.search(env, "jtp", (0.5, 0.0), 1, 3, 5, 2.5, 0)
     finally:
         env.close()
+
+
+def test_a_fixed_parameter_is_held_and_a_bad_one_refused(gait):
+    low, high, mean, spread = gait.starting_distribution("jtp", (0.5, 0.0), {"f": 5.0, "a0": 0.0})
+    names = gait.FAMILIES["jtp"]["names"]
+    f, a1 = names.index("f"), names.index("a1")
+    assert low[f] == high[f] == mean[f] == 5.0 and spread[f] == 0.0
+    assert low[a1] < high[a1] and spread[a1] > 0.0  # the others are searched as before
+    free = gait.starting_distribution("jtp", (0.5, 0.0))
+    np.testing.assert_array_equal(np.delete(free[3], [f]), np.delete(spread, [f]))
+    env = gym.make("HoneyBadger-MaxX-JTP-v0", reset_noise_scale=0.0).unwrapped
+    try:
+        params, score, _ = gait.search(env, "jtp", (0.5, 0.0), iterations=2, population=3, elite=2, seconds=2.5,
+                                       seed=0, verbose=False, fixed={"f": 4.444})
+        assert params[f] == 4.444  # held in every round, so in the best gait too
+        assert score == pytest.approx(gait.rollout(env, "jtp", params, (0.5, 0.0), 2.5, 0)["score"])
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="cannot fix 'freq'.*f, a1"):
+        gait.starting_distribution("jtp", (0.5, 0.0), {"freq": 5.0})
+    with pytest.raises(ValueError, match=r"cannot fix f at 9: outside its bounds \[1, 6\]"):
+        gait.starting_distribution("jtp", (0.5, 0.0), {"f": 9.0})
+    with pytest.raises(ValueError, match="cpg family"):
+        gait.starting_distribution("cpg", (0.5, 0.0), {"f": 2.0})  # the CPG's clock is the env's, not searched
+    assert gait.fixed_parameter(" f = 5 ") == ("f", 5.0)
+    for bad in ("f", "f=fast", "=5", "f=nan"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            gait.fixed_parameter(bad)
+
+
+def test_script_refuses_a_bad_fix_before_searching():
+    result = subprocess.run([sys.executable, str(SCRIPT), "--env", "HoneyBadger-MaxX-JTP-v0", "--fix", "f=0.5"],
+                            capture_output=True, text=True, timeout=120, check=False)
+    assert result.returncode == 2 and "--fix: cannot fix f at 0.5" in result.stderr
+    assert "round 1" not in result.stdout
 
 
 def test_a_search_still_climbing_at_its_end_is_told_from_a_settled_one(gait):
