@@ -30,8 +30,8 @@ import numpy as np
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from honeybadger_gym import constants as C
 from sb3_crossq_loco import CrossQ
-from sb3_crossq_loco.configs import json_keywords, load_hyperparams
-from sb3_crossq_loco.evaluation import along_across, evaluate_locomotion, evaluation_env_kwargs
+from sb3_crossq_loco.configs import json_keywords
+from sb3_crossq_loco.evaluation import along_across, config_evaluation_env_kwargs, evaluate_locomotion
 
 #: An action at least this far out (of the box's [-1, 1]) counts as at the box's edge.
 SATURATED = 0.95
@@ -184,12 +184,18 @@ def main() -> None:
     parser.add_argument("--path-png", type=Path, default=None, help="draw every episode's path on the ground here")
     parser.add_argument("--command", type=float, nargs=2, default=None, metavar=("VX", "VY"),
                         help="TrackXY: the command (v_x, v_y) to walk, m/s, body frame (required for TrackXY)")
+    parser.add_argument("--config", default="crossq",
+                        help="the zoo config the model was trained with (a shipped one's name or a YAML file): "
+                             "its env keywords, without the curriculum")
     parser.add_argument("--env-kwargs", type=json_keywords, default={},
                         help="env keywords over the config's, as JSON (e.g. '{\"observation_noise\": \"robot\"}')")
     args = parser.parse_args()
     if not args.model.is_file():
         parser.error(f"no model file at {args.model}")
-    env_kwargs = evaluation_env_kwargs({**load_hyperparams(args.env)[1], **args.env_kwargs})
+    try:
+        env_kwargs = config_evaluation_env_kwargs(args.env, args.config, args.env_kwargs)
+    except (FileNotFoundError, KeyError, ValueError) as error:
+        parser.error(f"--config {args.config}: {error}")
     env = gym.make(args.env, **env_kwargs)
     omni = env.unwrapped.task_name == "track_xy"
     if omni and args.command is None:

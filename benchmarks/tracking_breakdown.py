@@ -31,13 +31,13 @@ import numpy as np
 
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from sb3_crossq_loco import CrossQ
-from sb3_crossq_loco.configs import json_keywords, load_hyperparams
+from sb3_crossq_loco.configs import json_keywords
 from sb3_crossq_loco.evaluation import (
     COMPASS_DIRECTIONS,
     along_across,
     compass,
+    config_evaluation_env_kwargs,
     evaluate_locomotion,
-    evaluation_env_kwargs,
 )
 
 
@@ -67,24 +67,14 @@ def model_name(path: Path) -> tuple[str, int]:
     return match.group(1), int(match.group(2))
 
 
-def eval_env_kwargs(env_id: str, config: str, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The env keywords a model trained with ``config`` is evaluated with: the config's, without the curriculum.
-
-    :param env_id: the env.
-    :param config: the zoo config (a shipped one's name or a YAML file).
-    :param overrides: keywords the model was trained with over the config's (``paper_sim.py --env-kwargs``).
-    :return: keywords of ``gym.make``.
-    """
-    return evaluation_env_kwargs({**load_hyperparams(env_id, config)[1], **(overrides or {})})
-
-
 def breakdown(model: Any, env_id: str, seed: int, env_kwargs: dict[str, Any], speed: float = 0.5) -> dict[str, Any]:
     """Evaluate one model on the compass commands at one speed.
 
     :param model: the model (anything with ``predict``).
     :param env_id: its env.
     :param seed: its training seed (the episodes start from seed 10,000 + seed, as ``paper_sim.py``'s).
-    :param env_kwargs: the env keywords to evaluate with (:func:`eval_env_kwargs`).
+    :param env_kwargs: the env keywords to evaluate with
+        (:func:`~sb3_crossq_loco.evaluation.config_evaluation_env_kwargs`).
     :param speed: the commanded speed (m/s).
     :return: the evaluation summary (:func:`~sb3_crossq_loco.evaluation.evaluate_locomotion`) with ``seed``,
         ``speed`` and, per command, ``along`` and ``across`` (m/s; None for an episode that ended within the first
@@ -163,7 +153,8 @@ def main() -> None:
     results = []
     for path in args.models:
         env_id, seed = model_name(path)
-        model, env_kwargs = CrossQ.load(path, device="cpu"), eval_env_kwargs(env_id, args.config, args.env_kwargs)
+        model = CrossQ.load(path, device="cpu")
+        env_kwargs = config_evaluation_env_kwargs(env_id, args.config, args.env_kwargs)
         for speed in args.speeds:
             s = {**breakdown(model, env_id, seed, env_kwargs, speed), "config": args.config,
                  "env_overrides": args.env_kwargs}

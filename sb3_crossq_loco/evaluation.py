@@ -17,6 +17,7 @@ import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from honeybadger_gym.constants import STARTUP_STEPS
+from sb3_crossq_loco.configs import load_hyperparams
 
 #: The directions of :func:`compass`'s commands, from forward (+x) counter-clockwise.
 COMPASS_DIRECTIONS: tuple[str, ...] = (
@@ -43,6 +44,20 @@ def evaluation_env_kwargs(env_kwargs: dict[str, Any]) -> dict[str, Any]:
     :return: a new dict of them, ``curriculum`` left out.
     """
     return {k: v for k, v in env_kwargs.items() if k != "curriculum"}
+
+
+def config_evaluation_env_kwargs(env_id: str, config: str | Path = "crossq",
+                                 overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The env keywords a model trained from a zoo config is evaluated with: the config entry's, the training's
+    overrides over them, the curriculum left out (:func:`evaluation_env_kwargs`).
+
+    :param env_id: the env (a real-robot id takes its simulated env's entry).
+    :param config: the zoo config: a shipped one's name (``"crossq_symmetric"``) or a YAML file.
+    :param overrides: env keywords the model was trained with over the config's (e.g. ``paper_sim.py
+        --env-kwargs``).
+    :return: keywords of ``gym.make``.
+    """
+    return evaluation_env_kwargs({**load_hyperparams(env_id, config)[1], **(overrides or {})})
 
 
 def along_across(vector: Any, direction: tuple[float, float]) -> tuple[Any, Any]:

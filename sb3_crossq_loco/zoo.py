@@ -30,7 +30,7 @@ from typing import Any
 import optuna
 
 from sb3_crossq_loco.aqe import AQE
-from sb3_crossq_loco.configs import ZOO_CONFIGS, config_path, is_config_name, read_config, split_entry
+from sb3_crossq_loco.configs import ZOO_CONFIGS, config_path, is_config_name
 from sb3_crossq_loco.crossq import CrossQ
 from sb3_crossq_loco.droq import DroQ
 from sb3_crossq_loco.redq import REDQ
@@ -299,11 +299,17 @@ def summarise_run(argv: list[str]) -> dict[str, Any]:
     """
     from rl_zoo3.utils import ALGOS
 
-    from sb3_crossq_loco.evaluation import evaluate_locomotion, plot_learning_curve, read_monitor
+    from sb3_crossq_loco.evaluation import (
+        config_evaluation_env_kwargs,
+        evaluate_locomotion,
+        plot_learning_curve,
+        read_monitor,
+    )
 
     folder = _run_log_folder(argv)
     env_id, algo = _value(argv, "--env"), _value(argv, "--algo")
-    env_kwargs = split_entry(read_config(Path(_value(argv, "-conf", "--conf-file"))).get(env_id, {}))[1]
+    # the config's env keywords without the curriculum: the evaluation sets the commands itself
+    env_kwargs = config_evaluation_env_kwargs(env_id, Path(_value(argv, "-conf", "--conf-file")))
     model = ALGOS[algo].load(folder / f"{env_id}.zip", device="cpu")
     summary = evaluate_locomotion(model, env_id, episodes=3, seed=10_000, env_kwargs=env_kwargs)
     monitors = sorted(folder.glob("*.monitor.csv"))

@@ -10,6 +10,7 @@ from sb3_crossq_loco.evaluation import (
     COMPASS_DIRECTIONS,
     along_across,
     compass,
+    config_evaluation_env_kwargs,
     evaluate_locomotion,
     evaluation_env_kwargs,
     turned,
@@ -191,3 +192,25 @@ def test_evaluation_env_kwargs_leave_out_only_the_curriculum_and_copy():
     kept = evaluation_env_kwargs(trained)
     assert kept == {"reward_scale": 10, "action_filter": "one_euro"}
     assert trained["curriculum"] is True and evaluation_env_kwargs({}) == {}  # the training keywords stay as they were
+
+
+def test_a_config_trained_model_is_evaluated_with_the_configs_keywords_its_overrides_and_no_curriculum(tmp_path):
+    import yaml
+
+    from sb3_crossq_loco.configs import read_config
+
+    entry = read_config("crossq")["HoneyBadger-TrackXY-JTP-v0"]["env_kwargs"]
+    assert entry["curriculum"] is True  # what is left out is there to leave out
+    plain = config_evaluation_env_kwargs("HoneyBadger-TrackXY-JTP-v0", "crossq")
+    assert plain == {k: v for k, v in entry.items() if k != "curriculum"} and plain["action_filter"] == "one_euro"
+    trained = config_evaluation_env_kwargs("HoneyBadger-TrackXY-JTP-v0", "crossq",
+                                           {"action_filter": "none", "curriculum": True})
+    assert trained == {**plain, "action_filter": "none"}
+    # a YAML file of the user's, and a real-robot id taking its simulated env's entry
+    own = tmp_path / "mine.yml"
+    own_entry = {"env_kwargs": {"reward_scale": 3, "curriculum": False}}
+    own.write_text(yaml.safe_dump({"HoneyBadger-TrackX-CPG-v0": own_entry}))
+    assert config_evaluation_env_kwargs("HoneyBadger-TrackX-CPG-v0", own) == {"reward_scale": 3}
+    assert config_evaluation_env_kwargs("HoneyBadger-Real-TrackX-CPG-v0", own) == {"reward_scale": 3}
+    with pytest.raises(KeyError, match="HoneyBadger-MaxX-JTP-v0"):
+        config_evaluation_env_kwargs("HoneyBadger-MaxX-JTP-v0", own)

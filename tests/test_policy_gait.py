@@ -63,6 +63,7 @@ def test_a_mirrored_trot_is_told_from_a_bound_and_from_a_turn(gait):
 
 def test_command_line_reads_a_saved_model(tmp_path):
     import gymnasium as gym
+    import yaml
 
     import honeybadger_gym  # noqa: F401
     from sb3_crossq_loco import CrossQ
@@ -72,12 +73,17 @@ def test_command_line_reads_a_saved_model(tmp_path):
     model = CrossQ("MlpPolicy", gym.make(env_id, **load_hyperparams(env_id)[1]), seed=0)
     model.save(tmp_path / "model.zip")
     png = tmp_path / "gait.png"
+    # a config of the user's: the shipped entry's env keywords with 3 s episodes, which the run must take
+    config = tmp_path / "mine.yml"
+    config.write_text(yaml.safe_dump({env_id: {"env_kwargs": {**load_hyperparams(env_id)[1],
+                                                              "max_episode_steps": 120}}}))
     result = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / "model.zip"), "--env", env_id,
                              "--seeds", "3", "--png", str(png), "--env-kwargs", '{"observation_noise": "robot"}',
-                             "--path-png", str(tmp_path / "path.png")],
+                             "--path-png", str(tmp_path / "path.png"), "--config", str(config)],
                             capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]
-    assert "seed 3: " in result.stdout and "fr_j0=" in result.stdout and "at the box's edge" in result.stdout
+    assert "seed 3: 120 steps" in result.stdout, result.stdout[-2000:]
+    assert "fr_j0=" in result.stdout and "at the box's edge" in result.stdout
     assert "yaw drift" in result.stdout and "a(t + k) = M a(t) closest at k = " in result.stdout
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (tmp_path / "path.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -87,6 +93,9 @@ def test_command_line_reads_a_saved_model(tmp_path):
     not_json = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / "model.zip"), "--env-kwargs", "{noise}"],
                               capture_output=True, text=True, timeout=120)
     assert not_json.returncode == 2 and "argument --env-kwargs: not JSON" in not_json.stderr
+    no_config = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / "model.zip"), "--config", "crossq_nosuch"],
+                               capture_output=True, text=True, timeout=120)
+    assert no_config.returncode == 2 and "--config crossq_nosuch: config file" in no_config.stderr
 
 
 def test_a_trackxy_model_walks_the_command_given_and_each_task_refuses_the_wrong_use(tmp_path):

@@ -38,14 +38,6 @@ def test_a_model_is_named_after_its_env_and_seed(load_benchmark, tmp_path, monke
         assert message in capsys.readouterr().err
 
 
-def test_a_model_trained_with_overrides_is_evaluated_with_them_and_without_the_curriculum(load_benchmark):
-    tb = load_benchmark("tracking_breakdown")
-    plain = tb.eval_env_kwargs("HoneyBadger-TrackXY-JTP-v0", "crossq")
-    assert plain["action_filter"] == "one_euro" and "curriculum" not in plain
-    trained = tb.eval_env_kwargs("HoneyBadger-TrackXY-JTP-v0", "crossq", {"action_filter": "none", "curriculum": True})
-    assert trained == {**plain, "action_filter": "none"}
-
-
 def test_the_speed_plot_draws_every_direction_and_skips_an_episode_that_ended(load_benchmark, tmp_path):
     tb = load_benchmark("tracking_breakdown")
     results = []

@@ -174,3 +174,30 @@ def test_baseline_samplers_give_the_algorithms_their_defining_settings(name):
                                      "drop_fraction": 0.1})
     if name == "aqe":
         assert zoo.sample_aqe_params(fixed, 1, 1, {})["n_dropped"] == 1  # 0.1 of 5 values: half a value, rounded up
+
+
+def test_the_summary_after_training_evaluates_without_the_curriculum(tmp_path, monkeypatch):
+    """TrackXY-JTP trains with the curriculum; the summary's evaluation sets its own commands, so it leaves it out."""
+    import gymnasium as gym
+
+    from sb3_crossq_loco import evaluation
+
+    env_id = "HoneyBadger-TrackXY-JTP-v0"
+    folder = tmp_path / "logs" / "crossq" / f"{env_id}_1"
+    folder.mkdir(parents=True)
+    CrossQ("MlpPolicy", gym.make(env_id), seed=0).save(folder / f"{env_id}.zip")
+    seen = {}
+
+    def fake_evaluation(model, env, episodes, seed, env_kwargs):
+        seen.update(env_kwargs=env_kwargs, episodes=episodes, model=type(model))
+        return {"env": env}
+
+    monkeypatch.setattr(evaluation, "evaluate_locomotion", fake_evaluation)
+    zoo.register()
+    summary = zoo.summarise_run(["--algo", "crossq", "--env", env_id, "-conf", str(CONFIGS / "crossq.yml"),
+                                 "-f", str(tmp_path / "logs")])
+    config = yaml.safe_load((CONFIGS / "crossq.yml").read_text())[env_id]["env_kwargs"]
+    assert config["curriculum"] is True
+    assert seen["env_kwargs"] == {k: v for k, v in config.items() if k != "curriculum"}
+    assert seen["model"] is CrossQ and seen["episodes"] == 3
+    assert summary["training_episodes"] == 0 and json.loads((folder / "evaluation.json").read_text())["env"] == env_id
