@@ -117,8 +117,9 @@ def rollout(env: gym.Env, family: str, params: Sequence[float] | None, command: 
     :param command: the commanded (v_x, v_y) the score measures along (TrackXY also gets it as its command).
     :param seconds: episode length (s).
     :param seed: the reset's seed.
-    :return: ``score``, ``fell``, ``steps``, ``along`` and ``across`` (m/s, after the first 2 s), ``return``
-        (the env's reward summed) and ``terms`` (each reward term's mean per step).
+    :return: ``score``, ``fell``, ``steps``, ``along`` and ``across`` (m/s, after the first 2 s), ``whole`` (the
+        mean along over the whole episode from standing, as ``paper_sim.py``'s eval mean v_x for a forward command),
+        ``return`` (the env's reward summed) and ``terms`` (each reward term's mean per step).
     """
     options = {"command": tuple(command)} if env.task_name == "track_xy" else None
     env.reset(seed=seed, options=options)
@@ -148,6 +149,7 @@ def rollout(env: gym.Env, family: str, params: Sequence[float] | None, command: 
     mean_across = float(np.mean(across[warm:])) if len(across) > warm else 0.0
     score = -1.0 + done / steps if fell else mean_along - mean_across
     return {"score": score, "fell": fell, "steps": done, "along": mean_along, "across": mean_across,
+            "whole": float(np.mean(along)),
             "return": total, "terms": {name: value / done for name, value in terms.items()}}
 
 
@@ -291,11 +293,13 @@ def main() -> None:
     for label, gait in (("zero action (baseline)", None), ("best open-loop gait", params)):
         runs = [rollout(env, family, gait, command, C.EPISODE_SECONDS_SIM, s) for s in range(3)]
         speeds = ", ".join(f"{r['along']:.2f}" for r in runs)
+        whole = ", ".join(f"{r['whole']:.2f}" for r in runs)
         falls = sum(r["fell"] for r in runs)
         terms = {n: round(float(np.mean([r["terms"].get(n, 0.0) for r in runs])), 3) for n in runs[0]["terms"]}
         returns = ", ".join(f"{scale * r['return']:.0f}" for r in runs)
-        print(f"{label}: speed along the command over 10 s from 3 seeds {speeds} m/s "
-              f"(across: {np.mean([r['across'] for r in runs]):.2f}); falls {falls} of 3; "
+        print(f"{label}: speed along the command in 10 s episodes from 3 seeds, after the first 2 s {speeds} m/s "
+              f"(across: {np.mean([r['across'] for r in runs]):.2f}), over the whole episode from standing {whole} "
+              f"m/s; falls {falls} of 3; "
               f"reward terms per step {terms}; episode return at the config's reward scale x{scale:g}: {returns}")
 
 

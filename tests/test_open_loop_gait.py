@@ -100,6 +100,12 @@ def test_search_returns_its_best_trial_and_rejects_a_bad_elite(gait):
         params, score, history = gait.search(env, "jtp", (0.5, 0.0), iterations=2, population=3, elite=2,
                                              seconds=2.5, seed=0, verbose=False)
         assert score == pytest.approx(gait.rollout(env, "jtp", params, (0.5, 0.0), 2.5, 0)["score"])
+        # the whole episode's mean from standing: the first 2 s (80 steps) and the rest, each weighed by its steps
+        # (the resets are seeded and noise-free, so both runs walk the same first 2 s)
+        first, full = (gait.rollout(env, "jtp", params, (0.5, 0.0), t, 0) for t in (2.0, 4.0))
+        assert first["steps"] == 80 and first["along"] == 0.0 and full["steps"] == 160 and not full["fell"]
+        assert full["whole"] == pytest.approx((80 * first["whole"] + 80 * full["along"]) / 160, abs=1e-12)
+        assert full["whole"] != pytest.approx(full["along"], abs=1e-3)  # the start from standing counts
         assert len(history) == 2 and history[0] <= history[1] == score  # the best so far, round by round
         with pytest.raises(ValueError, match="elite"):
             gait.search(env, "jtp", (0.5, 0.0), 1, 3, 5, 2.5, 0)
@@ -159,3 +165,4 @@ def test_script_prints_the_baseline_and_the_best_gait():
     assert result.returncode == 0, result.stderr[-2000:]
     assert "zero action (baseline)" in result.stdout and "best open-loop gait" in result.stdout
     assert "episode return at the config's reward scale x10" in result.stdout
+    assert "over the whole episode from standing" in result.stdout
