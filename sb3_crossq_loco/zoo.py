@@ -14,9 +14,11 @@ r"""rl-baselines3-zoo with this package's algorithms, the HoneyBadger envs and t
 - ``honeybadger_gym`` is imported (``--gym-packages``), ``-conf`` defaults to the project's
   ``zoo_configs/<algo>.yml`` and takes a shipped config's name (``-conf crossq_mirror``) as well as a file,
   ``-f`` defaults to ``logs`` for ``enjoy`` too, and ``train`` shows a progress bar;
+- ``train --env-kwargs`` changes only the keys it gives and keeps the config entry's other env keywords (plain
+  rl_zoo3 replaces them as a whole, dropping e.g. the reward scale);
 - after ``train`` (not ``-optimize``), the trained agent is evaluated (velocity reached, tracking error,
-  falls) into ``evaluation.json`` and its learning curve drawn to ``learning_curve.png``, both in the
-  run's log folder;
+  falls) in the env it trained in, without the curriculum, into ``evaluation.json`` and its learning curve drawn
+  to ``learning_curve.png``, both in the run's log folder;
 - ``enjoy --video PATH`` renders an episode offscreen to an animated GIF instead of a window.
 """
 
@@ -30,7 +32,7 @@ from typing import Any
 import optuna
 
 from sb3_crossq_loco.aqe import AQE
-from sb3_crossq_loco.configs import ZOO_CONFIGS, config_path, is_config_name
+from sb3_crossq_loco.configs import ZOO_CONFIGS, config_path, is_config_name, load_entry
 from sb3_crossq_loco.crossq import CrossQ
 from sb3_crossq_loco.droq import DroQ
 from sb3_crossq_loco.redq import REDQ
@@ -245,6 +247,30 @@ def _replaced(argv: list[str], flags: tuple[str, ...], value: str) -> list[str]:
     return out
 
 
+def _env_kwargs_over_config(argv: list[str]) -> list[str]:
+    """``--env-kwargs`` over the config entry's env keywords, key by key.
+
+    rl_zoo3 replaces an entry's ``env_kwargs`` with the command line's as a whole, so ``--env-kwargs
+    observation_noise:"'robot'"`` would silently drop the config's reward scale and filter. The entry's keywords go in
+    front of the user's (rl_zoo3 reads them in order, the later winning), so that only the keys given change.
+
+    :param argv: rl_zoo3 ``train`` arguments with ``-conf`` resolved to a file.
+    :return: the arguments, unchanged without ``--env-kwargs`` or without an entry for the env.
+    """
+    found = _find(argv, ("--env-kwargs",))
+    if found is None:
+        return argv
+    try:
+        entry = load_entry(_value(argv, "--env") or "", _value(argv, "-conf", "--conf-file"))
+    except (KeyError, FileNotFoundError, ValueError):  # rl_zoo3 reports a missing entry or file itself
+        return argv
+    ours = [f"{key}:{value!r}" for key, value in (entry.get("env_kwargs") or {}).items()]
+    i, inline = found
+    if inline is None:
+        return [*argv[: i + 1], *ours, *argv[i + 1 :]]
+    return [*argv[:i], "--env-kwargs", *ours, argv[i].split("=", 1)[1], *argv[i + 1 :]]
+
+
 def with_defaults(script: str, argv: list[str]) -> list[str]:
     """rl_zoo3 arguments with this package's defaults added where the user gave none.
 
@@ -271,6 +297,7 @@ def with_defaults(script: str, argv: list[str]) -> list[str]:
             except FileNotFoundError as error:
                 raise SystemExit(str(error)) from None
             argv = _replaced(argv, ("-conf", "--conf-file"), str(resolved))
+        argv = _env_kwargs_over_config(argv)
         if (
             "-optimize" not in argv
             and "--optimize-hyperparameters" not in argv
@@ -297,19 +324,23 @@ def summarise_run(argv: list[str]) -> dict[str, Any]:
     :param argv: the rl_zoo3 arguments of the run (with defaults).
     :return: the evaluation summary (also written to ``evaluation.json``).
     """
-    from rl_zoo3.utils import ALGOS
+    from rl_zoo3.utils import ALGOS, get_saved_hyperparams
 
     from sb3_crossq_loco.evaluation import (
         config_evaluation_env_kwargs,
         evaluate_locomotion,
+        evaluation_env_kwargs,
         plot_learning_curve,
         read_monitor,
     )
 
     folder = _run_log_folder(argv)
     env_id, algo = _value(argv, "--env"), _value(argv, "--algo")
-    # the config's env keywords without the curriculum: the evaluation sets the commands itself
-    env_kwargs = config_evaluation_env_kwargs(env_id, Path(_value(argv, "-conf", "--conf-file")))
+    # the env keywords the run trained with (rl_zoo3 saves them beside the model; else the config's), without the
+    # curriculum: the evaluation sets the commands itself
+    trained = get_saved_hyperparams(str(folder / env_id))[0].get("env_kwargs")
+    env_kwargs = (evaluation_env_kwargs(trained) if trained is not None
+                  else config_evaluation_env_kwargs(env_id, Path(_value(argv, "-conf", "--conf-file"))))
     model = ALGOS[algo].load(folder / f"{env_id}.zip", device="cpu")
     summary = evaluate_locomotion(model, env_id, episodes=3, seed=10_000, env_kwargs=env_kwargs)
     monitors = sorted(folder.glob("*.monitor.csv"))

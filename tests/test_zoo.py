@@ -60,6 +60,11 @@ def test_our_command_line_trains_evaluates_plots_and_replays_a_video(tmp_path):
     assert isinstance(model, CrossQ) and model.batch_size == 128
     summary = json.loads((folder / "evaluation.json").read_text())
     assert summary["env"] == "HoneyBadger-TrackX-CPG-v0" and summary["episodes"] == 3
+    # --env-kwargs changed only its key: the config's reward scale and filter trained too, and the summary
+    # evaluated in that env (100-step episodes)
+    saved = yaml.load((folder / "HoneyBadger-TrackX-CPG-v0" / "config.yml").read_text(), Loader=yaml.UnsafeLoader)
+    assert saved["env_kwargs"] == {"action_filter": "one_euro", "reward_scale": 10, "max_episode_steps": 100}
+    assert summary["mean_episode_steps"] == 100
     assert summary["tracking_error"] >= 0 and summary["training_episodes"] >= 1
     assert (folder / "learning_curve.png").read_bytes()[:4] == b"\x89PNG"
     assert '"falls"' in result.stdout and "100%" in result.stdout  # the summary and the progress bar
@@ -88,6 +93,30 @@ def test_the_baselines_are_registered_and_train_from_their_configs(tmp_path):
          "-params", "learning_starts:100", "gradient_steps:2", "--eval-freq", "-1"], cwd=tmp_path)
     assert isinstance(DroQ.load(tmp_path / "logs/droq/HoneyBadger-TrackX-JTP-v0_1/HoneyBadger-TrackX-JTP-v0.zip"),
                       DroQ)
+
+
+def test_env_kwargs_on_the_command_line_change_only_their_keys():
+    env = ["--env", "HoneyBadger-TrackX-CPG-v0"]
+    argv = zoo.with_defaults("train", [*env, "--env-kwargs", "max_episode_steps:100", "reward_scale:2", "-n", "5"])
+    i = argv.index("--env-kwargs")
+    # the config's first, the user's after them (rl_zoo3 reads them in order, the later winning)
+    assert argv[i + 1 : i + 5] == ["action_filter:'one_euro'", "reward_scale:10", "max_episode_steps:100",
+                                   "reward_scale:2"] and argv[i + 5] == "-n"
+    inline = zoo.with_defaults("train", [*env, "--env-kwargs=velocity_source:'estimated'"])
+    j = inline.index("--env-kwargs")
+    assert inline[j + 1 : j + 4] == ["action_filter:'one_euro'", "reward_scale:10", "velocity_source:'estimated'"]
+    import argparse
+
+    from rl_zoo3.utils import StoreDict
+
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--env-kwargs", nargs="+", action=StoreDict)
+    parsed = parser.parse_args(argv[i : i + 5]).env_kwargs  # as rl_zoo3's train parses them
+    assert parsed == {"action_filter": "one_euro", "reward_scale": 2, "max_episode_steps": 100}
+    # nothing added without --env-kwargs, nor for an env the config lacks (rl_zoo3 reports that itself)
+    assert zoo.with_defaults("train", env).count("--env-kwargs") == 0
+    assert zoo.with_defaults("train", ["--env", "Pendulum-v1", "--env-kwargs", "g:9.0"])[1:4] == [
+        "Pendulum-v1", "--env-kwargs", "g:9.0"]
 
 
 def test_defaults_are_added_only_where_missing():
