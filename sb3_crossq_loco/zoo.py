@@ -15,7 +15,9 @@ r"""rl-baselines3-zoo with this package's algorithms, the HoneyBadger envs and t
   ``zoo_configs/<algo>.yml`` and takes a shipped config's name (``-conf crossq_mirror``) as well as a file,
   ``-f`` defaults to ``logs`` for ``enjoy`` too, and ``train`` shows a progress bar;
 - ``train --env-kwargs`` changes only the keys it gives and keeps the config entry's other env keywords (plain
-  rl_zoo3 replaces them as a whole, dropping e.g. the reward scale);
+  rl_zoo3 replaces them as a whole, dropping e.g. the reward scale), and the periodic evaluation env
+  (``--eval-freq``) has the training env's keywords without the curriculum unless ``--eval-env-kwargs`` is given
+  (plain rl_zoo3 gives it none of the config's);
 - after ``train`` (not ``-optimize``), the trained agent is evaluated (velocity reached, tracking error,
   falls) in the env it trained in, without the curriculum, into ``evaluation.json`` and its learning curve drawn
   to ``learning_curve.png``, both in the run's log folder;
@@ -248,27 +250,40 @@ def _replaced(argv: list[str], flags: tuple[str, ...], value: str) -> list[str]:
 
 
 def _env_kwargs_over_config(argv: list[str]) -> list[str]:
-    """``--env-kwargs`` over the config entry's env keywords, key by key.
+    """``--env-kwargs`` over the config entry's env keywords, key by key, and the same for rl_zoo3's evaluation env.
 
     rl_zoo3 replaces an entry's ``env_kwargs`` with the command line's as a whole, so ``--env-kwargs
     observation_noise:"'robot'"`` would silently drop the config's reward scale and filter. The entry's keywords go in
-    front of the user's (rl_zoo3 reads them in order, the later winning), so that only the keys given change.
+    front of the user's (rl_zoo3 reads them in order, the later winning), so that only the keys given change. Unless
+    ``--eval-env-kwargs`` is given, the evaluation env (``--eval-freq``) gets the same keywords without the
+    curriculum (``curriculum:False``: commands from the task's whole range); rl_zoo3 alone gives it none of the
+    config's.
 
     :param argv: rl_zoo3 ``train`` arguments with ``-conf`` resolved to a file.
-    :return: the arguments, unchanged without ``--env-kwargs`` or without an entry for the env.
+    :return: the arguments, unchanged for an env the config has no entry for.
     """
-    found = _find(argv, ("--env-kwargs",))
-    if found is None:
-        return argv
     try:
         entry = load_entry(_value(argv, "--env") or "", _value(argv, "-conf", "--conf-file"))
     except (KeyError, FileNotFoundError, ValueError):  # rl_zoo3 reports a missing entry or file itself
         return argv
     ours = [f"{key}:{value!r}" for key, value in (entry.get("env_kwargs") or {}).items()]
-    i, inline = found
-    if inline is None:
-        return [*argv[: i + 1], *ours, *argv[i + 1 :]]
-    return [*argv[:i], "--env-kwargs", *ours, argv[i].split("=", 1)[1], *argv[i + 1 :]]
+    found = _find(argv, ("--env-kwargs",))
+    if found is None:
+        given: list[str] = []
+    else:
+        i, inline = found
+        end = next((k for k in range(i + 1, len(argv)) if argv[k].startswith("-")), len(argv))
+        given = argv[i + 1 : end] if inline is None else [argv[i].split("=", 1)[1]]
+        argv = [*argv[:i], "--env-kwargs", *ours, *given, *argv[(end if inline is None else i + 1) :]]
+    if _find(argv, ("--eval-env-kwargs",)) is None:
+        # rl_zoo3 gives its periodic evaluation env none of the config's env keywords unless --env-kwargs is given
+        # (then all, with the curriculum): the training env's keywords, without the curriculum
+        tokens = [t for t in [*ours, *given] if t.split(":", 1)[0] != "curriculum"]
+        if len(tokens) < len(ours) + len(given):
+            tokens.append("curriculum:False")
+        if tokens:
+            argv = [*argv, "--eval-env-kwargs", *tokens]
+    return argv
 
 
 def with_defaults(script: str, argv: list[str]) -> list[str]:

@@ -95,7 +95,7 @@ def test_the_baselines_are_registered_and_train_from_their_configs(tmp_path):
                       DroQ)
 
 
-def test_env_kwargs_on_the_command_line_change_only_their_keys():
+def test_env_kwargs_on_the_command_line_change_only_their_keys_and_reach_the_evaluation_env():
     env = ["--env", "HoneyBadger-TrackX-CPG-v0"]
     argv = zoo.with_defaults("train", [*env, "--env-kwargs", "max_episode_steps:100", "reward_scale:2", "-n", "5"])
     i = argv.index("--env-kwargs")
@@ -113,10 +113,28 @@ def test_env_kwargs_on_the_command_line_change_only_their_keys():
     parser.add_argument("--env-kwargs", nargs="+", action=StoreDict)
     parsed = parser.parse_args(argv[i : i + 5]).env_kwargs  # as rl_zoo3's train parses them
     assert parsed == {"action_filter": "one_euro", "reward_scale": 2, "max_episode_steps": 100}
-    # nothing added without --env-kwargs, nor for an env the config lacks (rl_zoo3 reports that itself)
+    # the periodic evaluation env gets the same keywords (rl_zoo3 alone would give it none of the config's)
+    k = argv.index("--eval-env-kwargs")
+    assert parser.parse_args(["--env-kwargs", *argv[k + 1 : k + 5]]).env_kwargs == parsed
+    # nothing added to the training's keywords without --env-kwargs, nor anything for an env the config lacks
+    # (rl_zoo3 reports that itself)
     assert zoo.with_defaults("train", env).count("--env-kwargs") == 0
     assert zoo.with_defaults("train", ["--env", "Pendulum-v1", "--env-kwargs", "g:9.0"])[1:4] == [
         "Pendulum-v1", "--env-kwargs", "g:9.0"]
+    assert "--eval-env-kwargs" not in zoo.with_defaults("train", ["--env", "Pendulum-v1"])
+    # TrackXY-JTP trains with the curriculum; its evaluation env draws from the task's whole command range
+    omni = zoo.with_defaults("train", ["--env", "HoneyBadger-TrackXY-JTP-v0"])
+    k = omni.index("--eval-env-kwargs")
+    evaluated = parser.parse_args(["--env-kwargs", *omni[k + 1 : k + 4]]).env_kwargs
+    assert evaluated == {"action_filter": "one_euro", "reward_scale": 10, "curriculum": False}
+    assert omni[k + 4] == "--progress" and "--env-kwargs" not in omni  # training: the config's, as rl_zoo3 reads it
+    import gymnasium as gym
+
+    assert gym.make("HoneyBadger-TrackXY-JTP-v0", **evaluated).unwrapped.core.task.curriculum is None
+    assert gym.make("HoneyBadger-TrackXY-JTP-v0", curriculum=True).unwrapped.core.task.curriculum is not None
+    # the user's own evaluation keywords are left alone
+    own = zoo.with_defaults("train", ["--env", "HoneyBadger-TrackXY-JTP-v0", "--eval-env-kwargs", "reward_scale:1"])
+    assert own.count("--eval-env-kwargs") == 1 and own[own.index("--eval-env-kwargs") + 1] == "reward_scale:1"
 
 
 def test_defaults_are_added_only_where_missing():
