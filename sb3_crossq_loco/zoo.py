@@ -21,11 +21,13 @@ r"""rl-baselines3-zoo with this package's algorithms, the HoneyBadger envs and t
 - after ``train`` (not ``-optimize``), the trained agent is evaluated (velocity reached, tracking error,
   falls) in the env it trained in, without the curriculum, into ``evaluation.json`` and its learning curve drawn
   to ``learning_curve.png``, both in the run's log folder;
-- ``enjoy --video PATH`` renders an episode offscreen to an animated GIF instead of a window.
+- ``enjoy --video PATH`` renders an episode offscreen to an animated GIF instead of a window, in the env the
+  agent trained in (``--env-kwargs`` over it).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
@@ -333,29 +335,39 @@ def _run_log_folder(argv: list[str]) -> Path:
     return root / f"{env_id}_{get_latest_run_id(str(root), env_id)}"
 
 
+def trained_env_kwargs(run_folder: str | Path, env_id: str, config: str | Path | None = None) -> dict[str, Any]:
+    """The env keywords a run trained with, as an evaluation or a replay takes them: without the curriculum (they set
+    the commands themselves).
+
+    :param run_folder: the run's log folder (``logs/<algo>/<env>_<id>``); rl_zoo3 saves the keywords in
+        ``<env>/config.yml`` there.
+    :param env_id: the env.
+    :param config: the zoo config to read them from when the run saved none (None: ``crossq``'s).
+    :return: keywords of ``gym.make``.
+    """
+    from rl_zoo3.utils import get_saved_hyperparams
+
+    from sb3_crossq_loco.evaluation import config_evaluation_env_kwargs, evaluation_env_kwargs
+
+    saved = get_saved_hyperparams(str(Path(run_folder) / env_id))[0].get("env_kwargs")
+    if saved is not None:
+        return evaluation_env_kwargs(saved)
+    return config_evaluation_env_kwargs(env_id, config if config is not None else "crossq")
+
+
 def summarise_run(argv: list[str]) -> dict[str, Any]:
     """Evaluate the agent a ``train`` run saved and draw its learning curve, in its log folder.
 
     :param argv: the rl_zoo3 arguments of the run (with defaults).
     :return: the evaluation summary (also written to ``evaluation.json``).
     """
-    from rl_zoo3.utils import ALGOS, get_saved_hyperparams
+    from rl_zoo3.utils import ALGOS
 
-    from sb3_crossq_loco.evaluation import (
-        config_evaluation_env_kwargs,
-        evaluate_locomotion,
-        evaluation_env_kwargs,
-        plot_learning_curve,
-        read_monitor,
-    )
+    from sb3_crossq_loco.evaluation import evaluate_locomotion, plot_learning_curve, read_monitor
 
     folder = _run_log_folder(argv)
     env_id, algo = _value(argv, "--env"), _value(argv, "--algo")
-    # the env keywords the run trained with (rl_zoo3 saves them beside the model; else the config's), without the
-    # curriculum: the evaluation sets the commands itself
-    trained = get_saved_hyperparams(str(folder / env_id))[0].get("env_kwargs")
-    env_kwargs = (evaluation_env_kwargs(trained) if trained is not None
-                  else config_evaluation_env_kwargs(env_id, Path(_value(argv, "-conf", "--conf-file"))))
+    env_kwargs = trained_env_kwargs(folder, env_id, _value(argv, "-conf", "--conf-file"))
     model = ALGOS[algo].load(folder / f"{env_id}.zip", device="cpu")
     summary = evaluate_locomotion(model, env_id, episodes=3, seed=10_000, env_kwargs=env_kwargs)
     monitors = sorted(folder.glob("*.monitor.csv"))
@@ -371,13 +383,13 @@ def record_video(argv: list[str]) -> Path:
     """``enjoy --video PATH``: one episode of a trained agent rendered offscreen to an animated GIF.
 
     :param argv: enjoy's arguments (``--env``, ``--algo``, ``-f``, ``--exp-id``, ``-n``, ``--seed``,
-        ``--video``).
+        ``--video``, ``--env-kwargs``: keywords over the run's own, :func:`trained_env_kwargs`).
     :return: the GIF's path.
     """
     import gymnasium as gym
     import numpy as np
     from PIL import Image
-    from rl_zoo3.utils import ALGOS, get_model_path
+    from rl_zoo3.utils import ALGOS, StoreDict, get_model_path
 
     import honeybadger_gym  # noqa: F401
 
@@ -385,11 +397,15 @@ def record_video(argv: list[str]) -> Path:
     if env_id is None or algo is None:
         raise SystemExit("enjoy --video needs --env and --algo")
     out = Path(_value(argv, "--video"))
-    _, model_path, _ = get_model_path(
+    _, model_path, run_folder = get_model_path(
         int(_value(argv, "--exp-id", default="0")), _value(argv, "-f", "--folder"), algo, _environment_name(env_id)
     )
     model = ALGOS[algo].load(model_path, device="cpu")
-    env = gym.make(env_id, render_mode="rgb_array", width=320, height=240)
+    # the env the agent trained in (its observation must be the same), enjoy's own --env-kwargs over it
+    given = argparse.ArgumentParser(allow_abbrev=False, add_help=False)
+    given.add_argument("--env-kwargs", nargs="+", action=StoreDict, default={})
+    env_kwargs = {**trained_env_kwargs(run_folder, env_id), **given.parse_known_args(argv)[0].env_kwargs}
+    env = gym.make(env_id, render_mode="rgb_array", width=320, height=240, **env_kwargs)
     obs, _ = env.reset(seed=int(_value(argv, "--seed", default="0")))
     frames = []
     try:

@@ -70,13 +70,14 @@ def test_our_command_line_trains_evaluates_plots_and_replays_a_video(tmp_path):
     assert '"falls"' in result.stdout and "100%" in result.stdout  # the summary and the progress bar
     video = tmp_path / "replay.gif"
     try:
-        run(["-m", "sb3_crossq_loco.zoo", "enjoy", "--algo", "crossq", "--env", "HoneyBadger-TrackX-CPG-v0",
-             "-n", "40", "--video", str(video)], cwd=tmp_path)
+        # in the env it trained in: its 100-step episode ends the 400 steps asked for (a frame every 2 steps)
+        replay = run(["-m", "sb3_crossq_loco.zoo", "enjoy", "--algo", "crossq", "--env", "HoneyBadger-TrackX-CPG-v0",
+                      "-n", "400", "--video", str(video)], cwd=tmp_path)
     except AssertionError as error:
         if "rendering failed" in str(error):
             pytest.skip("no OpenGL context for offscreen rendering")
         raise
-    assert video.read_bytes()[:6] == b"GIF89a"
+    assert video.read_bytes()[:6] == b"GIF89a" and "wrote 50 frames" in replay.stdout
 
 
 def test_the_baselines_are_registered_and_train_from_their_configs(tmp_path):
@@ -248,3 +249,19 @@ def test_the_summary_after_training_evaluates_without_the_curriculum(tmp_path, m
     assert seen["env_kwargs"] == {k: v for k, v in config.items() if k != "curriculum"}
     assert seen["model"] is CrossQ and seen["episodes"] == 3
     assert summary["training_episodes"] == 0 and json.loads((folder / "evaluation.json").read_text())["env"] == env_id
+
+
+def test_a_run_is_replayed_and_evaluated_in_the_env_it_trained_in(tmp_path):
+    from collections import OrderedDict
+
+    env_id = "HoneyBadger-TrackXY-JTP-v0"
+    run_folder = tmp_path / f"{env_id}_1"
+    (run_folder / env_id).mkdir(parents=True)
+    trained = {"action_filter": "none", "reward_scale": 10, "curriculum": True, "observation_noise": "robot"}
+    with open(run_folder / env_id / "config.yml", "w") as f:  # as rl_zoo3 saves it
+        yaml.dump(OrderedDict([("env_kwargs", trained), ("n_timesteps", 300)]), f)
+    assert zoo.trained_env_kwargs(run_folder, env_id) == {"action_filter": "none", "reward_scale": 10,
+                                                          "observation_noise": "robot"}
+    # a run that saved none: the config's, without the curriculum
+    config = yaml.safe_load((CONFIGS / "crossq.yml").read_text())[env_id]["env_kwargs"]
+    assert zoo.trained_env_kwargs(tmp_path / "none", env_id) == {k: v for k, v in config.items() if k != "curriculum"}
