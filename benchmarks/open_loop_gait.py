@@ -149,7 +149,7 @@ def rollout(env: gym.Env, family: str, params: Sequence[float] | None, command: 
     mean_across = float(np.mean(across[warm:])) if len(across) > warm else 0.0
     score = -1.0 + done / steps if fell else mean_along - mean_across
     return {"score": score, "fell": fell, "steps": done, "along": mean_along, "across": mean_across,
-            "whole": float(np.mean(along)),
+            "whole": float(np.mean(along)) if along else 0.0,
             "return": total, "terms": {name: value / done for name, value in terms.items()}}
 
 

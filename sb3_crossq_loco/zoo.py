@@ -15,9 +15,9 @@ r"""rl-baselines3-zoo with this package's algorithms, the HoneyBadger envs and t
   ``zoo_configs/<algo>.yml`` and takes a shipped config's name (``-conf crossq_mirror``) as well as a file,
   ``-f`` defaults to ``logs`` for ``enjoy`` too, and ``train`` shows a progress bar;
 - ``train --env-kwargs`` changes only the keys it gives and keeps the config entry's other env keywords (plain
-  rl_zoo3 replaces them as a whole, dropping e.g. the reward scale), and the periodic evaluation env
-  (``--eval-freq``) has the training env's keywords without the curriculum unless ``--eval-env-kwargs`` is given
-  (plain rl_zoo3 gives it none of the config's);
+  rl_zoo3 replaces them as a whole, dropping e.g. the reward scale), and the evaluation env (``--eval-freq``, and
+  the one ``-optimize`` scores its trials on) has the training env's keywords without the curriculum unless
+  ``--eval-env-kwargs`` is given (plain rl_zoo3 gives it none of the config's);
 - after ``train`` (not ``-optimize``), the trained agent is evaluated (velocity reached, tracking error,
   falls) in the env it trained in, without the curriculum, into ``evaluation.json`` and its learning curve drawn
   to ``learning_curve.png``, both in the run's log folder;
@@ -28,12 +28,15 @@ r"""rl-baselines3-zoo with this package's algorithms, the HoneyBadger envs and t
 from __future__ import annotations
 
 import argparse
+import ast
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any
 
 import optuna
+import yaml
 
 from sb3_crossq_loco.aqe import AQE
 from sb3_crossq_loco.configs import ZOO_CONFIGS, config_path, is_config_name, load_entry
@@ -251,35 +254,81 @@ def _replaced(argv: list[str], flags: tuple[str, ...], value: str) -> list[str]:
     return out
 
 
+#: rl_zoo3 train's env-keyword options and the shortest prefix argparse takes for each (it accepts unique prefixes).
+_ENV_KWARGS_FLAGS: dict[str, str] = {"--env-kwargs": "--env-", "--eval-env-kwargs": "--eval-en"}
+
+
+def _spelled_out(argv: list[str], flag: str) -> tuple[list[str], int]:
+    """``argv`` with the abbreviations argparse would take for ``flag`` written out, and how often it is given."""
+    out, uses = [], 0
+    for arg in argv:
+        name, eq, value = arg.partition("=")
+        if name.startswith(_ENV_KWARGS_FLAGS[flag]) and flag.startswith(name):
+            arg, uses = flag + eq + value, uses + 1
+        out.append(arg)
+    return out, uses
+
+
+def _store_dict_token(key: str, value: Any) -> str:
+    """``key:value`` as rl_zoo3's ``StoreDict`` reads it (it evaluates the value as Python).
+
+    :raises ValueError: for a value whose ``repr`` does not evaluate back to it (e.g. a date).
+    """
+    if isinstance(value, float) and not math.isfinite(value):
+        return f"{key}:float('{value}')"
+    text = repr(value)
+    try:
+        if ast.literal_eval(text) == value:
+            return f"{key}:{text}"
+    except (ValueError, SyntaxError):
+        pass
+    raise ValueError(f"the config's env keyword {key}={value!r} cannot be written as a Python literal on the command "
+                     "line")
+
+
 def _env_kwargs_over_config(argv: list[str]) -> list[str]:
     """``--env-kwargs`` over the config entry's env keywords, key by key, and the same for rl_zoo3's evaluation env.
 
     rl_zoo3 replaces an entry's ``env_kwargs`` with the command line's as a whole, so ``--env-kwargs
     observation_noise:"'robot'"`` would silently drop the config's reward scale and filter. The entry's keywords go in
-    front of the user's (rl_zoo3 reads them in order, the later winning), so that only the keys given change. Unless
-    ``--eval-env-kwargs`` is given, the evaluation env (``--eval-freq``) gets the same keywords without the
-    curriculum (``curriculum:False``: commands from the task's whole range); rl_zoo3 alone gives it none of the
-    config's.
+    front of the user's (those the user gives are left out), so that only the keys given change. Unless
+    ``--eval-env-kwargs`` is given, the evaluation env gets the same keywords without the curriculum
+    (``curriculum:False``: commands from the task's whole range); rl_zoo3 alone gives it none of the config's. That
+    env is the one of ``--eval-freq`` and also the one ``-optimize`` scores its trials on, so those scores are in the
+    training's reward scale (studies from before 2026-12-18 scored at the envs' default scale: start a new one).
 
     :param argv: rl_zoo3 ``train`` arguments with ``-conf`` resolved to a file.
-    :return: the arguments, unchanged for an env the config has no entry for.
+    :return: the arguments, unchanged for an env the config has no entry for, or a config that is not YAML.
+    :raises SystemExit: for an option given twice (rl_zoo3 would keep only the last), or a config keyword that cannot
+        be passed on the command line when ``--env-kwargs`` needs it there.
     """
+    for flag in _ENV_KWARGS_FLAGS:
+        argv, uses = _spelled_out(argv, flag)
+        if uses > 1:
+            raise SystemExit(f"give {flag} once, with all its keywords (rl_zoo3 would keep only the last)")
     try:
         entry = load_entry(_value(argv, "--env") or "", _value(argv, "-conf", "--conf-file"))
-    except (KeyError, FileNotFoundError, ValueError):  # rl_zoo3 reports a missing entry or file itself
+    except (KeyError, FileNotFoundError, ValueError, yaml.YAMLError):  # rl_zoo3 reports these itself
         return argv
-    ours = [f"{key}:{value!r}" for key, value in (entry.get("env_kwargs") or {}).items()]
     found = _find(argv, ("--env-kwargs",))
-    if found is None:
-        given: list[str] = []
-    else:
+    given: list[str] = []
+    if found is not None:
         i, inline = found
         end = next((k for k in range(i + 1, len(argv)) if argv[k].startswith("-")), len(argv))
-        given = argv[i + 1 : end] if inline is None else [argv[i].split("=", 1)[1]]
-        argv = [*argv[:i], "--env-kwargs", *ours, *given, *argv[(end if inline is None else i + 1) :]]
+        given = argv[i + 1 : end] if inline is None else [argv[i].split("=", 1)[1], *argv[i + 1 : end]]
+    overridden = {token.split(":", 1)[0] for token in given}
+    try:
+        ours = [_store_dict_token(key, value) for key, value in (entry.get("env_kwargs") or {}).items()
+                if key not in overridden]
+    except ValueError as error:
+        if found is not None:
+            raise SystemExit(f"{error}; give that keyword with --env-kwargs too, or put yours in a copy of the "
+                             "config (-conf FILE)") from None
+        print(f"note: {error}, so the evaluation env gets rl_zoo3's default keywords", file=sys.stderr)
+        return argv
+    if found is not None:
+        argv = [*argv[:i], "--env-kwargs", *ours, *given, *argv[end:]]
     if _find(argv, ("--eval-env-kwargs",)) is None:
-        # rl_zoo3 gives its periodic evaluation env none of the config's env keywords unless --env-kwargs is given
-        # (then all, with the curriculum): the training env's keywords, without the curriculum
         tokens = [t for t in [*ours, *given] if t.split(":", 1)[0] != "curriculum"]
         if len(tokens) < len(ours) + len(given):
             tokens.append("curriculum:False")
@@ -336,23 +385,36 @@ def _run_log_folder(argv: list[str]) -> Path:
 
 
 def trained_env_kwargs(run_folder: str | Path, env_id: str, config: str | Path | None = None) -> dict[str, Any]:
-    """The env keywords a run trained with, as an evaluation or a replay takes them: without the curriculum (they set
-    the commands themselves).
+    """The env keywords a run trained with, as an evaluation or a replay takes them: without the curriculum (the
+    evaluation sets the commands itself; a replay of TrackXY draws them from the task's whole range).
 
-    :param run_folder: the run's log folder (``logs/<algo>/<env>_<id>``); rl_zoo3 saves the keywords in
-        ``<env>/config.yml`` there.
+    rl_zoo3 saves them in the run's folder: ``<env>/args.yml`` holds the command line's (``train`` here writes the
+    config's into them too) and ``<env>/config.yml`` the config entry's as trained; they are read in that order, as
+    rl_zoo3's ``enjoy`` does.
+
+    :param run_folder: the run's log folder (``logs/<algo>/<env>_<id>``).
     :param env_id: the env.
-    :param config: the zoo config to read them from when the run saved none (None: ``crossq``'s).
+    :param config: the zoo config to read them from when the run saved none (None: ``crossq``'s); an env it has no
+        entry for gets no keywords.
     :return: keywords of ``gym.make``.
     """
     from rl_zoo3.utils import get_saved_hyperparams
 
     from sb3_crossq_loco.evaluation import config_evaluation_env_kwargs, evaluation_env_kwargs
 
-    saved = get_saved_hyperparams(str(Path(run_folder) / env_id))[0].get("env_kwargs")
+    saved_in = Path(run_folder) / str(_environment_name(env_id))
+    args_file = saved_in / "args.yml"
+    if args_file.is_file():
+        given = yaml.load(args_file.read_text(), Loader=yaml.UnsafeLoader).get("env_kwargs")
+        if given is not None:
+            return evaluation_env_kwargs(given)
+    saved = get_saved_hyperparams(str(saved_in))[0].get("env_kwargs")
     if saved is not None:
         return evaluation_env_kwargs(saved)
-    return config_evaluation_env_kwargs(env_id, config if config is not None else "crossq")
+    try:
+        return config_evaluation_env_kwargs(env_id, config if config is not None else "crossq")
+    except (KeyError, FileNotFoundError, ValueError, yaml.YAMLError):
+        return {}
 
 
 def summarise_run(argv: list[str]) -> dict[str, Any]:
@@ -404,7 +466,9 @@ def record_video(argv: list[str]) -> Path:
     # the env the agent trained in (its observation must be the same), enjoy's own --env-kwargs over it
     given = argparse.ArgumentParser(allow_abbrev=False, add_help=False)
     given.add_argument("--env-kwargs", nargs="+", action=StoreDict, default={})
-    env_kwargs = {**trained_env_kwargs(run_folder, env_id), **given.parse_known_args(argv)[0].env_kwargs}
+    own = ZOO_CONFIGS / f"{algo}.yml"
+    env_kwargs = {**trained_env_kwargs(run_folder, env_id, own if own.is_file() else None),
+                  **given.parse_known_args(argv)[0].env_kwargs}
     env = gym.make(env_id, render_mode="rgb_array", width=320, height=240, **env_kwargs)
     obs, _ = env.reset(seed=int(_value(argv, "--seed", default="0")))
     frames = []

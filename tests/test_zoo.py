@@ -96,27 +96,44 @@ def test_the_baselines_are_registered_and_train_from_their_configs(tmp_path):
                       DroQ)
 
 
-def test_env_kwargs_on_the_command_line_change_only_their_keys_and_reach_the_evaluation_env():
-    env = ["--env", "HoneyBadger-TrackX-CPG-v0"]
-    argv = zoo.with_defaults("train", [*env, "--env-kwargs", "max_episode_steps:100", "reward_scale:2", "-n", "5"])
-    i = argv.index("--env-kwargs")
-    # the config's first, the user's after them (rl_zoo3 reads them in order, the later winning)
-    assert argv[i + 1 : i + 5] == ["action_filter:'one_euro'", "reward_scale:10", "max_episode_steps:100",
-                                   "reward_scale:2"] and argv[i + 5] == "-n"
-    inline = zoo.with_defaults("train", [*env, "--env-kwargs=velocity_source:'estimated'"])
-    j = inline.index("--env-kwargs")
-    assert inline[j + 1 : j + 4] == ["action_filter:'one_euro'", "reward_scale:10", "velocity_source:'estimated'"]
+def _store_dict(tokens):
+    """The keywords rl_zoo3's train parses from ``--env-kwargs`` tokens (its own StoreDict)."""
     import argparse
 
     from rl_zoo3.utils import StoreDict
 
     parser = argparse.ArgumentParser()
     parser.add_argument("--env-kwargs", nargs="+", action=StoreDict)
-    parsed = parser.parse_args(argv[i : i + 5]).env_kwargs  # as rl_zoo3's train parses them
+    return parser.parse_args(["--env-kwargs", *tokens]).env_kwargs
+
+
+def _tokens(argv, flag):
+    """The values of ``flag`` in ``argv``, up to the next option."""
+    i = argv.index(flag) + 1
+    end = next((k for k in range(i, len(argv)) if argv[k].startswith("-")), len(argv))
+    return argv[i:end]
+
+
+def test_env_kwargs_on_the_command_line_change_only_their_keys_and_reach_the_evaluation_env():
+    env = ["--env", "HoneyBadger-TrackX-CPG-v0"]
+    argv = zoo.with_defaults("train", [*env, "--env-kwargs", "max_episode_steps:100", "reward_scale:2", "-n", "5"])
+    # the config's keywords the user did not give, then the user's
+    assert _tokens(argv, "--env-kwargs") == ["action_filter:'one_euro'", "max_episode_steps:100", "reward_scale:2"]
+    assert argv[argv.index("--env-kwargs") + 4 : argv.index("--env-kwargs") + 6] == ["-n", "5"]
+    parsed = _store_dict(_tokens(argv, "--env-kwargs"))
     assert parsed == {"action_filter": "one_euro", "reward_scale": 2, "max_episode_steps": 100}
-    # the periodic evaluation env gets the same keywords (rl_zoo3 alone would give it none of the config's)
-    k = argv.index("--eval-env-kwargs")
-    assert parser.parse_args(["--env-kwargs", *argv[k + 1 : k + 5]]).env_kwargs == parsed
+    # the evaluation env gets the same keywords (rl_zoo3 alone would give it none of the config's)
+    assert _store_dict(_tokens(argv, "--eval-env-kwargs")) == parsed
+    # --flag=value, with more values after it, and argparse's abbreviations, read as the full option
+    for given in (["--env-kwargs=velocity_source:'estimated'", "max_episode_steps:100"],
+                  ["--env-kw", "velocity_source:'estimated'", "max_episode_steps:100"]):
+        inline = zoo.with_defaults("train", [*env, *given])
+        expected = {"action_filter": "one_euro", "reward_scale": 10, "velocity_source": "estimated",
+                    "max_episode_steps": 100}
+        assert _store_dict(_tokens(inline, "--env-kwargs")) == expected, inline
+        assert _store_dict(_tokens(inline, "--eval-env-kwargs")) == expected
+    with pytest.raises(SystemExit, match="give --env-kwargs once"):
+        zoo.with_defaults("train", [*env, "--env-kwargs", "a:1", "--env-kwargs", "b:2"])
     # nothing added to the training's keywords without --env-kwargs, nor anything for an env the config lacks
     # (rl_zoo3 reports that itself)
     assert zoo.with_defaults("train", env).count("--env-kwargs") == 0
@@ -125,17 +142,36 @@ def test_env_kwargs_on_the_command_line_change_only_their_keys_and_reach_the_eva
     assert "--eval-env-kwargs" not in zoo.with_defaults("train", ["--env", "Pendulum-v1"])
     # TrackXY-JTP trains with the curriculum; its evaluation env draws from the task's whole command range
     omni = zoo.with_defaults("train", ["--env", "HoneyBadger-TrackXY-JTP-v0"])
-    k = omni.index("--eval-env-kwargs")
-    evaluated = parser.parse_args(["--env-kwargs", *omni[k + 1 : k + 4]]).env_kwargs
+    evaluated = _store_dict(_tokens(omni, "--eval-env-kwargs"))
     assert evaluated == {"action_filter": "one_euro", "reward_scale": 10, "curriculum": False}
-    assert omni[k + 4] == "--progress" and "--env-kwargs" not in omni  # training: the config's, as rl_zoo3 reads it
+    assert "--env-kwargs" not in omni  # training: the config's, as rl_zoo3 reads it
     import gymnasium as gym
 
     assert gym.make("HoneyBadger-TrackXY-JTP-v0", **evaluated).unwrapped.core.task.curriculum is None
     assert gym.make("HoneyBadger-TrackXY-JTP-v0", curriculum=True).unwrapped.core.task.curriculum is not None
-    # the user's own evaluation keywords are left alone
-    own = zoo.with_defaults("train", ["--env", "HoneyBadger-TrackXY-JTP-v0", "--eval-env-kwargs", "reward_scale:1"])
-    assert own.count("--eval-env-kwargs") == 1 and own[own.index("--eval-env-kwargs") + 1] == "reward_scale:1"
+    # the user's own evaluation keywords are left alone, abbreviated too
+    for flag in ("--eval-env-kwargs", "--eval-env"):
+        own = zoo.with_defaults("train", ["--env", "HoneyBadger-TrackXY-JTP-v0", flag, "reward_scale:1"])
+        assert own.count("--eval-env-kwargs") == 1 and _tokens(own, "--eval-env-kwargs") == ["reward_scale:1"]
+
+
+def test_config_keywords_that_are_no_python_literal_and_configs_that_are_no_yaml(tmp_path, capsys):
+    env_id = "HoneyBadger-TrackX-CPG-v0"
+    odd = tmp_path / "odd.yml"
+    odd.write_text(f"{env_id}:\n  env_kwargs:\n    reward_scale: .inf\n    since: 2026-12-18\n")
+    with pytest.raises(SystemExit, match=r"since=datetime.date\(2026, 12, 18\) cannot be written"):
+        zoo.with_defaults("train", ["--env", env_id, "-conf", str(odd), "--env-kwargs", "reward_scale:2"])
+    # the user overriding it needs no literal of it; an infinite float is written so that it evaluates back
+    fine = zoo.with_defaults("train", ["--env", env_id, "-conf", str(odd), "--env-kwargs", "since:None"])
+    assert _store_dict(_tokens(fine, "--env-kwargs")) == {"reward_scale": float("inf"), "since": None}
+    # without --env-kwargs, rl_zoo3 reads the config itself: training is as before, with a note
+    plain = zoo.with_defaults("train", ["--env", env_id, "-conf", str(odd)])
+    assert "--eval-env-kwargs" not in plain and "cannot be written" in capsys.readouterr().err
+    # a Python config (rl_zoo3 takes those): left to rl_zoo3
+    py = tmp_path / "hyperparams.py"
+    py.write_text(f"hyperparams = {{'{env_id}': {{'env_kwargs': {{'reward_scale': 3}}}}}}\n")
+    argv = ["--env", env_id, "-conf", str(py), "--env-kwargs", "max_episode_steps:100"]
+    assert _tokens(zoo.with_defaults("train", argv), "--env-kwargs") == ["max_episode_steps:100"]
 
 
 def test_defaults_are_added_only_where_missing():
@@ -262,6 +298,14 @@ def test_a_run_is_replayed_and_evaluated_in_the_env_it_trained_in(tmp_path):
         yaml.dump(OrderedDict([("env_kwargs", trained), ("n_timesteps", 300)]), f)
     assert zoo.trained_env_kwargs(run_folder, env_id) == {"action_filter": "none", "reward_scale": 10,
                                                           "observation_noise": "robot"}
+    # the command line's, when rl_zoo3 saved some (an entry without env_kwargs keeps them out of config.yml)
+    with open(run_folder / env_id / "args.yml", "w") as f:
+        yaml.dump(OrderedDict([("env", env_id), ("env_kwargs", {"reward_scale": 4, "curriculum": True})]), f)
+    assert zoo.trained_env_kwargs(run_folder, env_id) == {"reward_scale": 4}
+    with open(run_folder / env_id / "args.yml", "w") as f:  # none given: config.yml's
+        yaml.dump(OrderedDict([("env", env_id), ("env_kwargs", None)]), f)
+    assert zoo.trained_env_kwargs(run_folder, env_id)["observation_noise"] == "robot"
     # a run that saved none: the config's, without the curriculum
     config = yaml.safe_load((CONFIGS / "crossq.yml").read_text())[env_id]["env_kwargs"]
     assert zoo.trained_env_kwargs(tmp_path / "none", env_id) == {k: v for k, v in config.items() if k != "curriculum"}
+    assert zoo.trained_env_kwargs(tmp_path / "none", "Pendulum-v1") == {}  # no entry, no keywords
