@@ -278,10 +278,11 @@ def _store_dict_token(key: str, value: Any) -> str:
         return f"{key}:float('{value}')"
     text = repr(value)
     try:
-        if ast.literal_eval(text) == value:
-            return f"{key}:{text}"
+        round_trips = ast.literal_eval(text) == value
     except (ValueError, SyntaxError):
-        pass
+        round_trips = False
+    if round_trips:
+        return f"{key}:{text}"
     raise ValueError(f"the config's env keyword {key}={value!r} cannot be written as a Python literal on the command "
                      "line")
 
