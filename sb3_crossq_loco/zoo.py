@@ -242,6 +242,18 @@ def _value(argv: list[str], *flags: str, default: str | None = None) -> str | No
     return argv[i + 1] if inline is None else argv[i].split("=", 1)[1]
 
 
+def _option_values(argv: list[str], flag: str) -> tuple[int, int, list[str]] | None:
+    """Where ``flag`` is given, the index after its last value, and its values (``--flag=value`` too), up to the next
+    option; None if it is not given.
+    """
+    found = _find(argv, (flag,))
+    if found is None:
+        return None
+    i, inline = found
+    end = next((k for k in range(i + 1, len(argv)) if argv[k].startswith("-")), len(argv))
+    return i, end, (argv[i + 1 : end] if inline is None else [argv[i].split("=", 1)[1], *argv[i + 1 : end]])
+
+
 def _replaced(argv: list[str], flags: tuple[str, ...], value: str) -> list[str]:
     """``argv`` with the value of the first of ``flags`` given replaced by ``value``."""
     out, found = list(argv), _find(argv, flags)
@@ -311,12 +323,8 @@ def _env_kwargs_over_config(argv: list[str]) -> list[str]:
         entry = load_entry(_value(argv, "--env") or "", _value(argv, "-conf", "--conf-file"))
     except (KeyError, FileNotFoundError, ValueError, yaml.YAMLError):  # rl_zoo3 reports these itself
         return argv
-    found = _find(argv, ("--env-kwargs",))
-    given: list[str] = []
-    if found is not None:
-        i, inline = found
-        end = next((k for k in range(i + 1, len(argv)) if argv[k].startswith("-")), len(argv))
-        given = argv[i + 1 : end] if inline is None else [argv[i].split("=", 1)[1], *argv[i + 1 : end]]
+    found = _option_values(argv, "--env-kwargs")
+    given: list[str] = [] if found is None else found[2]
     overridden = {token.split(":", 1)[0] for token in given}
     try:
         ours = [_store_dict_token(key, value) for key, value in (entry.get("env_kwargs") or {}).items()
@@ -328,7 +336,7 @@ def _env_kwargs_over_config(argv: list[str]) -> list[str]:
         print(f"note: {error}, so the evaluation env gets rl_zoo3's default keywords", file=sys.stderr)
         return argv
     if found is not None:
-        argv = [*argv[:i], "--env-kwargs", *ours, *given, *argv[end:]]
+        argv = [*argv[: found[0]], "--env-kwargs", *ours, *given, *argv[found[1] :]]
     if _find(argv, ("--eval-env-kwargs",)) is None:
         tokens = [t for t in [*ours, *given] if t.split(":", 1)[0] != "curriculum"]
         if len(tokens) < len(ours) + len(given):
@@ -442,6 +450,33 @@ def summarise_run(argv: list[str]) -> dict[str, Any]:
     return summary
 
 
+def replay_env_kwargs(argv: list[str], run_folder: str | Path, env_id: str, algo: str) -> dict[str, Any]:
+    """The env keywords ``enjoy --video`` replays in: the env the agent trained in (:func:`trained_env_kwargs`; its
+    observation must be the same), with enjoy's own ``--env-kwargs`` over them key by key.
+
+    ``--env-kwargs`` is read as rl_zoo3's enjoy reads it: abbreviated (``--env-kw``), or ``--env-kwargs=key:value``.
+
+    :param argv: enjoy's arguments.
+    :param run_folder: the run's log folder (``logs/<algo>/<env>_<id>``).
+    :param env_id: the env.
+    :param algo: the algorithm's name; its shipped zoo config, if there is one, stands in for a run that saved none.
+    :return: keywords of ``gym.make``.
+    :raises SystemExit: for ``--env-kwargs`` given twice (rl_zoo3 would keep only the last).
+    """
+    from rl_zoo3.utils import StoreDict
+
+    argv, uses = _spelled_out(argv, "--env-kwargs")
+    if uses > 1:
+        raise SystemExit("give --env-kwargs once, with all its keywords (rl_zoo3 would keep only the last)")
+    found, given = _option_values(argv, "--env-kwargs"), {}
+    if found is not None:
+        parser = argparse.ArgumentParser(prog="enjoy --video", allow_abbrev=False, add_help=False)
+        parser.add_argument("--env-kwargs", nargs="+", action=StoreDict)
+        given = parser.parse_args(["--env-kwargs", *found[2]]).env_kwargs
+    own = ZOO_CONFIGS / f"{algo}.yml"
+    return {**trained_env_kwargs(run_folder, env_id, own if own.is_file() else None), **given}
+
+
 def record_video(argv: list[str]) -> Path:
     """``enjoy --video PATH``: one episode of a trained agent rendered offscreen to an animated GIF.
 
@@ -452,7 +487,7 @@ def record_video(argv: list[str]) -> Path:
     import gymnasium as gym
     import numpy as np
     from PIL import Image
-    from rl_zoo3.utils import ALGOS, StoreDict, get_model_path
+    from rl_zoo3.utils import ALGOS, get_model_path
 
     import honeybadger_gym  # noqa: F401
 
@@ -464,12 +499,7 @@ def record_video(argv: list[str]) -> Path:
         int(_value(argv, "--exp-id", default="0")), _value(argv, "-f", "--folder"), algo, _environment_name(env_id)
     )
     model = ALGOS[algo].load(model_path, device="cpu")
-    # the env the agent trained in (its observation must be the same), enjoy's own --env-kwargs over it
-    given = argparse.ArgumentParser(allow_abbrev=False, add_help=False)
-    given.add_argument("--env-kwargs", nargs="+", action=StoreDict, default={})
-    own = ZOO_CONFIGS / f"{algo}.yml"
-    env_kwargs = {**trained_env_kwargs(run_folder, env_id, own if own.is_file() else None),
-                  **given.parse_known_args(argv)[0].env_kwargs}
+    env_kwargs = replay_env_kwargs(argv, run_folder, env_id, algo)
     env = gym.make(env_id, render_mode="rgb_array", width=320, height=240, **env_kwargs)
     obs, _ = env.reset(seed=int(_value(argv, "--seed", default="0")))
     frames = []

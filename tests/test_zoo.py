@@ -309,3 +309,14 @@ def test_a_run_is_replayed_and_evaluated_in_the_env_it_trained_in(tmp_path):
     config = yaml.safe_load((CONFIGS / "crossq.yml").read_text())[env_id]["env_kwargs"]
     assert zoo.trained_env_kwargs(tmp_path / "none", env_id) == {k: v for k, v in config.items() if k != "curriculum"}
     assert zoo.trained_env_kwargs(tmp_path / "none", "Pendulum-v1") == {}  # no entry, no keywords
+    # enjoy --video replays there, its own --env-kwargs over them key by key, read as rl_zoo3 reads them:
+    # abbreviated, or inline
+    env = ["--algo", "crossq", "--env", env_id]
+    for given in (["--env-kwargs", "reward_scale:2", "max_episode_steps:50"],
+                  ["--env-kw", "reward_scale:2", "max_episode_steps:50", "-n", "10"],
+                  ["--env-kwargs=reward_scale:2", "max_episode_steps:50"]):
+        assert zoo.replay_env_kwargs([*env, *given], run_folder, env_id, "crossq") == {
+            "action_filter": "none", "reward_scale": 2, "observation_noise": "robot", "max_episode_steps": 50}, given
+    assert zoo.replay_env_kwargs(env, run_folder, env_id, "crossq")["reward_scale"] == 10
+    with pytest.raises(SystemExit, match="give --env-kwargs once"):
+        zoo.replay_env_kwargs([*env, "--env-kw", "a:1", "--env-kwargs", "b:2"], run_folder, env_id, "crossq")
