@@ -17,7 +17,8 @@ r"""rl-baselines3-zoo with this package's algorithms, the HoneyBadger envs and t
 - ``train --env-kwargs`` changes only the keys it gives and keeps the config entry's other env keywords (plain
   rl_zoo3 replaces them as a whole, dropping e.g. the reward scale), and the evaluation env (``--eval-freq``, and
   the one ``-optimize`` scores its trials on) has the training env's keywords without the curriculum unless
-  ``--eval-env-kwargs`` is given (plain rl_zoo3 gives it none of the config's);
+  ``--eval-env-kwargs`` is given (plain rl_zoo3 gives it none of the config's); ``-params env_kwargs:"dict(...)"``
+  replaces the entry's keywords as in plain rl_zoo3, and the evaluation env gets those;
 - after ``train`` (not ``-optimize``), the trained agent is evaluated (velocity reached, tracking error,
   falls) in the env it trained in, without the curriculum, into ``evaluation.json`` and its learning curve drawn
   to ``learning_curve.png``, both in the run's log folder;
@@ -268,17 +269,45 @@ def _replaced(argv: list[str], flags: tuple[str, ...], value: str) -> list[str]:
 
 #: rl_zoo3 train's env-keyword options and the shortest prefix argparse takes for each (it accepts unique prefixes).
 _ENV_KWARGS_FLAGS: dict[str, str] = {"--env-kwargs": "--env-", "--eval-env-kwargs": "--eval-en"}
+#: the same for its hyperparameter option, under both its names (``-p`` is ``-params`` to argparse).
+_PARAMS_FLAGS: dict[str, str] = {"-params": "-p", "--hyperparams": "--hy"}
 
 
 def _spelled_out(argv: list[str], flag: str) -> tuple[list[str], int]:
     """``argv`` with the abbreviations argparse would take for ``flag`` written out, and how often it is given."""
+    shortest = {**_ENV_KWARGS_FLAGS, **_PARAMS_FLAGS}[flag]
     out, uses = [], 0
     for arg in argv:
         name, eq, value = arg.partition("=")
-        if name.startswith(_ENV_KWARGS_FLAGS[flag]) and flag.startswith(name):
+        # argparse reads ``--abbrev=value`` but not ``-abbrev=value`` (a single dash needs the whole name there)
+        if name.startswith(shortest) and flag.startswith(name) and (name == flag or not eq or flag.startswith("--")):
             arg, uses = flag + eq + value, uses + 1
         out.append(arg)
     return out, uses
+
+
+def _store_dict(tokens: list[str], flag: str = "--env-kwargs") -> dict[str, Any]:
+    """``key:value`` tokens read as rl_zoo3 reads them (its ``StoreDict`` evaluates each value as Python)."""
+    from rl_zoo3.utils import StoreDict
+
+    parser = argparse.ArgumentParser(prog="sb3_crossq_loco.zoo", allow_abbrev=False, add_help=False)
+    parser.add_argument(flag, nargs="+", action=StoreDict, dest="values")
+    return parser.parse_args([flag, *tokens]).values
+
+
+def _params_env_kwargs(argv: list[str]) -> dict[str, Any] | None:
+    """The env keywords ``-params env_kwargs:"dict(...)"`` gives (rl_zoo3 trains with them instead of the config
+    entry's), None without them or for a value rl_zoo3 itself will refuse.
+    """
+    found = _option_values(argv, "-params")
+    for token in [] if found is None else found[2]:
+        if token.split(":", 1)[0] == "env_kwargs":
+            try:
+                value = _store_dict([token], "-params")["env_kwargs"]
+            except Exception:  # noqa: BLE001  (any error of the user's expression: rl_zoo3 reports it)
+                return None
+            return value if isinstance(value, dict) else None
+    return None
 
 
 def _store_dict_token(key: str, value: Any) -> str:
@@ -309,26 +338,42 @@ def _env_kwargs_over_config(argv: list[str]) -> list[str]:
     (``curriculum:False``: commands from the task's whole range); rl_zoo3 alone gives it none of the config's. That
     env is the one of ``--eval-freq`` and also the one ``-optimize`` scores its trials on, so those scores are in the
     training's reward scale (studies from before 2026-12-18 scored at the envs' default scale: start a new one).
+    ``-params env_kwargs:"dict(...)"`` (rl_zoo3's hyperparameter override) replaces the entry's keywords for training
+    as in plain rl_zoo3; the evaluation env then gets those.
 
     :param argv: rl_zoo3 ``train`` arguments with ``-conf`` resolved to a file.
     :return: the arguments, unchanged for an env the config has no entry for, or a config that is not YAML.
-    :raises SystemExit: for an option given twice (rl_zoo3 would keep only the last), or a config keyword that cannot
-        be passed on the command line when ``--env-kwargs`` needs it there.
+    :raises SystemExit: for an option given twice (rl_zoo3 would keep only the last), env keywords given both with
+        ``--env-kwargs`` and in ``-params``, or a config keyword that cannot be passed on the command line when
+        ``--env-kwargs`` needs it there.
     """
     for flag in _ENV_KWARGS_FLAGS:
         argv, uses = _spelled_out(argv, flag)
         if uses > 1:
             raise SystemExit(f"give {flag} once, with all its keywords (rl_zoo3 would keep only the last)")
+    argv, short = _spelled_out(argv, "-params")
+    argv, spelled = _spelled_out(argv, "--hyperparams")
+    if short + spelled > 1:
+        raise SystemExit("give -params once, with all its hyperparameters (rl_zoo3 would keep only the last)")
+    argv = [("-params" + arg[len("--hyperparams") :]) if arg.partition("=")[0] == "--hyperparams" else arg
+            for arg in argv]
     try:
         entry = load_entry(_value(argv, "--env") or "", _value(argv, "-conf", "--conf-file"))
     except (KeyError, FileNotFoundError, ValueError, yaml.YAMLError):  # rl_zoo3 reports these itself
         return argv
     found = _option_values(argv, "--env-kwargs")
     given: list[str] = [] if found is None else found[2]
+    from_params = _params_env_kwargs(argv)
+    if from_params is not None and found is not None:
+        raise SystemExit("env keywords given twice, with --env-kwargs and as -params env_kwargs (rl_zoo3 would train "
+                         "with --env-kwargs's alone): give them with --env-kwargs, which changes only the config "
+                         "entry's keys it names")
     overridden = {token.split(":", 1)[0] for token in given}
+    # rl_zoo3 trains with -params' env_kwargs instead of the entry's; otherwise with the entry's, ours over them
+    trained = from_params if from_params is not None else {
+        key: value for key, value in (entry.get("env_kwargs") or {}).items() if key not in overridden}
     try:
-        ours = [_store_dict_token(key, value) for key, value in (entry.get("env_kwargs") or {}).items()
-                if key not in overridden]
+        ours = [_store_dict_token(key, value) for key, value in trained.items()]
     except ValueError as error:
         if found is not None:
             raise SystemExit(f"{error}; give that keyword with --env-kwargs too, or put yours in a copy of the "
@@ -463,16 +508,11 @@ def replay_env_kwargs(argv: list[str], run_folder: str | Path, env_id: str, algo
     :return: keywords of ``gym.make``.
     :raises SystemExit: for ``--env-kwargs`` given twice (rl_zoo3 would keep only the last).
     """
-    from rl_zoo3.utils import StoreDict
-
     argv, uses = _spelled_out(argv, "--env-kwargs")
     if uses > 1:
         raise SystemExit("give --env-kwargs once, with all its keywords (rl_zoo3 would keep only the last)")
-    found, given = _option_values(argv, "--env-kwargs"), {}
-    if found is not None:
-        parser = argparse.ArgumentParser(prog="enjoy --video", allow_abbrev=False, add_help=False)
-        parser.add_argument("--env-kwargs", nargs="+", action=StoreDict)
-        given = parser.parse_args(["--env-kwargs", *found[2]]).env_kwargs
+    found = _option_values(argv, "--env-kwargs")
+    given = {} if found is None else _store_dict(found[2])
     own = ZOO_CONFIGS / f"{algo}.yml"
     return {**trained_env_kwargs(run_folder, env_id, own if own.is_file() else None), **given}
 

@@ -149,6 +149,22 @@ def test_env_kwargs_on_the_command_line_change_only_their_keys_and_reach_the_eva
 
     assert gym.make("HoneyBadger-TrackXY-JTP-v0", **evaluated).unwrapped.core.task.curriculum is None
     assert gym.make("HoneyBadger-TrackXY-JTP-v0", curriculum=True).unwrapped.core.task.curriculum is not None
+    # -params env_kwargs: rl_zoo3 trains with those instead of the entry's, so the evaluation env gets those too,
+    # under either name of the option, abbreviated or inline
+    for given in (["-params", "learning_starts:100", "env_kwargs:dict(reward_scale=3, curriculum=True)"],
+                  ["-p", "env_kwargs:dict(reward_scale=3, curriculum=True)"],
+                  ["--hyperparams=env_kwargs:dict(reward_scale=3, curriculum=True)", "gamma:0.9"]):
+        params = zoo.with_defaults("train", ["--env", "HoneyBadger-TrackXY-JTP-v0", *given])
+        assert _store_dict(_tokens(params, "--eval-env-kwargs")) == {"reward_scale": 3, "curriculum": False}, params
+        assert "--env-kwargs" not in params
+    with pytest.raises(SystemExit, match="env keywords given twice"):
+        zoo.with_defaults("train", [*env, "-params", "env_kwargs:dict(reward_scale=3)", "--env-kwargs", "a:1"])
+    with pytest.raises(SystemExit, match="give -params once"):
+        zoo.with_defaults("train", [*env, "-params", "gamma:0.9", "--hyper", "learning_starts:10"])
+    # hyperparameters without env keywords, or an expression rl_zoo3 will refuse itself: the config's, as before
+    for given in (["-params", "gamma:0.9"], ["-params", "env_kwargs:dict(reward_scale="]):
+        assert _store_dict(_tokens(zoo.with_defaults("train", [*env, *given]), "--eval-env-kwargs")) == {
+            "action_filter": "one_euro", "reward_scale": 10}
     # the user's own evaluation keywords are left alone, abbreviated too
     for flag in ("--eval-env-kwargs", "--eval-env"):
         own = zoo.with_defaults("train", ["--env", "HoneyBadger-TrackXY-JTP-v0", flag, "reward_scale:1"])
