@@ -333,6 +333,11 @@ class LocomotionCore:
         the paper's): r_yaw charges |mean omega_z| over the last ``yaw_rate_window`` seconds of the
         episode (fewer at its start), so a steady turn costs in proportion to its rate while the
         gait's own yaw rocking, which averages out over a gait cycle, costs nothing.
+    :param action_gain: the policy's action is multiplied by this and clipped to [-1, 1] before anything else sees
+        it (the controller, the previous action of the observation, the action rate). 1 (the default, the released
+        experiments'): the controller's box (JTP's +-phi) is reached at |a| = 1. Above 1 (ours; "offsets ...
+        clipped to a maximum deviation phi" in the paper's words): it is reached at |a| = 1 / gain, where a
+        tanh-squashed policy's mean can get to (results/sim_results.md, "Found on 2026-12-18, afternoon").
 
     The attribute ``mirror`` holds the observation's and the action's left-right mirror (:class:`MirrorMaps`).
     """
@@ -344,8 +349,11 @@ class LocomotionCore:
                  terminate_on_trunk_contact: bool = True, joint_limit_margin: float = C.JOINT_LIMIT_MARGIN,
                  terminate_on_safety: bool = True, safety_tilt: float | None = None,
                  safety_angular_speed: float | None = None, safety_torque: float | None = None,
-                 yaw_rate_window: float = 0.0) -> None:
+                 yaw_rate_window: float = 0.0, action_gain: float = 1.0) -> None:
         self.task, self.controller, self.control_dt = task, controller, control_dt
+        if not (math.isfinite(action_gain) and action_gain > 0):
+            raise ValueError(f"action_gain must be a positive number, got {action_gain}")
+        self.action_gain = float(action_gain)
         if not yaw_rate_window >= 0:
             raise ValueError(f"yaw_rate_window must be >= 0 seconds, got {yaw_rate_window}")
         self.yaw_rate_window = float(yaw_rate_window)
@@ -476,6 +484,8 @@ class LocomotionCore:
         :param action: the action, from :meth:`validate_action`.
         :return: joint position targets (rad).
         """
+        if self.action_gain != 1.0:
+            action = np.minimum(np.maximum(self.action_gain * action, -1.0), 1.0)
         self.prev_action = self.action
         self.action = action
         targets = self.controller.joint_targets(action)

@@ -317,6 +317,34 @@ def test_yaw_rate_window_charges_a_steady_turn_and_not_the_gaits_rocking(make_en
         make_env(yaw_rate_window=-0.5)
 
 
+def test_action_gain_reaches_the_box_at_one_over_the_gain_and_is_sending_the_gained_action_clipped(make_env):
+    plain = make_env("HoneyBadger-MaxX-JTP-v0", action_filter="none")
+    gained = make_env("HoneyBadger-MaxX-JTP-v0", action_filter="none", action_gain=1.25)
+    phi = np.tile(C.JTP_ACTION_SCALE, 4)
+    # the box +-phi is reached at |a| = 1 / 1.25 = 0.8, and below it the offset is 1.25 times as large
+    np.testing.assert_allclose(gained.core.joint_targets(np.full(12, 0.8)), C.NOMINAL_JOINT_POS + phi)
+    np.testing.assert_allclose(gained.core.joint_targets(np.full(12, -1.0)), C.NOMINAL_JOINT_POS - phi)
+    np.testing.assert_allclose(gained.core.joint_targets(np.full(12, 0.4)), C.NOMINAL_JOINT_POS + 0.5 * phi)
+    np.testing.assert_allclose(plain.core.joint_targets(np.full(12, 0.8)), C.NOMINAL_JOINT_POS + 0.8 * phi)
+    # stepping a with the gain is stepping clip(1.25 a) without it: the same physics, observation (its previous
+    # action is the gained one) and reward, step for step
+    filtered = [make_env("HoneyBadger-MaxX-JTP-v0", **kw) for kw in ({}, {"action_gain": 1.25})]
+    for env in filtered:
+        env.reset(seed=3)
+    actions = np.random.default_rng(0).uniform(-1, 1, (30, 12))
+    prev = filtered[1].core.slices["prev_action"]
+    for a in actions:
+        obs_plain, r_plain, *_ = filtered[0].step(np.clip(1.25 * a, -1, 1))
+        obs_gain, r_gain, *_ = filtered[1].step(a)
+        np.testing.assert_array_equal(obs_gain, obs_plain)
+        assert r_gain == r_plain
+    np.testing.assert_allclose(obs_gain[prev], np.clip(1.25 * actions[-1], -1, 1))
+    assert not np.allclose(obs_gain[prev], actions[-1])
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="action_gain must be a positive number"):
+            make_env(action_gain=bad)
+
+
 def test_step_reward_is_the_clipped_sum_of_its_terms(make_env):
     for env_id in ("HoneyBadger-TrackX-JTP-v0", "HoneyBadger-MaxX-CPG-v0", "HoneyBadger-TrackXY-JTP-v0"):
         env = make_env(env_id)

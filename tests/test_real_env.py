@@ -149,6 +149,19 @@ def test_yaw_rate_window_reaches_the_real_envs_reward():
     robot.close()
 
 
+def test_action_gain_reaches_the_real_envs_targets():
+    """The real env sends the targets the sim env would for the same gained action."""
+    env, robot, _ = make_env(action_gain=1.25, action_filter="none")
+    sim = gym.make("HoneyBadger-TrackX-JTP-v0", action_gain=1.25, action_filter="none").unwrapped
+    action = np.linspace(-1.0, 1.0, 12)
+    np.testing.assert_array_equal(env.core.joint_targets(action), sim.core.joint_targets(action))
+    assert env.core.action_gain == 1.25
+    np.testing.assert_array_equal(env.core.action, np.clip(1.25 * action, -1.0, 1.0))
+    env.close()
+    sim.close()
+    robot.close()
+
+
 def test_track_xy_reward_reaches_the_real_envs_reward():
     """The real env's TrackXY task term under ``track_xy_reward="release"`` is the sim env's, and standing pays 0."""
     env, robot, _ = make_env(task="track_xy", track_xy_reward="release")

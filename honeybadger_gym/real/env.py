@@ -92,6 +92,9 @@ class HoneyBadgerRealEnv(gym.Env):
         :func:`~honeybadger_gym.rewards.track_xy_error`).
     :param yaw_rate_window: 0 (the paper's): r_yaw charges each step's |omega_z|; above 0 (s, not the
         paper's): the |mean omega_z| of the episode's last ``yaw_rate_window`` seconds, as in the sim env.
+    :param action_gain: the action is multiplied by this and clipped to [-1, 1] before the controller
+        sees it (1, the default: the released experiments'; see
+        :class:`~honeybadger_gym.locomotion.LocomotionCore`).
     :param upright_coefficient: c_up.
     :param energy_coefficient: c_e.
     :param fall_tilt: roll or pitch beyond this is a fall (rad).
@@ -141,6 +144,7 @@ class HoneyBadgerRealEnv(gym.Env):
         yaw_coefficient: float | None = None,
         track_xy_reward: str = "paper",
         yaw_rate_window: float = 0.0,
+        action_gain: float = 1.0,
         upright_coefficient: float = C.REWARD_UPRIGHT,
         energy_coefficient: float = C.REWARD_ENERGY,
         fall_tilt: float = C.FALL_TILT,
@@ -186,7 +190,8 @@ class HoneyBadgerRealEnv(gym.Env):
             controller, self.control_dt, observation_scales, reward_scale, upright_coefficient,
             energy_coefficient, fall_tilt, fall_angular_speed, terminate_on_trunk_contact=False,
             joint_limit_margin=joint_limit_margin, terminate_on_safety=True, safety_tilt=safety_tilt,
-            safety_angular_speed=safety_angular_speed, safety_torque=safety_torque, yaw_rate_window=yaw_rate_window)
+            safety_angular_speed=safety_angular_speed, safety_torque=safety_torque, yaw_rate_window=yaw_rate_window,
+            action_gain=action_gain)
         kinematics = getattr(controller, "kinematics", None) or HoneyBadgerKinematics()
         self.estimator = VelocityEstimator(kinematics, **(estimator_kwargs or {}))
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(self.core.observation_size,), dtype=np.float64)

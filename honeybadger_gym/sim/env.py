@@ -108,6 +108,9 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
     :param yaw_rate_window: 0 (the paper's): r_yaw charges each step's |omega_z|; above 0 (s, not the
         paper's): the |mean omega_z| of the episode's last ``yaw_rate_window`` seconds (see
         :class:`~honeybadger_gym.locomotion.LocomotionCore`).
+    :param action_gain: the action is multiplied by this and clipped to [-1, 1] before the controller
+        sees it (1, the default: the released experiments'; see
+        :class:`~honeybadger_gym.locomotion.LocomotionCore`).
     :param upright_coefficient: c_up.
     :param energy_coefficient: c_e.
     :param fall_tilt: roll or pitch beyond this is a fall (rad).
@@ -157,6 +160,7 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         yaw_coefficient: float | None = None,
         track_xy_reward: str = "paper",
         yaw_rate_window: float = 0.0,
+        action_gain: float = 1.0,
         upright_coefficient: float = C.REWARD_UPRIGHT,
         energy_coefficient: float = C.REWARD_ENERGY,
         fall_tilt: float = C.FALL_TILT,
@@ -253,7 +257,7 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
                  track_xy_reward),
             controller, self.control_dt, observation_scales, reward_scale, upright_coefficient,
             energy_coefficient, fall_tilt, fall_angular_speed, terminate_on_trunk_contact, joint_limit_margin,
-            terminate_on_safety, yaw_rate_window=yaw_rate_window)
+            terminate_on_safety, yaw_rate_window=yaw_rate_window, action_gain=action_gain)
         self.estimator = None
         if velocity_source == "estimated":
             from honeybadger_gym.estimation import VelocityEstimator
