@@ -273,17 +273,34 @@ _ENV_KWARGS_FLAGS: dict[str, str] = {"--env-kwargs": "--env-", "--eval-env-kwarg
 _PARAMS_FLAGS: dict[str, str] = {"-params": "-p", "--hyperparams": "--hy"}
 
 
-def _spelled_out(argv: list[str], flag: str) -> tuple[list[str], int]:
-    """``argv`` with the abbreviations argparse would take for ``flag`` written out, and how often it is given."""
+def _spelled_out(argv: list[str], flag: str, written: str | None = None) -> tuple[list[str], int]:
+    """``argv`` with the abbreviations argparse would take for ``flag`` written out (as ``written``, default
+    ``flag``), and how often it is given.
+    """
     shortest = {**_ENV_KWARGS_FLAGS, **_PARAMS_FLAGS}[flag]
     out, uses = [], 0
     for arg in argv:
         name, eq, value = arg.partition("=")
         # argparse reads ``--abbrev=value`` but not ``-abbrev=value`` (a single dash needs the whole name there)
         if name.startswith(shortest) and flag.startswith(name) and (name == flag or not eq or flag.startswith("--")):
-            arg, uses = flag + eq + value, uses + 1
+            arg, uses = (written or flag) + eq + value, uses + 1
         out.append(arg)
     return out, uses
+
+
+def _given_once(argv: list[str], flag: str, what: str, aliases: tuple[str, ...] = ()) -> list[str]:
+    """``argv`` with ``flag``, its abbreviations and its other names (``aliases``) all written as ``flag``.
+
+    :param what: what the option holds, for the error (``"keywords"``).
+    :raises SystemExit: if it is given more than once (rl_zoo3 would keep only the last).
+    """
+    uses = 0
+    for name in (flag, *aliases):
+        argv, n = _spelled_out(argv, name, flag)
+        uses += n
+    if uses > 1:
+        raise SystemExit(f"give {flag} once, with all its {what} (rl_zoo3 would keep only the last)")
+    return argv
 
 
 def _store_dict(tokens: list[str], flag: str = "--env-kwargs") -> dict[str, Any]:
@@ -348,15 +365,8 @@ def _env_kwargs_over_config(argv: list[str]) -> list[str]:
         ``--env-kwargs`` needs it there.
     """
     for flag in _ENV_KWARGS_FLAGS:
-        argv, uses = _spelled_out(argv, flag)
-        if uses > 1:
-            raise SystemExit(f"give {flag} once, with all its keywords (rl_zoo3 would keep only the last)")
-    argv, short = _spelled_out(argv, "-params")
-    argv, spelled = _spelled_out(argv, "--hyperparams")
-    if short + spelled > 1:
-        raise SystemExit("give -params once, with all its hyperparameters (rl_zoo3 would keep only the last)")
-    argv = [("-params" + arg[len("--hyperparams") :]) if arg.partition("=")[0] == "--hyperparams" else arg
-            for arg in argv]
+        argv = _given_once(argv, flag, "keywords")
+    argv = _given_once(argv, "-params", "hyperparameters", aliases=("--hyperparams",))
     try:
         entry = load_entry(_value(argv, "--env") or "", _value(argv, "-conf", "--conf-file"))
     except (KeyError, FileNotFoundError, ValueError, yaml.YAMLError):  # rl_zoo3 reports these itself
@@ -508,9 +518,7 @@ def replay_env_kwargs(argv: list[str], run_folder: str | Path, env_id: str, algo
     :return: keywords of ``gym.make``.
     :raises SystemExit: for ``--env-kwargs`` given twice (rl_zoo3 would keep only the last).
     """
-    argv, uses = _spelled_out(argv, "--env-kwargs")
-    if uses > 1:
-        raise SystemExit("give --env-kwargs once, with all its keywords (rl_zoo3 would keep only the last)")
+    argv = _given_once(argv, "--env-kwargs", "keywords")
     found = _option_values(argv, "--env-kwargs")
     given = {} if found is None else _store_dict(found[2])
     own = ZOO_CONFIGS / f"{algo}.yml"
