@@ -27,21 +27,21 @@ import numpy as np
 import torch as th
 
 import honeybadger_gym  # noqa: F401  (registers the envs)
+from honeybadger_gym.constants import STARTUP_STEPS
 from sb3_crossq_loco.configs import json_keywords, load_hyperparams
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from clone_gait import FAST_TROT, episode, gait_params  # noqa: E402
+from clone_gait import FAST_TROT, episode, gait_params, summary  # noqa: E402
 from open_loop_gait import jtp_action  # noqa: E402
 
 Policy = Callable[[np.ndarray, int], np.ndarray]
 
 
-def measure(env: gym.Env, policy: Policy, params: Sequence[float], seeds: Sequence[int]) -> dict[str, Any]:
+def measure(env: gym.Env, policy: Policy, seeds: Sequence[int]) -> dict[str, Any]:
     """Run ``policy`` on the episodes of ``seeds``.
 
     :param env: the evaluation's env.
     :param policy: ``(observation, step) -> action`` (the action as sent, in [-1, 1]).
-    :param params: a JTP trot (only for :func:`clone_gait.episode`'s labels, unused here).
     :param seeds: the reset seeds.
     :return: ``speed`` (median whole-episode mean v_x, m/s), ``speeds`` (each episode's), ``edge`` (share of the
         j1 and j2 actions sent with |a| >= 0.99) and ``falls``.
@@ -53,11 +53,10 @@ def measure(env: gym.Env, policy: Policy, params: Sequence[float], seeds: Sequen
         sent.append(action)
         return action
 
-    runs = [episode(env, recorded, params, seed) for seed in seeds]
-    speeds = [float(r["vx"].mean()) for r in runs]
+    result = summary([episode(env, recorded, None, seed) for seed in seeds], STARTUP_STEPS)
     joints = np.abs(np.array(sent)).reshape(-1, 4, 3)[:, :, 1:]
-    return {"speed": float(np.median(speeds)), "speeds": speeds, "edge": float((joints >= 0.99).mean()),
-            "falls": int(sum(r["fell"] for r in runs))}
+    return {"speed": result["whole_median"], "speeds": result["whole"], "edge": float((joints >= 0.99).mean()),
+            "falls": result["falls"]}
 
 
 def clipped_trot(params: Sequence[float], limit: float, dt: float) -> Policy:
@@ -147,7 +146,7 @@ def main() -> None:
 
     trot = {}
     for limit in args.limits:
-        trot[limit] = measure(env, clipped_trot(params, limit, dt), params, seeds)
+        trot[limit] = measure(env, clipped_trot(params, limit, dt), seeds)
         show(f"open-loop trot clipped to +-{limit:g}", trot[limit])
     from sb3_crossq_loco import CrossQ
 
@@ -160,7 +159,7 @@ def main() -> None:
 
         models[path.stem] = {}
         for gain in args.gains:
-            models[path.stem][gain] = measure(env, stretched(predict, gain), params, seeds)
+            models[path.stem][gain] = measure(env, stretched(predict, gain), seeds)
             show(f"{path.stem}, action x {gain:g}", models[path.stem][gain])
     if args.png is not None:
         plot(trot, models, args.png)

@@ -32,6 +32,7 @@ import numpy as np
 import torch as th
 
 import honeybadger_gym  # noqa: F401  (registers the envs)
+from honeybadger_gym import constants as C
 from sb3_crossq_loco.configs import json_keywords, load_hyperparams
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -58,13 +59,13 @@ def gait_params(gait: dict[str, float]) -> list[float]:
     return [float(gait[name]) for name in names]
 
 
-def episode(env: gym.Env, policy: Policy, params: Sequence[float], seed: int,
+def episode(env: gym.Env, policy: Policy, params: Sequence[float] | None, seed: int,
             perturb: float = 0.0, noise: float = 0.0, rng: np.random.Generator | None = None) -> dict[str, Any]:
     """One episode driven by ``policy``, each step labelled with the open-loop trot's action at that time.
 
     :param env: the env (wrapped as ``gym.make`` gives it, so its time limit ends the episode).
     :param policy: ``(observation, step) -> action``.
-    :param params: the trot the labels come from.
+    :param params: the trot the labels come from; None: no labels (``labels`` is empty).
     :param seed: the reset's seed.
     :param perturb: the share of steps whose action gets Gaussian noise (recording only).
     :param noise: that noise's standard deviation, in units of the action box.
@@ -75,12 +76,12 @@ def episode(env: gym.Env, policy: Policy, params: Sequence[float], seed: int,
     dt = env.unwrapped.control_dt
     observations, labels, vx, fell, k = [], [], [], False, 0
     while True:
-        label = jtp_action(params, k * dt)
         action = policy(obs, k)
         if perturb and rng is not None and rng.random() < perturb:
             action = np.clip(action + noise * rng.standard_normal(action.shape), -1.0, 1.0)
         observations.append(obs)
-        labels.append(label)
+        if params is not None:
+            labels.append(jtp_action(params, k * dt))
         obs, _, terminated, truncated, info = env.step(action)
         vx.append(float(info["velocity"][0]))
         k += 1
@@ -201,9 +202,8 @@ def main() -> None:
         print(f"DAgger round {round_ + 1}: the clone drove at {speeds} m/s; refit on {len(obs)} steps, "
               f"mean squared error {error:.4f}", flush=True)
     seeds = [10_000 + i for i in range(args.eval_episodes)]  # the evaluation's reset seeds
-    startup = int(round(1.0 / dt))
     for label, policy in (("open-loop trot (baseline)", trot), ("its memoryless clone", clone)):
-        result = summary([episode(env, policy, params, s) for s in seeds], startup)
+        result = summary([episode(env, policy, None, s) for s in seeds], C.STARTUP_STEPS)
         print(f"{label}: whole-episode mean v_x median {result['whole_median']:.3f} m/s "
               f"({', '.join(f'{v:.2f}' for v in result['whole'])}); after the first second "
               f"{result['steady_median']:.3f}; falls {result['falls']} of {len(seeds)}", flush=True)

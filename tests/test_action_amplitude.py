@@ -29,8 +29,8 @@ def test_the_trot_is_clipped_and_a_policy_stretched(amplitude):
 def test_measure_reads_speed_edge_share_and_falls(amplitude, monkeypatch, tmp_path, capsys):
     env = gym.make("HoneyBadger-MaxX-JTP-v0", max_episode_steps=40)
     params = amplitude.gait_params(amplitude.FAST_TROT)
-    trot = amplitude.measure(env, amplitude.clipped_trot(params, 1.0, 0.025), params, [10_000, 10_001])
-    still = amplitude.measure(env, lambda obs, k: np.zeros(12), params, [10_000, 10_001])
+    trot = amplitude.measure(env, amplitude.clipped_trot(params, 1.0, 0.025), [10_000, 10_001])
+    still = amplitude.measure(env, lambda obs, k: np.zeros(12), [10_000, 10_001])
     assert still["edge"] == 0.0 and abs(still["speed"]) < 0.05 and still["falls"] == 0
     # the trot's knees sit at the edge most of the time, and it moves forward within its first second
     assert 0.4 < trot["edge"] < 1.0 and trot["speed"] > 0.3 and len(trot["speeds"]) == 2
