@@ -37,7 +37,7 @@ from stable_baselines3.common.monitor import Monitor
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from sb3_crossq_loco import AQE, REDQ, CrossQ, DroQ
 from sb3_crossq_loco.callbacks import LocomotionMetricsCallback
-from sb3_crossq_loco.configs import load_hyperparams
+from sb3_crossq_loco.configs import load_callbacks, load_hyperparams
 
 #: name -> (algorithm class, zoo config file, hyperparameter overrides)
 ALGORITHMS: dict[str, tuple[type[BaseAlgorithm], str, dict[str, Any]]] = {
@@ -138,7 +138,8 @@ def train_one(
     (out / RUN_SETTINGS).write_text(json.dumps(settings, indent=1) + "\n")
     metrics, clock = LocomotionMetricsCallback(), WallClockCallback()
     start, cpu_start = time.perf_counter(), time.process_time()
-    model.learn(steps, callback=[metrics, clock], log_interval=1)
+    config_callbacks = load_callbacks(env_id, algo=ALGORITHMS[algo][1])  # the config entry's own, as rl_zoo3
+    model.learn(steps, callback=[*config_callbacks, metrics, clock], log_interval=1)
     end, cpu_seconds = time.perf_counter(), time.process_time() - cpu_start
     seconds = end - start
     learning_steps = steps - clock.learning_start_step

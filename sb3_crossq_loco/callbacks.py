@@ -1,11 +1,15 @@
-"""Callbacks for SB3's logger: the locomotion figures Gait in Eight reports, for any algorithm."""
+"""Callbacks for SB3's ``learn``: the locomotion figures Gait in Eight reports, for any algorithm, and a schedule of
+the target entropy of SAC-style algorithms (CrossQ, SAC).
+"""
 
+import math
 from typing import Any
 
 import numpy as np
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 
-__all__ = ["LocomotionMetricsCallback"]
+__all__ = ["LocomotionMetricsCallback", "TargetEntropySchedule"]
 
 
 class LocomotionMetricsCallback(BaseCallback):
@@ -88,4 +92,99 @@ class LocomotionMetricsCallback(BaseCallback):
         self.logger.record("locomotion/falls", self.falls)
         self.logger.record("locomotion/safety_triggers", self.safety_triggers)
         self.logger.record("locomotion/episodes", self.episodes)
+        return True
+
+
+class TargetEntropySchedule(BaseCallback):
+    """Move the target entropy of an automatically tuned entropy coefficient (``model.target_entropy`` of CrossQ,
+    sb3-contrib's CrossQ or SB3's SAC, with ``ent_coef="auto"``) linearly from ``start`` to ``end`` between the env
+    steps ``start_step`` and ``end_step``; before ``start_step`` it is ``start``, after ``end_step`` it is ``end``::
+
+        model = CrossQ("MlpPolicy", env, target_entropy=-6.0)
+        model.learn(20_000, callback=TargetEntropySchedule(start=-6.0, end=-24.0, start_step=10_000, end_step=20_000))
+
+    Lowering the target late in training lets the policy settle on sharper actions once it has found its gait (on
+    MaxX-JTP: results/sim_results.md). The value is set after every env step, from the model's step count, so the
+    updates that follow that step use it (as a change of ``target_entropy`` before each ``train`` call would).
+    It depends only on the step count: a resumed run (``reset_num_timesteps=False``) or an on-robot session
+    (:class:`sb3_crossq_loco.onrobot.OnRobotSession`, which has no callbacks and calls :meth:`apply` from its
+    learner) continues the same schedule. In an rl_zoo3 config::
+
+        callback:
+          - sb3_crossq_loco.callbacks.TargetEntropySchedule:
+              start: -6.0
+              end: -24.0
+              start_step: 10000
+              end_step: 20000
+
+    Logged: ``train/target_entropy`` (its value at the last step before the log dump).
+
+    :param start: target entropy up to ``start_step`` (the model's ``target_entropy`` is replaced from the first
+        step, so give the one it was built with to leave the early training as it was)
+    :param end: target entropy from ``end_step`` on
+    :param start_step: env step (the model's ``num_timesteps``) where the change begins
+    :param end_step: env step where it ends (greater than ``start_step``)
+    :param verbose: Verbosity level: 0 none, 1 a line when the change begins and ends
+    :raises ValueError: for a non-finite entropy, a negative ``start_step`` or ``end_step <= start_step``; at the
+        start of training, for a model without an automatically tuned entropy coefficient
+    """
+
+    def __init__(self, start: float, end: float, start_step: int, end_step: int, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        if not (math.isfinite(start) and math.isfinite(end)):
+            raise ValueError(f"the target entropies must be finite, got start={start} and end={end}")
+        if start_step < 0 or end_step <= start_step:
+            raise ValueError(f"need 0 <= start_step < end_step, got start_step={start_step} and end_step={end_step}")
+        self.start = float(start)
+        self.end = float(end)
+        self.start_step = int(start_step)
+        self.end_step = int(end_step)
+        self._phase = -1
+
+    def value(self, step: int) -> float:
+        """The target entropy at env step ``step``.
+
+        :param step: env steps so far
+        :return: ``start + f * (end - start)`` with ``f = clip((step - start_step) / (end_step - start_step), 0, 1)``
+        """
+        fraction = min(max((step - self.start_step) / (self.end_step - self.start_step), 0.0), 1.0)
+        return self.start + fraction * (self.end - self.start)
+
+    @staticmethod
+    def check_model(model: BaseAlgorithm) -> None:
+        """Check that ``model`` tunes its entropy coefficient towards a ``target_entropy``.
+
+        :param model: the algorithm
+        :raises ValueError: if it has no ``target_entropy`` or a fixed entropy coefficient
+        """
+        if not hasattr(model, "target_entropy"):
+            raise ValueError(f"TargetEntropySchedule needs an algorithm with a target entropy (SAC, CrossQ), not "
+                             f"{type(model).__name__}")
+        if getattr(model, "ent_coef_optimizer", None) is None:
+            raise ValueError(f"TargetEntropySchedule has no effect with a fixed entropy coefficient (ent_coef="
+                             f"{getattr(model, 'ent_coef', None)!r}); use ent_coef='auto'")
+
+    def apply(self, model: BaseAlgorithm, step: int) -> float:
+        """Set ``model.target_entropy`` to its value at env step ``step``.
+
+        :param model: the algorithm
+        :param step: env steps so far
+        :return: the value set
+        """
+        model.target_entropy = value = self.value(step)  # type: ignore[attr-defined]
+        return value
+
+    def _on_training_start(self) -> None:
+        self.check_model(self.model)
+        self.apply(self.model, self.model.num_timesteps)
+
+    def _on_step(self) -> bool:
+        value = self.apply(self.model, self.num_timesteps)
+        self.logger.record("train/target_entropy", value)
+        if self.verbose:
+            phase = int(self.num_timesteps > self.start_step) + int(self.num_timesteps >= self.end_step)
+            if phase > self._phase and phase > 0:
+                what = f"moves from {self.start} to {self.end}" if phase == 1 else f"has reached {self.end}"
+                print(f"step {self.num_timesteps}: the target entropy {what}")
+            self._phase = phase
         return True

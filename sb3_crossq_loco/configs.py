@@ -8,6 +8,7 @@ constructor keywords, the env's keywords and the training length::
 
     kwargs, env_kwargs, n_timesteps = load_hyperparams("HoneyBadger-MaxX-JTP-v0")
     model = CrossQ("MlpPolicy", gym.make("HoneyBadger-MaxX-JTP-v0", **env_kwargs), **kwargs)
+    model.learn(n_timesteps, callback=load_callbacks("HoneyBadger-MaxX-JTP-v0"))  # the entry's ``callback`` key
 """
 
 from __future__ import annotations
@@ -19,9 +20,10 @@ from typing import Any
 
 import torch as th
 import yaml
+from stable_baselines3.common.callbacks import BaseCallback
 
-__all__ = ["ZOO_CONFIGS", "config_entry_id", "config_path", "is_config_name", "json_keywords", "load_entry",
-           "load_hyperparams", "read_config", "split_entry"]
+__all__ = ["ZOO_CONFIGS", "config_entry_id", "config_path", "entry_callbacks", "is_config_name", "json_keywords",
+           "load_callbacks", "load_entry", "load_hyperparams", "read_config", "split_entry"]
 
 #: The project's rl_zoo3 hyperparameter files, shipped with the package (``zoo_configs/`` in the repo).
 ZOO_CONFIGS = Path(__file__).resolve().parent / "zoo_configs"
@@ -164,3 +166,34 @@ def load_hyperparams(
     :return: ``(algorithm_kwargs, env_kwargs, n_timesteps)`` (:func:`split_entry`)
     """
     return split_entry(load_entry(env_id, config_file, overrides, algo))
+
+
+def entry_callbacks(entry: dict[str, Any]) -> list[BaseCallback]:
+    """New instances of the callbacks of an entry's ``callback`` key, built as rl_zoo3 builds them: a class path, or
+    a one-key mapping from a class path to its keywords, or a list of these.
+
+    :param entry: a config entry (not changed)
+    :return: the callbacks (empty without the key)
+    :raises ValueError: if a callback cannot be imported or built, naming it
+    """
+    from rl_zoo3.utils import get_callback_list  # rl_zoo3 is slow to import; only entries with callbacks need it
+
+    try:
+        return get_callback_list({"callback": entry.get("callback")})
+    except (ImportError, AttributeError, TypeError, AssertionError) as error:
+        raise ValueError(f"the config's callback entry {entry.get('callback')!r} cannot be built: {error}") from error
+
+
+def load_callbacks(
+    env_id: str, config_file: str | Path | None = None, overrides: dict[str, Any] | None = None,
+    algo: str = "crossq",
+) -> list[BaseCallback]:
+    """The callbacks an env's config entry trains with (its ``callback`` key: :func:`entry_callbacks`), new instances.
+
+    :param env_id: the env id (a real-robot id takes its simulated env's entry: :func:`config_entry_id`)
+    :param config_file: the YAML file; None takes the project's ``zoo_configs/<algo>.yml``
+    :param overrides: keys replacing the entry's
+    :param algo: the algorithm whose project config is read when ``config_file`` is None
+    :return: the callbacks (empty for an entry without them)
+    """
+    return entry_callbacks(load_entry(env_id, config_file, overrides, algo))

@@ -1,16 +1,20 @@
-"""LocomotionMetricsCallback: the logged figures equal hand computations on a fake env with known infos."""
+"""LocomotionMetricsCallback: the logged figures equal hand computations on a fake env with known infos.
+TargetEntropySchedule: the target each update uses, for CrossQ, sb3-contrib's CrossQ and SAC."""
 
 import csv
 
 import gymnasium as gym
 import numpy as np
 import pytest
+import sb3_contrib
+import torch as th
 from gymnasium import spaces
-from stable_baselines3 import PPO
+from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import configure
 
-from sb3_crossq_loco.callbacks import LocomotionMetricsCallback
+from sb3_crossq_loco import CrossQ
+from sb3_crossq_loco.callbacks import LocomotionMetricsCallback, TargetEntropySchedule
 
 
 class FakeLocomotionEnv(gym.Env):
@@ -155,3 +159,126 @@ def test_a_fall_that_trips_a_safety_limit_counts_once():
         callback.locals = {"infos": [info], "dones": np.array([info["safety_trigger"] is not None])}
         callback.on_step()
     assert (callback.falls, callback.safety_triggers) == (1, 1)
+
+
+# ------------------------------------------------------------------------------------ TargetEntropySchedule
+FAST_CROSSQ = {"learning_starts": 20, "batch_size": 16, "policy_kwargs": {"net_arch": [16, 16]}, "seed": 0,
+               "target_entropy": -1.0, "n_threads": 1}
+
+
+@pytest.fixture()
+def one_thread():
+    """Restore torch's thread count, which ``n_threads=1`` sets process-wide."""
+    threads = th.get_num_threads()
+    yield
+    th.set_num_threads(threads)
+
+
+def _record_targets(model) -> list[tuple[int, float]]:
+    """Patch ``model.train`` to note (env steps, target entropy) at each call."""
+    seen: list[tuple[int, float]] = []
+    train = model.train
+
+    def noting(*args, **kwargs):
+        seen.append((model.num_timesteps, float(model.target_entropy)))
+        return train(*args, **kwargs)
+
+    model.train = noting
+    return seen
+
+
+def test_the_schedule_is_linear_between_its_steps_and_flat_outside() -> None:
+    schedule = TargetEntropySchedule(start=-6.0, end=-24.0, start_step=10_000, end_step=20_000)
+    assert schedule.value(0) == schedule.value(10_000) == -6.0
+    assert schedule.value(12_500) == pytest.approx(-10.5)
+    assert schedule.value(15_000) == pytest.approx(-15.0)
+    assert schedule.value(20_000) == schedule.value(50_000) == -24.0
+    rising = TargetEntropySchedule(start=-3.0, end=-1.0, start_step=0, end_step=4)
+    assert [rising.value(step) for step in range(6)] == [-3.0, -2.5, -2.0, -1.5, -1.0, -1.0]
+
+
+@pytest.mark.parametrize(("kwargs", "named"), [
+    ({"start": -6.0, "end": -24.0, "start_step": 100, "end_step": 100}, "end_step"),
+    ({"start": -6.0, "end": -24.0, "start_step": -1, "end_step": 100}, "start_step"),
+    ({"start": -6.0, "end": float("nan"), "start_step": 0, "end_step": 100}, "finite"),
+])
+def test_a_schedule_with_bad_figures_is_refused_by_name(kwargs, named) -> None:
+    with pytest.raises(ValueError, match=named):
+        TargetEntropySchedule(**kwargs)
+
+
+def test_each_update_of_crossq_uses_the_target_of_its_step_and_the_log_shows_it(tmp_path, one_thread) -> None:
+    model = CrossQ("MlpPolicy", "Pendulum-v1", **FAST_CROSSQ)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    seen = _record_targets(model)
+    schedule = TargetEntropySchedule(start=-1.0, end=-4.0, start_step=40, end_step=70)
+    model.learn(80, callback=schedule, log_interval=1)
+    assert [step for step, _ in seen] == list(range(21, 81))  # one update per step after learning_starts
+    for step, target in seen:
+        assert target == schedule.value(step)
+    assert seen[0][1] == -1.0 and seen[-1][1] == -4.0 and model.target_entropy == -4.0
+    assert {round(target, 6) for _, target in seen} >= {-1.0, -2.0, -3.0, -4.0}
+    # logged when the logs are dumped, at an episode's end (Pendulum's are 200 steps, none ended in 80)
+    model.learn(300, callback=TargetEntropySchedule(start=-1.0, end=-4.0, start_step=40, end_step=70),
+                log_interval=1, reset_num_timesteps=False)
+    rows = _read_csv(str(tmp_path / "progress.csv"))
+    assert [float(row["train/target_entropy"]) for row in rows] == [-4.0] * len(rows) and rows
+
+
+def test_the_schedule_equals_setting_the_target_before_each_train_call(one_thread) -> None:
+    """The callback (set after each env step) gives the same run, to the last bit, as changing ``target_entropy``
+    at the top of every ``train`` call, the way the one-off of results/experiments/one_off/entropy_late.py did."""
+    schedule = TargetEntropySchedule(start=-1.0, end=-5.0, start_step=30, end_step=60)
+    by_callback = CrossQ("MlpPolicy", "Pendulum-v1", **FAST_CROSSQ)
+    by_callback.learn(70, callback=schedule)
+    by_hand = CrossQ("MlpPolicy", "Pendulum-v1", **FAST_CROSSQ)
+    train = by_hand.train
+
+    def train_with_target(*args, **kwargs):
+        by_hand.target_entropy = schedule.value(by_hand.num_timesteps)
+        return train(*args, **kwargs)
+
+    by_hand.train = train_with_target
+    by_hand.learn(70)
+    ours, theirs = by_callback.policy.state_dict(), by_hand.policy.state_dict()
+    for key in ours:
+        assert th.equal(ours[key], theirs[key]), key
+    assert th.equal(by_callback.log_ent_coef, by_hand.log_ent_coef)
+    # and against a run without it: the schedule changed the entropy coefficient's updates
+    plain = CrossQ("MlpPolicy", "Pendulum-v1", **FAST_CROSSQ)
+    plain.learn(70)
+    assert not th.equal(plain.log_ent_coef, by_callback.log_ent_coef)
+
+
+def test_a_resumed_run_continues_the_schedule_where_the_steps_are(one_thread) -> None:
+    model = CrossQ("MlpPolicy", "Pendulum-v1", **FAST_CROSSQ)
+    model.learn(40, callback=TargetEntropySchedule(start=-1.0, end=-3.0, start_step=30, end_step=50))
+    assert model.target_entropy == pytest.approx(-2.0)
+    seen = _record_targets(model)
+    model.learn(20, callback=TargetEntropySchedule(start=-1.0, end=-3.0, start_step=30, end_step=50),
+                reset_num_timesteps=False)
+    assert seen[0] == (41, pytest.approx(-2.1)) and seen[-1] == (60, -3.0)
+
+
+@pytest.mark.parametrize("algorithm", ["sac", "sb3_contrib"])
+def test_sac_and_sb3_contribs_crossq_follow_the_schedule_too(algorithm, one_thread) -> None:
+    small = {"learning_starts": 20, "batch_size": 16, "policy_kwargs": {"net_arch": [16, 16]}, "seed": 0}
+    cls = SAC if algorithm == "sac" else sb3_contrib.CrossQ
+    model = cls("MlpPolicy", "Pendulum-v1", **small)
+    seen = _record_targets(model)
+    schedule = TargetEntropySchedule(start=-1.0, end=-2.0, start_step=25, end_step=35)
+    model.learn(40, callback=schedule)
+    assert [target for _, target in seen] == [schedule.value(step) for step, _ in seen]
+    assert model.target_entropy == -2.0
+
+
+@pytest.mark.parametrize("model_kind", ["fixed", "ppo"])
+def test_a_model_without_a_tuned_entropy_coefficient_is_refused(model_kind, one_thread) -> None:
+    if model_kind == "fixed":
+        model = CrossQ("MlpPolicy", "Pendulum-v1", **{**FAST_CROSSQ, "ent_coef": 0.1})
+        named = "fixed entropy coefficient"
+    else:
+        model = PPO("MlpPolicy", "Pendulum-v1", n_steps=64, batch_size=32)
+        named = "PPO"
+    with pytest.raises(ValueError, match=named):
+        model.learn(30, callback=TargetEntropySchedule(start=-1.0, end=-2.0, start_step=0, end_step=10))

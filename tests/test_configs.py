@@ -10,10 +10,13 @@ import pytest
 
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from sb3_crossq_loco import CrossQ
+from sb3_crossq_loco.callbacks import LocomotionMetricsCallback, TargetEntropySchedule
 from sb3_crossq_loco.configs import (
     ZOO_CONFIGS,
     config_path,
+    entry_callbacks,
     json_keywords,
+    load_callbacks,
     load_hyperparams,
     read_config,
     split_entry,
@@ -110,3 +113,41 @@ def test_the_symmetric_config_is_the_papers_with_the_symmetric_actor_and_the_mir
     assert kwargs["symmetric_actor"] is True and "mirror_augmentation" not in kwargs and steps == 20_000
     model = CrossQ("MlpPolicy", gym.make("HoneyBadger-TrackX-JTP-v0", **env_kwargs), **kwargs)
     assert model.actor.mirror is not None and model._mirror is None
+
+
+SCHEDULE = "sb3_crossq_loco.callbacks.TargetEntropySchedule"
+
+
+def test_an_entrys_callbacks_are_built_in_each_of_rl_zoo3s_forms():
+    figures = {"start": -6.0, "end": -24.0, "start_step": 10_000, "end_step": 20_000}
+    assert entry_callbacks({"n_timesteps": 100}) == [] and entry_callbacks({"callback": None}) == []
+    (bare,) = entry_callbacks({"callback": "sb3_crossq_loco.callbacks.LocomotionMetricsCallback"})
+    assert isinstance(bare, LocomotionMetricsCallback)
+    entry = {"callback": [{SCHEDULE: figures}, "sb3_crossq_loco.callbacks.LocomotionMetricsCallback"]}
+    schedule, metrics = entry_callbacks(entry)
+    assert isinstance(schedule, TargetEntropySchedule) and isinstance(metrics, LocomotionMetricsCallback)
+    assert (schedule.start, schedule.end, schedule.start_step, schedule.end_step) == (-6.0, -24.0, 10_000, 20_000)
+    again, _ = entry_callbacks(entry)
+    assert again is not schedule  # new instances for each run (a callback holds its model)
+
+
+@pytest.mark.parametrize(("callback", "named"), [
+    ("sb3_crossq_loco.callbacks.NoSuchCallback", "NoSuchCallback"),
+    ("no_such_module.Callback", "no_such_module"),
+    ([{SCHEDULE: {"start": -6.0}}], "end_step"),
+    ([{SCHEDULE: {"start": -6.0, "end": -24.0, "start_step": 5, "end_step": 5}}], "end_step"),
+])
+def test_a_callback_that_cannot_be_built_is_named(callback, named):
+    with pytest.raises(ValueError, match=named):
+        entry_callbacks({"callback": callback})
+
+
+def test_an_env_without_callbacks_in_the_shipped_config_and_one_with_in_a_file(tmp_path: Path):
+    for env_id in read_config("crossq"):
+        assert load_callbacks(env_id) == []
+    experiment = Path(__file__).resolve().parents[1] / "results" / "experiments" / "crossq_entropy_late.yml"
+    (schedule,) = load_callbacks("HoneyBadger-MaxX-JTP-v0", experiment)
+    assert (schedule.start, schedule.end, schedule.start_step, schedule.end_step) == (-6.0, -24.0, 10_000, 20_000)
+    # the experiment's entry is the shipped one plus the schedule
+    assert load_hyperparams("HoneyBadger-MaxX-JTP-v0", experiment) == load_hyperparams("HoneyBadger-MaxX-JTP-v0")
+    assert load_callbacks("HoneyBadger-MaxX-JTP-v0", experiment, overrides={"callback": None}) == []

@@ -20,6 +20,7 @@ from sb3_crossq_loco import CrossQ
 from sb3_crossq_loco.onrobot import CheckpointManager, OnRobotSession, RealtimePacer, ThreadSafeReplayBuffer
 from sb3_crossq_loco.onrobot import checkpoint as checkpoint_module
 from sb3_crossq_loco.onrobot.cli import main
+from sb3_crossq_loco.onrobot.learner import Learner
 
 REPO = Path(__file__).resolve().parents[1]
 ENV_ID = "HoneyBadger-TrackX-CPG-v0"
@@ -177,6 +178,68 @@ def test_session_checkpoints_and_resumes_with_the_same_buffer_counters_and_model
     assert summary["resumed_from"]["step"] == 300
     np.testing.assert_array_equal(resumed.model.replay_buffer._storage[:300], first.model.replay_buffer._storage[:300])
     assert (tmp_path / "run" / "progress_resume1.csv").is_file()
+
+
+SCHEDULED_CONFIG = """
+HoneyBadger-TrackX-CPG-v0:
+  n_timesteps: 300
+  policy: MlpPolicy
+  target_entropy: -2.0
+  callback:
+    - sb3_crossq_loco.callbacks.TargetEntropySchedule:
+        start: -2.0
+        end: -8.0
+        start_step: 150
+        end_step: 250
+"""
+
+
+def test_a_session_applies_its_configs_entropy_schedule_at_the_step_of_each_update_and_after_a_resume(tmp_path,
+                                                                                                       monkeypatch):
+    """The learner sets the target of the step each update belongs to (update u: step learning_starts + u at UTD 1,
+    as in ``learn``), and a resumed session picks the schedule up from the config again."""
+    config = tmp_path / "scheduled.yml"
+    config.write_text(SCHEDULED_CONFIG)
+    seen = []
+    train = CrossQ.train
+
+    def train_and_note(model, *args, **kwargs):
+        seen.append((model._n_updates + 1, float(model.target_entropy)))
+        return train(model, *args, **kwargs)
+
+    monkeypatch.setattr(CrossQ, "train", train_and_note)  # on the class: a saved model must not carry it
+    first = session(tmp_path, total_steps=200, config_file=config)
+    (schedule,) = first.entropy_schedules
+    assert first.run()["updates"] == 100
+    resumed = OnRobotSession.resume(tmp_path / "run", total_steps=300, console="none", log_formats=("csv",))
+    assert resumed.run()["updates"] == 200
+    assert [update for update, _ in seen] == list(range(1, 201))
+    assert [target for _, target in seen] == [schedule.value(100 + update) for update in range(1, 201)]
+    assert seen[49][1] == -2.0 and seen[99][1] == pytest.approx(-5.0) and seen[-1][1] == -8.0
+
+
+def test_learner_steps_of_updates_are_where_the_updates_fall_due():
+    model = CrossQ("MlpPolicy", gym.make(ENV_ID), **SMALL, n_threads=1)
+    for utd in (1.0, 0.5, 2.0, 0.75):
+        learner = Learner(model, None, utd, learning_starts=100, batch_size=32)  # type: ignore[arg-type]
+        for update in range(1, 40):
+            step = learner.step_of_update(update)
+            assert learner.target(step) >= update > learner.target(step - 1), (utd, update)
+    assert Learner(model, None, 1.0, 100, 32).step_of_update(1) == 101  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(("callback", "hyperparams", "named"), [
+    ("sb3_crossq_loco.callbacks.LocomotionMetricsCallback", {}, "LocomotionMetricsCallback"),
+    (None, {"ent_coef": 0.1}, "fixed entropy coefficient"),
+])
+def test_a_session_refuses_callbacks_it_cannot_run_and_a_schedule_without_tuning(tmp_path, callback, hyperparams,
+                                                                                  named):
+    text = SCHEDULED_CONFIG if callback is None else SCHEDULED_CONFIG.split("  callback:")[0] + (
+        f"  callback: {callback}\n")
+    config = tmp_path / "config.yml"
+    config.write_text(text)
+    with pytest.raises(ValueError, match=named):
+        session(tmp_path, config_file=config, hyperparams={**SMALL, **hyperparams})
 
 
 def test_a_session_from_the_mirror_config_mirrors_with_the_envs_maps_and_resumes_so(tmp_path):

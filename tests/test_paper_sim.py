@@ -7,8 +7,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from honeybadger_gym.constants import STARTUP_STEPS
+from sb3_crossq_loco import CrossQ
 from sb3_crossq_loco.evaluation import evaluate_locomotion
 
 SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "paper_sim.py"
@@ -198,3 +200,26 @@ def test_checkpoint_evaluations_leave_training_as_it_was(tmp_path, load_benchmar
     assert [ended for _, _, ended in drawn[1]] == [True, False]  # the safety stop is marked, the end is the run's
     with pytest.raises(ValueError, match="every > 0"):
         paper_sim.CheckpointEvaluation(env_id, {}, 0, None, 0, 0, 150)
+
+
+def test_a_runs_config_callbacks_train_with_it_and_are_recorded(tmp_path, load_benchmark):
+    """A config entry's ``callback`` key (here a target-entropy schedule) is used in training, as rl_zoo3 uses it."""
+    paper_sim = load_benchmark("paper_sim")
+    env_id, overrides = "HoneyBadger-TrackX-CPG-v0", {"learning_starts": 60, "batch_size": 32}
+    schedule = {"sb3_crossq_loco.callbacks.TargetEntropySchedule":
+                {"start": -2.0, "end": -8.0, "start_step": 60, "end_step": 120}}
+    config = tmp_path / "scheduled.yml"
+    config.write_text(yaml.safe_dump({env_id: {"n_timesteps": 150, "target_entropy": -2.0, "callback": [schedule],
+                                               "policy_kwargs": "dict(net_arch=[32, 32])"}}))
+    scheduled = paper_sim.run(env_id, 0, 150, tmp_path / "scheduled", algo_overrides=overrides, config=config,
+                              models=tmp_path / "models")
+    assert scheduled["config_callback"] == [schedule]
+    assert CrossQ.load(tmp_path / "models" / f"{env_id}_s0.zip").target_entropy == -8.0
+    plain_config = tmp_path / "plain.yml"
+    plain_config.write_text(yaml.safe_dump({env_id: {"n_timesteps": 150, "target_entropy": -2.0,
+                                                     "policy_kwargs": "dict(net_arch=[32, 32])"}}))
+    plain = paper_sim.run(env_id, 0, 150, tmp_path / "plain", algo_overrides=overrides, config=plain_config,
+                          models=tmp_path / "plain_models")
+    assert plain["config_callback"] is None
+    assert CrossQ.load(tmp_path / "plain_models" / f"{env_id}_s0.zip").target_entropy == -2.0
+    assert scheduled["mean_vx"] != plain["mean_vx"]  # the updates differ from step 61 on

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import optuna
 import pytest
+import sb3_contrib
 import yaml
 
 import honeybadger_gym
@@ -49,6 +50,20 @@ def test_plain_rl_zoo3_trains_with_the_config_and_sb3_contribs_crossq(tmp_path):
     run(["-m", "rl_zoo3.train", "--algo", "crossq", "--env", "HoneyBadger-TrackX-JTP-v0", "--gym-packages",
          "honeybadger_gym", "-conf", str(CONFIGS / "crossq.yml"), "-f", "logs", *TINY], cwd=tmp_path)
     assert (tmp_path / "logs/crossq/HoneyBadger-TrackX-JTP-v0_1/HoneyBadger-TrackX-JTP-v0.zip").is_file()
+
+
+def test_a_target_entropy_schedule_in_a_config_trains_through_plain_rl_zoo3(tmp_path):
+    """The ``callback`` key of an entry (rl_zoo3's own) with sb3_crossq_loco's TargetEntropySchedule, read by plain
+    rl_zoo3 training sb3_contrib's CrossQ: the target entropy ends where the schedule ends."""
+    entry = yaml.safe_load((CONFIGS / "crossq.yml").read_text())["HoneyBadger-TrackX-JTP-v0"]
+    entry["callback"] = [{"sb3_crossq_loco.callbacks.TargetEntropySchedule":
+                          {"start": -6.0, "end": -9.0, "start_step": 150, "end_step": 250}}]
+    config = tmp_path / "scheduled.yml"
+    config.write_text(yaml.safe_dump({"HoneyBadger-TrackX-JTP-v0": entry}))
+    run(["-m", "rl_zoo3.train", "--algo", "crossq", "--env", "HoneyBadger-TrackX-JTP-v0", "--gym-packages",
+         "honeybadger_gym", "-conf", str(config), "-f", "logs", *TINY], cwd=tmp_path)
+    model = sb3_contrib.CrossQ.load(tmp_path / "logs/crossq/HoneyBadger-TrackX-JTP-v0_1/HoneyBadger-TrackX-JTP-v0.zip")
+    assert model.target_entropy == -9.0  # -12 (rl_zoo3's "auto" for 12 joints) without the schedule
 
 
 def test_our_command_line_trains_evaluates_plots_and_replays_a_video(tmp_path):

@@ -6,9 +6,10 @@ from pathlib import Path
 from typing import Any
 
 from sb3_crossq_loco import configs
+from sb3_crossq_loco.callbacks import TargetEntropySchedule
 from sb3_crossq_loco.configs import config_entry_id
 
-__all__ = ["config_entry_id", "load_hyperparams"]
+__all__ = ["config_entry_id", "load_entropy_schedules", "load_hyperparams"]
 
 
 def load_hyperparams(
@@ -28,3 +29,26 @@ def load_hyperparams(
     if policy != "MlpPolicy":
         raise ValueError(f"on-robot sessions use CrossQ's MlpPolicy (flat observations), the config says {policy!r}")
     return configs.split_entry(entry)
+
+
+def load_entropy_schedules(
+    env_id: str, config_file: str | Path | None = None, overrides: dict[str, Any] | None = None
+) -> list[TargetEntropySchedule]:
+    """The target-entropy schedules of an env's config entry (its ``callback`` key), which a session's learner
+    applies before each update (:meth:`sb3_crossq_loco.onrobot.learner.Learner.run`). A session runs no other
+    callbacks: it does not train through ``learn``.
+
+    :param env_id: the env id
+    :param config_file: the YAML file (default: the project's ``zoo_configs/crossq.yml``)
+    :param overrides: keys replacing the config's
+    :return: the schedules (empty for an entry without callbacks)
+    :raises ValueError: if the entry names a callback other than
+        :class:`~sb3_crossq_loco.callbacks.TargetEntropySchedule`
+    """
+    callbacks = configs.entry_callbacks(configs.load_entry(env_id, config_file, overrides))
+    others = [type(callback).__name__ for callback in callbacks if not isinstance(callback, TargetEntropySchedule)]
+    if others:
+        raise ValueError(f"on-robot sessions run no SB3 callbacks (they do not train through learn()), and the "
+                         f"config's entry for {env_id} names {', '.join(others)}; only TargetEntropySchedule is "
+                         f"applied (by the learner)")
+    return callbacks  # type: ignore[return-value]

@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import copy
+import math
 import os
 import threading
 import time
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 import torch as th
 
+from sb3_crossq_loco.callbacks import TargetEntropySchedule
 from sb3_crossq_loco.crossq import CrossQ, TensorReplayBuffer
 from sb3_crossq_loco.crossq.policies import Actor
 
@@ -194,10 +197,13 @@ class Learner(threading.Thread):
     :param steps: env steps already collected (when resuming)
     :param nice: niceness added to the learner thread (Linux; ``0`` leaves it): a positive value makes the OS
         prefer the control loop (and the robot's other processes) whenever both want a CPU
+    :param entropy_schedules: target-entropy schedules applied before each update, at the env step the update
+        belongs to (:meth:`step_of_update`, so however far behind the learner is: as ``learn()`` applies them)
     """
 
     def __init__(self, model: CrossQ, acting: ActingActor, utd: float, learning_starts: int, batch_size: int,
-                 steps: int = 0, nice: int = 0) -> None:
+                 steps: int = 0, nice: int = 0,
+                 entropy_schedules: Sequence[TargetEntropySchedule] = ()) -> None:
         super().__init__(name="crossq-learner", daemon=True)
         if utd <= 0:
             raise ValueError(f"the update-to-data ratio must be positive, got {utd}")
@@ -208,6 +214,9 @@ class Learner(threading.Thread):
         self.batch_size = int(batch_size)
         self.steps = int(steps)
         self.nice = int(nice)
+        self.entropy_schedules = tuple(entropy_schedules)
+        for schedule in self.entropy_schedules:
+            schedule.check_model(model)
         self.model_lock = threading.Lock()
         self._cond = threading.Condition()
         self._stopping = False
@@ -232,6 +241,14 @@ class Learner(threading.Thread):
         """
         steps = self.steps if steps is None else steps
         return max(0, int(self.utd * (steps - self.learning_starts) + 1e-9))
+
+    def step_of_update(self, update: int) -> int:
+        """The env step an update belongs to: the first step after which it is owed (:meth:`target`).
+
+        :param update: the update's number (1 for the first)
+        :return: ``learning_starts + ceil(update / utd)``
+        """
+        return self.learning_starts + math.ceil((update - 1e-9) / self.utd)
 
     def achieved_utd(self) -> float:
         """Achieved update-to-data ratio: ``updates / (steps - learning_starts)`` (0 before learning starts)."""
@@ -289,6 +306,8 @@ class Learner(threading.Thread):
                         return
                 start = time.perf_counter()
                 with self.model_lock:
+                    for schedule in self.entropy_schedules:
+                        schedule.apply(model, self.step_of_update(self.updates + 1))
                     model.train(gradient_steps=1, batch_size=self.batch_size)
                 self.update_time += time.perf_counter() - start
                 self.acting.sync()

@@ -25,7 +25,7 @@ import honeybadger_gym  # noqa: F401  (registers the envs)
 from honeybadger_gym import constants as C
 from sb3_crossq_loco.crossq import CrossQ
 from sb3_crossq_loco.onrobot.checkpoint import Checkpoint, CheckpointError, CheckpointManager, atomic_write
-from sb3_crossq_loco.onrobot.config import load_hyperparams
+from sb3_crossq_loco.onrobot.config import load_entropy_schedules, load_hyperparams
 from sb3_crossq_loco.onrobot.console import Console, make_console
 from sb3_crossq_loco.onrobot.learner import ActingActor, Learner, ThreadSafeReplayBuffer, renice_thread
 from sb3_crossq_loco.onrobot.pacing import RealtimePacer
@@ -118,7 +118,10 @@ class OnRobotSession:
     :param log_dir: run directory (default: ``logs/onrobot/<env_id>_<n>``, the next free ``n``)
     :param hyperparams: CrossQ keywords replacing the config's (rl_zoo3 names)
     :param env_kwargs: env keywords added to the config's
-    :param config_file: rl_zoo3 config (default: the project's ``zoo_configs/crossq.yml``)
+    :param config_file: rl_zoo3 config (default: the project's ``zoo_configs/crossq.yml``); of its entry's
+        ``callback`` key, a session applies the target-entropy schedules
+        (:class:`~sb3_crossq_loco.callbacks.TargetEntropySchedule`, before each update at the step it belongs to)
+        and refuses any other callback
     :param realtime: pace a sim env at 40 Hz wall-clock (a rehearsal of the robot's timing)
     :param utd: update-to-data ratio (default: the config's ``gradient_steps / train_freq``)
     :param checkpoint_every: env steps between checkpoints
@@ -174,6 +177,8 @@ class OnRobotSession:
         if env is None:
             _check_env_id(env_id)
         crossq_kwargs, config_env_kwargs, n_timesteps = load_hyperparams(env_id, config_file, hyperparams)
+        #: the config entry's target-entropy schedules, which the learner applies (the only callbacks a session runs)
+        self.entropy_schedules = load_entropy_schedules(env_id, config_file, hyperparams)
         self.env_id = env_id
         self.env_kwargs = {**config_env_kwargs, **(env_kwargs or {})}
         self.hyperparams = dict(hyperparams or {})
@@ -291,6 +296,8 @@ class OnRobotSession:
         model = self.model
         if not isinstance(model.replay_buffer, ThreadSafeReplayBuffer):
             raise TypeError(f"the session needs a ThreadSafeReplayBuffer, the model has {type(model.replay_buffer)}")
+        for schedule in self.entropy_schedules:  # a fixed entropy coefficient is refused before the robot moves
+            schedule.check_model(model)
         th.set_num_threads(1)
         suffix = "" if self.resumed_from is None else f"_resume{self._segment_number()}"
         self.logger = Logger(str(self.log_dir), [make_output_format(f, str(self.log_dir), suffix) for f in log_formats])
@@ -419,7 +426,8 @@ class OnRobotSession:
         self._start_time = time.monotonic()
         model = self.model
         self.learner = Learner(model, self.acting, self.utd, model.learning_starts, model.batch_size,
-                               self.counters["steps"], nice=C.ONROBOT_LEARNER_NICE)
+                               self.counters["steps"], nice=C.ONROBOT_LEARNER_NICE,
+                               entropy_schedules=self.entropy_schedules)
         self._writer = _CheckpointWriter(self)
         console = self._console = make_console(self.console_mode, self.status, self.status_every)
         error: BaseException | None = None
