@@ -178,10 +178,17 @@ def entry_callbacks(entry: dict[str, Any]) -> list[BaseCallback]:
     """
     from rl_zoo3.utils import get_callback_list  # rl_zoo3 is slow to import; only entries with callbacks need it
 
+    callback = entry.get("callback")
     try:
-        return get_callback_list({"callback": entry.get("callback")})
-    except (ImportError, AttributeError, TypeError, AssertionError) as error:
-        raise ValueError(f"the config's callback entry {entry.get('callback')!r} cannot be built: {error}") from error
+        callbacks = get_callback_list({"callback": callback})
+    except (ImportError, AttributeError, TypeError, ValueError, AssertionError) as error:
+        raise ValueError(f"the config's callback entry {callback!r} cannot be built (a class is named by its module "
+                         f"path, e.g. sb3_crossq_loco.callbacks.TargetEntropySchedule): {error}") from error
+    others = [type(built).__name__ for built in callbacks if not isinstance(built, BaseCallback)]
+    if others:
+        raise ValueError(f"the config's callback entry {callback!r} names {', '.join(others)}, which is no SB3 "
+                         f"BaseCallback")
+    return callbacks
 
 
 def load_callbacks(

@@ -209,20 +209,21 @@ def test_a_schedule_with_bad_figures_is_refused_by_name(kwargs, named) -> None:
 
 def test_each_update_of_crossq_uses_the_target_of_its_step_and_the_log_shows_it(tmp_path, one_thread) -> None:
     model = CrossQ("MlpPolicy", "Pendulum-v1", **FAST_CROSSQ)
-    model.set_logger(configure(str(tmp_path), ["csv"]))
     seen = _record_targets(model)
     schedule = TargetEntropySchedule(start=-1.0, end=-4.0, start_step=40, end_step=70)
-    model.learn(80, callback=schedule, log_interval=1)
+    model.learn(80, callback=schedule)
     assert [step for step, _ in seen] == list(range(21, 81))  # one update per step after learning_starts
     for step, target in seen:
         assert target == schedule.value(step)
     assert seen[0][1] == -1.0 and seen[-1][1] == -4.0 and model.target_entropy == -4.0
     assert {round(target, 6) for _, target in seen} >= {-1.0, -2.0, -3.0, -4.0}
-    # logged when the logs are dumped, at an episode's end (Pendulum's are 200 steps, none ended in 80)
-    model.learn(300, callback=TargetEntropySchedule(start=-1.0, end=-4.0, start_step=40, end_step=70),
-                log_interval=1, reset_num_timesteps=False)
+    # logged when the logs are dumped, at an episode's end (Pendulum's are 200 steps): mid-ramp, then at its end
+    logged = CrossQ("MlpPolicy", "Pendulum-v1", **FAST_CROSSQ)
+    logged.set_logger(configure(str(tmp_path), ["csv"]))
+    logged.learn(400, callback=TargetEntropySchedule(start=-1.0, end=-4.0, start_step=150, end_step=350),
+                 log_interval=1)
     rows = _read_csv(str(tmp_path / "progress.csv"))
-    assert [float(row["train/target_entropy"]) for row in rows] == [-4.0] * len(rows) and rows
+    assert [float(row["train/target_entropy"]) for row in rows] == [-1.75, -4.0]  # steps 200 and 400
 
 
 def test_the_schedule_equals_setting_the_target_before_each_train_call(one_thread) -> None:

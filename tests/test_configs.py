@@ -135,6 +135,8 @@ def test_an_entrys_callbacks_are_built_in_each_of_rl_zoo3s_forms():
     ("sb3_crossq_loco.callbacks.NoSuchCallback", "NoSuchCallback"),
     ("no_such_module.Callback", "no_such_module"),
     ([{SCHEDULE: {"start": -6.0}}], "end_step"),
+    ("TargetEntropySchedule", "module path"),
+    ("collections.OrderedDict", "OrderedDict, which is no SB3 BaseCallback"),
     ([{SCHEDULE: {"start": -6.0, "end": -24.0, "start_step": 5, "end_step": 5}}], "end_step"),
 ])
 def test_a_callback_that_cannot_be_built_is_named(callback, named):

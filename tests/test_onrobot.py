@@ -20,7 +20,6 @@ from sb3_crossq_loco import CrossQ
 from sb3_crossq_loco.onrobot import CheckpointManager, OnRobotSession, RealtimePacer, ThreadSafeReplayBuffer
 from sb3_crossq_loco.onrobot import checkpoint as checkpoint_module
 from sb3_crossq_loco.onrobot.cli import main
-from sb3_crossq_loco.onrobot.learner import Learner
 
 REPO = Path(__file__).resolve().parents[1]
 ENV_ID = "HoneyBadger-TrackX-CPG-v0"
@@ -196,8 +195,9 @@ HoneyBadger-TrackX-CPG-v0:
 
 def test_a_session_applies_its_configs_entropy_schedule_at_the_step_of_each_update_and_after_a_resume(tmp_path,
                                                                                                        monkeypatch):
-    """The learner sets the target of the step each update belongs to (update u: step learning_starts + u at UTD 1,
-    as in ``learn``), and a resumed session picks the schedule up from the config again."""
+    """The learner sets the target of the steps collected so far, which in an unpaced rehearsal (lock-step) is the
+    step each update belongs to (update u: step learning_starts + u at UTD 1, as in ``learn``), and a resumed session
+    picks the schedule up from the config again."""
     config = tmp_path / "scheduled.yml"
     config.write_text(SCHEDULED_CONFIG)
     seen = []
@@ -216,16 +216,6 @@ def test_a_session_applies_its_configs_entropy_schedule_at_the_step_of_each_upda
     assert [update for update, _ in seen] == list(range(1, 201))
     assert [target for _, target in seen] == [schedule.value(100 + update) for update in range(1, 201)]
     assert seen[49][1] == -2.0 and seen[99][1] == pytest.approx(-5.0) and seen[-1][1] == -8.0
-
-
-def test_learner_steps_of_updates_are_where_the_updates_fall_due():
-    model = CrossQ("MlpPolicy", gym.make(ENV_ID), **SMALL, n_threads=1)
-    for utd in (1.0, 0.5, 2.0, 0.75):
-        learner = Learner(model, None, utd, learning_starts=100, batch_size=32)  # type: ignore[arg-type]
-        for update in range(1, 40):
-            step = learner.step_of_update(update)
-            assert learner.target(step) >= update > learner.target(step - 1), (utd, update)
-    assert Learner(model, None, 1.0, 100, 32).step_of_update(1) == 101  # type: ignore[arg-type]
 
 
 @pytest.mark.parametrize(("callback", "hyperparams", "named"), [

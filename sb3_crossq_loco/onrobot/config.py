@@ -35,8 +35,8 @@ def load_entropy_schedules(
     env_id: str, config_file: str | Path | None = None, overrides: dict[str, Any] | None = None
 ) -> list[TargetEntropySchedule]:
     """The target-entropy schedules of an env's config entry (its ``callback`` key), which a session's learner
-    applies before each update (:meth:`sb3_crossq_loco.onrobot.learner.Learner.run`). A session runs no other
-    callbacks: it does not train through ``learn``.
+    applies before each update, at the env steps collected so far (:class:`sb3_crossq_loco.onrobot.learner.Learner`).
+    A session runs no other callbacks: it does not train through ``learn``.
 
     :param env_id: the env id
     :param config_file: the YAML file (default: the project's ``zoo_configs/crossq.yml``)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import copy
-import math
 import os
 import threading
 import time
@@ -197,8 +196,9 @@ class Learner(threading.Thread):
     :param steps: env steps already collected (when resuming)
     :param nice: niceness added to the learner thread (Linux; ``0`` leaves it): a positive value makes the OS
         prefer the control loop (and the robot's other processes) whenever both want a CPU
-    :param entropy_schedules: target-entropy schedules applied before each update, at the env step the update
-        belongs to (:meth:`step_of_update`, so however far behind the learner is: as ``learn()`` applies them)
+    :param entropy_schedules: target-entropy schedules applied before each update, at the env steps collected so
+        far (in an unpaced rehearsal, which runs in lock-step, that is the step the update belongs to, as in
+        ``learn()``; a learner that fell behind the robot uses the robot's step)
     """
 
     def __init__(self, model: CrossQ, acting: ActingActor, utd: float, learning_starts: int, batch_size: int,
@@ -241,14 +241,6 @@ class Learner(threading.Thread):
         """
         steps = self.steps if steps is None else steps
         return max(0, int(self.utd * (steps - self.learning_starts) + 1e-9))
-
-    def step_of_update(self, update: int) -> int:
-        """The env step an update belongs to: the first step after which it is owed (:meth:`target`).
-
-        :param update: the update's number (1 for the first)
-        :return: ``learning_starts + ceil(update / utd)``
-        """
-        return self.learning_starts + math.ceil((update - 1e-9) / self.utd)
 
     def achieved_utd(self) -> float:
         """Achieved update-to-data ratio: ``updates / (steps - learning_starts)`` (0 before learning starts)."""
@@ -307,7 +299,7 @@ class Learner(threading.Thread):
                 start = time.perf_counter()
                 with self.model_lock:
                     for schedule in self.entropy_schedules:
-                        schedule.apply(model, self.step_of_update(self.updates + 1))
+                        schedule.apply(model, self.steps)
                     model.train(gradient_steps=1, batch_size=self.batch_size)
                 self.update_time += time.perf_counter() - start
                 self.acting.sync()

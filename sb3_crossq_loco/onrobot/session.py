@@ -120,8 +120,8 @@ class OnRobotSession:
     :param env_kwargs: env keywords added to the config's
     :param config_file: rl_zoo3 config (default: the project's ``zoo_configs/crossq.yml``); of its entry's
         ``callback`` key, a session applies the target-entropy schedules
-        (:class:`~sb3_crossq_loco.callbacks.TargetEntropySchedule`, before each update at the step it belongs to)
-        and refuses any other callback
+        (:class:`~sb3_crossq_loco.callbacks.TargetEntropySchedule`, before each update, at the steps collected so
+        far) and refuses any other callback
     :param realtime: pace a sim env at 40 Hz wall-clock (a rehearsal of the robot's timing)
     :param utd: update-to-data ratio (default: the config's ``gradient_steps / train_freq``)
     :param checkpoint_every: env steps between checkpoints
