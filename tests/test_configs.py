@@ -144,12 +144,18 @@ def test_a_callback_that_cannot_be_built_is_named(callback, named):
         entry_callbacks({"callback": callback})
 
 
-def test_an_env_without_callbacks_in_the_shipped_config_and_one_with_in_a_file(tmp_path: Path):
-    for env_id in read_config("crossq"):
-        assert load_callbacks(env_id) == []
-    experiment = Path(__file__).resolve().parents[1] / "results" / "experiments" / "crossq_entropy_late.yml"
-    (schedule,) = load_callbacks("HoneyBadger-MaxX-JTP-v0", experiment)
-    assert (schedule.start, schedule.end, schedule.start_step, schedule.end_step) == (-6.0, -24.0, 10_000, 20_000)
-    # the experiment's entry is the shipped one plus the schedule
-    assert load_hyperparams("HoneyBadger-MaxX-JTP-v0", experiment) == load_hyperparams("HoneyBadger-MaxX-JTP-v0")
-    assert load_callbacks("HoneyBadger-MaxX-JTP-v0", experiment, overrides={"callback": None}) == []
+def test_only_maxx_jtp_lowers_its_target_entropy_late_in_the_shipped_config_and_the_experiments_are_it():
+    config = read_config("crossq")
+    for env_id in config:
+        assert (load_callbacks(env_id) != []) == (env_id == "HoneyBadger-MaxX-JTP-v0"), env_id
+    (schedule,) = load_callbacks("HoneyBadger-MaxX-JTP-v0")
+    assert (schedule.start, schedule.end, schedule.start_step, schedule.end_step) == (-6.0, -15.0, 10_000, 20_000)
+    assert load_hyperparams("HoneyBadger-MaxX-JTP-v0")[0]["target_entropy"] == schedule.start  # no jump at step 0
+    # the experiments' files: the shipped entry with their schedule (the table's runs were made from the -15 one)
+    experiments = Path(__file__).resolve().parents[1] / "results" / "experiments"
+    for name, end in (("crossq_entropy_late.yml", -24.0), ("crossq_entropy_late-15.yml", -15.0)):
+        (theirs,) = load_callbacks("HoneyBadger-MaxX-JTP-v0", experiments / name)
+        assert (theirs.start, theirs.end, theirs.start_step, theirs.end_step) == (-6.0, end, 10_000, 20_000)
+        assert load_hyperparams("HoneyBadger-MaxX-JTP-v0", experiments / name) == load_hyperparams(
+            "HoneyBadger-MaxX-JTP-v0")
+    assert load_callbacks("HoneyBadger-MaxX-JTP-v0", overrides={"callback": None}) == []

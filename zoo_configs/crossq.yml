@@ -34,7 +34,9 @@ crossq-honeybadger: &crossq
 
 HoneyBadger-TrackX-JTP-v0: *crossq
 HoneyBadger-TrackX-CPG-v0: *crossq
-HoneyBadger-MaxX-JTP-v0: &release_figures
+
+# The released experiments' two CrossQ figures, which MaxX-JTP and both TrackXY entries take.
+release-figures: &release_figures
   <<: *crossq
   # The released experiments' two figures together (2026-12-17, 10 seeds): a target entropy of -6.0
   # (half the action dimension; SB3's default is -12) and batch renormalisation in actor and critic
@@ -44,10 +46,25 @@ HoneyBadger-MaxX-JTP-v0: &release_figures
   # 1.27 with them against 1.19, and 40.5 falls in training against 54. No seed of 20 reaches 1.5.
   target_entropy: -6.0
   policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]), renorm_warmup_steps=1000)"
+
+HoneyBadger-MaxX-JTP-v0:
+  <<: *release_figures
+  # The target entropy lowered over the second half of training (2026-12-18, results/sim_results.md,
+  # "Found on 2026-12-18, evening"): -6 up to step 10,000, where the gait is found, then linearly to -15
+  # at 20,000, so the temperature lets the actor's mean move out to the action box's edge. 20 seeds:
+  # median 1.39 m/s against 1.34 (seeds 10 to 19: 1.39 against 1.27), faster in 15 of 20, 4 seeds at
+  # 1.5 or more against none; a lower end, -24, fell in 6 seeds' eval episodes against 2 here.
+  # Needs sb3_crossq_loco installed (for plain rl_zoo3 too); sb3-contrib's CrossQ follows it as well.
+  callback:
+    - sb3_crossq_loco.callbacks.TargetEntropySchedule:
+        start: -6.0
+        end: -15.0
+        start_step: 10000
+        end_step: 20000
 HoneyBadger-MaxX-CPG-v0: *crossq
 
 HoneyBadger-TrackXY-JTP-v0:
-  # MaxX-JTP's entry, so its two figures (2026-12-17, 4 seeds): mean tracking error 0.40, 0.39, 0.44, 0.41
+  # MaxX-JTP's two figures (2026-12-17, 4 seeds): mean tracking error 0.40, 0.39, 0.44, 0.41
   # with them against 0.44, 0.51, 0.50, 0.44 without; every seed opens bins and tracks backward, three a second
   # direction; 10 to 15 falls in training against 12 to 27. It still stands for five or six of the eight.
   <<: *release_figures
@@ -57,7 +74,7 @@ HoneyBadger-TrackXY-JTP-v0:
     curriculum: true  # the paper's JTP fails at the omnidirectional task without its curriculum
 
 HoneyBadger-TrackXY-CPG-v0:
-  # MaxX-JTP's entry, so its two figures (2026-12-17, 4 seeds): mean tracking error 0.26, 0.28, 0.23,
+  # MaxX-JTP's two figures (2026-12-17, 4 seeds): mean tracking error 0.26, 0.28, 0.23,
   # 0.25 with them against 0.33, 0.34, 0.26, 0.27 without, and 33 to 49 falls in training against 46 to 81.
   <<: *release_figures
   n_timesteps: 50000
