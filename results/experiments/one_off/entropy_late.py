@@ -6,7 +6,9 @@ checkout of commit 6f780b6 or later (results/sim_results.md, "Found on 2026-12-1
     TE_FROM=10000 TE_END=-24 PYTHONPATH=. python results/experiments/one_off/entropy_late.py \
         --envs HoneyBadger-MaxX-JTP-v0 --seeds 6 --out /tmp/entropy_late
 
-Not a CrossQ option (yet): it patches ``CrossQ.train`` to set ``target_entropy`` before each update.
+It patches ``CrossQ.train`` to set ``target_entropy`` before each update. Since the evening of 2026-12-18 the same
+schedule is ``sb3_crossq_loco.callbacks.TargetEntropySchedule``, which gives the same runs to the last bit
+(``results/experiments/crossq_entropy_late.yml``; ``tests/test_callbacks.py``).
 """
 
 import os
