@@ -41,7 +41,7 @@ from stable_baselines3.common.monitor import Monitor
 import honeybadger_gym
 from honeybadger_gym.constants import MAX_EPISODE_STEPS
 from sb3_crossq_loco import CrossQ
-from sb3_crossq_loco.configs import entry_callbacks, json_keywords, load_entry, load_hyperparams
+from sb3_crossq_loco.configs import entry_callbacks, json_keywords, load_entry, split_entry
 from sb3_crossq_loco.evaluation import (
     compass,
     evaluate_locomotion,
@@ -197,7 +197,8 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
     :param eval_from: the first step so evaluated; None: half the training length.
     :return: the run's summary (evaluation, training falls and safety triggers, wall-clock time).
     """
-    kwargs, env_kwargs, config_steps = load_hyperparams(env_id, config)
+    entry = load_entry(env_id, config)
+    kwargs, env_kwargs, config_steps = split_entry(entry)
     env_kwargs.update(env_overrides or {})
     kwargs = merge_algo_kwargs(kwargs, algo_overrides)
     if learning_starts is not None:
@@ -214,8 +215,7 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
     if eval_every is not None:
         checkpoints = CheckpointEvaluation(env_id, eval_kwargs, 10_000 + seed, commands, eval_every,
                                            total // 2 if eval_from is None else eval_from, total)
-    config_callback = load_entry(env_id, config).get("callback")  # as the config writes it, for the run file
-    callbacks = [*entry_callbacks({"callback": config_callback}), *([checkpoints] if checkpoints else [])]
+    callbacks = [*entry_callbacks(entry), *([checkpoints] if checkpoints else [])]  # the entry's, then ours
     start = time.perf_counter()
     model.learn(total, callback=callbacks)
     seconds = time.perf_counter() - start - (checkpoints.seconds if checkpoints else 0.0)
@@ -226,7 +226,7 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
     episodes = read_monitor(f"{monitor}.monitor.csv")
     summary = evaluate_locomotion(model, env_id, seed=10_000 + seed, env_kwargs=eval_kwargs, commands=commands)
     summary.update(seed=seed, config=str(config), env_overrides=env_overrides or {},
-                   algo_overrides=algo_overrides or {}, config_callback=config_callback,
+                   algo_overrides=algo_overrides or {}, config_callback=entry.get("callback"),
                    train_steps=total,
                    train_seconds=seconds, compiled_updates=bool(getattr(model, "_compiled", False)),
                    code=code,
