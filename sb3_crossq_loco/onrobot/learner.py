@@ -214,9 +214,7 @@ class Learner(threading.Thread):
         self.batch_size = int(batch_size)
         self.steps = int(steps)
         self.nice = int(nice)
-        self.entropy_schedules = tuple(entropy_schedules)
-        for schedule in self.entropy_schedules:
-            schedule.check_model(model)
+        self.entropy_schedules = tuple(entropy_schedules)  # (the session checks the model tunes its entropy)
         self.model_lock = threading.Lock()
         self._cond = threading.Condition()
         self._stopping = False
