@@ -283,3 +283,11 @@ def test_a_model_without_a_tuned_entropy_coefficient_is_refused(model_kind, one_
         named = "PPO"
     with pytest.raises(ValueError, match=named):
         model.learn(30, callback=TargetEntropySchedule(start=-1.0, end=-2.0, start_step=0, end_step=10))
+
+
+def test_verbose_prints_where_the_change_begins_and_ends(capsys, one_thread) -> None:
+    model = CrossQ("MlpPolicy", "Pendulum-v1", **FAST_CROSSQ)
+    model.learn(60, callback=TargetEntropySchedule(start=-1.0, end=-2.0, start_step=30, end_step=50, verbose=1))
+    lines = [line for line in capsys.readouterr().out.splitlines() if "target entropy" in line]
+    assert lines == ["step 31: the target entropy moves from -1.0 to -2.0",
+                     "step 50: the target entropy has reached -2.0"]
