@@ -142,7 +142,7 @@ def orientation(quat: np.ndarray) -> tuple[float, float, np.ndarray]:
 
 
 def make_controller(control: str, control_dt: float, action_filter: str = "one_euro",
-                    action_filter_kwargs: Mapping[str, float] | None = None,
+                    action_filter_kwargs: Mapping[str, float | str] | None = None,
                     jtp_action_scale: tuple[float, ...] = C.JTP_ACTION_SCALE,
                     cpg_frequency: float = C.CPG_FREQUENCY, cpg_foot_height: float = C.CPG_FOOT_HEIGHT,
                     cpg_offset_bound: tuple[float, ...] | None = None, task: str = "track_x",

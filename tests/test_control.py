@@ -80,6 +80,33 @@ def test_filters_reset_and_make_filter_validates():
         OneEuroFilter(DT, mincutoff=-1)
 
 
+@pytest.mark.parametrize("name, kwargs", [("one_euro", {}), ("one_euro", {"beta": 0.0}), ("low_pass", {"cutoff": 2.5})])
+def test_a_filter_started_at_zero_smooths_the_first_samples_as_if_it_had_been_fed_zeros(name, kwargs):
+    rng = np.random.default_rng(1)
+    xs = rng.uniform(-1, 1, size=(20, 12))
+    started = make_filter(name, DT, start="zero", **kwargs)
+    fed = make_filter(name, DT, **kwargs)
+    for _ in range(2):  # and again after a reset
+        started.reset()
+        fed.reset()
+        fed(np.zeros(12))  # a filter that saw the zero action first (at rest: its derivative is zero)
+        for x in xs:
+            np.testing.assert_allclose(started(x), fed(x), atol=1e-12)
+
+
+def test_one_euro_started_at_zero_ramps_a_jump_from_rest_over_a_few_steps():
+    f = OneEuroFilter(DT, start="zero")
+    ys = [f(np.ones(1))[0] for _ in range(6)]
+    # the paper's figures at 40 Hz: half of a full-scale jump at the first sample, 0.8 at the third, rising
+    assert ys[0] == pytest.approx(0.496, abs=1e-3) and ys[2] == pytest.approx(0.816, abs=1e-3)
+    assert all(a < b < 1.0 for a, b in zip(ys, ys[1:]))
+    assert OneEuroFilter(DT)(np.ones(1))[0] == 1.0  # the default: the first sample passes
+    with pytest.raises(ValueError, match="unknown filter start 'rest'"):
+        make_filter("low_pass", DT, start="rest")
+    with pytest.raises(ValueError, match="takes no keywords"):
+        make_filter("none", DT, start="zero")
+
+
 # ------------------------------------------------------------------------------------------ JTP
 def test_jtp_targets_are_nominal_plus_phi_times_action():
     jtp = JTPController(NoFilter())

@@ -1,8 +1,9 @@
 """Action filters: the One-Euro filter (the paper's default), a first-order low-pass, and none.
 
-All filters work on a vector (one channel per action dimension) at a fixed sample rate, keep their
-state between calls, and start from the first sample they see after :meth:`reset` (no transient
-from zero).
+All filters work on a vector (one channel per action dimension) at a fixed sample rate and keep their
+state between calls. After :meth:`reset` they start, by default, from the first sample they see (it passes
+unchanged, no transient from zero); with ``start="zero"`` they start from the zero action instead, so the
+first samples of an episode are smoothed from it (:data:`FILTER_STARTS`).
 """
 
 from __future__ import annotations
@@ -26,6 +27,19 @@ def smoothing_factor(cutoff_hz: np.ndarray | float, dt: float) -> np.ndarray | f
     return 1.0 / (1.0 + tau / dt)
 
 
+#: Where a filter starts after :meth:`reset`: ``"first"``, the first sample passes unchanged (the default), or
+#: ``"zero"``, the filter's state starts at the zero action (at rest, the derivative zero too). The zero action is
+#: what the robot stands in when an episode starts (JTP: the nominal pose; CPG: the bare trot), and the previous
+#: action the observation reports then.
+FILTER_STARTS: tuple[str, ...] = ("first", "zero")
+
+
+def _check_start(start: str) -> str:
+    if start not in FILTER_STARTS:
+        raise ValueError(f"unknown filter start {start!r}; choose one of {list(FILTER_STARTS)}")
+    return start
+
+
 class NoFilter:
     """The identity: actions pass unchanged."""
 
@@ -42,23 +56,28 @@ class LowPassFilter:
 
     :param dt: sample period (s), 1 / policy frequency.
     :param cutoff: cut-off frequency (Hz); the paper's table gives 0.4.
+    :param start: where the filter starts after :meth:`reset`, one of :data:`FILTER_STARTS`.
     """
 
-    def __init__(self, dt: float, cutoff: float = C.LOW_PASS_CUTOFF) -> None:
+    def __init__(self, dt: float, cutoff: float = C.LOW_PASS_CUTOFF, start: str = "first") -> None:
         if dt <= 0 or cutoff <= 0:
             raise ValueError(f"low-pass filter needs dt > 0 and cutoff > 0, got dt={dt}, cutoff={cutoff}")
-        self.dt, self.cutoff = dt, cutoff
+        self.dt, self.cutoff, self.start = dt, cutoff, _check_start(start)
         self.alpha = float(smoothing_factor(cutoff, dt))
         self._y: np.ndarray | None = None
 
     def reset(self) -> None:
-        """Forget the state: the next sample passes unchanged."""
+        """Forget the state: the next sample passes unchanged, or with ``start="zero"`` is smoothed from zero."""
         self._y = None
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """:param x: the raw sample. :return: the filtered sample."""
         x = np.asarray(x, dtype=float)
-        self._y = x.copy() if self._y is None else self._y + self.alpha * (x - self._y)
+        if self._y is None and self.start == "first":
+            self._y = x.copy()
+        else:
+            y = np.zeros_like(x) if self._y is None else self._y
+            self._y = y + self.alpha * (x - y)
         return self._y.copy()
 
 
@@ -72,14 +91,18 @@ class OneEuroFilter:
     :param mincutoff: minimum cut-off frequency (Hz); the paper: 2.5.
     :param beta: speed coefficient (s); the paper: 0.1.
     :param dcutoff: cut-off of the derivative's low-pass (Hz); the paper: 100.
+    :param start: where the filter starts after :meth:`reset`, one of :data:`FILTER_STARTS`. With ``"zero"`` a
+        jump from rest to full scale reaches half of it at the first sample and about 0.8 at the third (the
+        paper's figures at 40 Hz).
     """
 
     def __init__(self, dt: float, mincutoff: float = C.ONE_EURO_MINCUTOFF, beta: float = C.ONE_EURO_BETA,
-                 dcutoff: float = C.ONE_EURO_DCUTOFF) -> None:
+                 dcutoff: float = C.ONE_EURO_DCUTOFF, start: str = "first") -> None:
         if dt <= 0 or mincutoff <= 0 or dcutoff <= 0 or beta < 0:
             raise ValueError(f"One-Euro filter needs dt, mincutoff, dcutoff > 0 and beta >= 0, got dt={dt}, "
                              f"mincutoff={mincutoff}, beta={beta}, dcutoff={dcutoff}")
         self.dt, self.mincutoff, self.beta, self.dcutoff = dt, mincutoff, beta, dcutoff
+        self.start = _check_start(start)
         self._alpha_d = float(smoothing_factor(dcutoff, dt))
         k = 2.0 * math.pi * dt
         self._inv_dt, self._k_beta, self._k_mincutoff = 1.0 / dt, k * beta, k * mincutoff
@@ -87,7 +110,7 @@ class OneEuroFilter:
         self._dx: np.ndarray | None = None
 
     def reset(self) -> None:
-        """Forget the state: the next sample passes unchanged."""
+        """Forget the state: the next sample passes unchanged, or with ``start="zero"`` is smoothed from rest."""
         self._x = None
         self._dx = None
 
@@ -95,8 +118,11 @@ class OneEuroFilter:
         """:param x: the raw sample. :return: the filtered sample."""
         x = np.asarray(x, dtype=float)
         if self._x is None:
-            self._x, self._dx = x.copy(), np.zeros_like(x)
-            return x.copy()
+            self._dx = np.zeros_like(x)
+            if self.start == "first":
+                self._x = x.copy()
+                return x.copy()
+            self._x = np.zeros_like(x)
         # alpha(f_c) = k f_c / (k f_c + 1) with k = 2 pi dt: smoothing_factor() with fewer operations.
         step = x - self._x
         self._dx += self._alpha_d * (step * self._inv_dt - self._dx)
@@ -116,7 +142,7 @@ def make_filter(name: str, dt: float, **kwargs: Any) -> OneEuroFilter | LowPassF
 
     :param name: ``"one_euro"``, ``"low_pass"`` or ``"none"``.
     :param dt: sample period (s).
-    :param kwargs: the filter's own keywords (``mincutoff``, ``beta``, ``dcutoff``; ``cutoff``).
+    :param kwargs: the filter's own keywords (``mincutoff``, ``beta``, ``dcutoff``; ``cutoff``; both: ``start``).
     :return: the filter.
     """
     if name not in FILTERS:

@@ -75,7 +75,8 @@ class HoneyBadgerRealEnv(gym.Env):
     :param kd: damping sent in ``"pd"`` mode (N m s / rad).
     :param damping_kd: the damping mode's gain (N m s / rad).
     :param action_filter: ``"one_euro"``, ``"low_pass"`` or ``"none"``.
-    :param action_filter_kwargs: the filter's keywords.
+    :param action_filter_kwargs: the filter's keywords, as the simulated env's (``start="zero"`` smooths the first
+        actions of an episode from the standing pose).
     :param jtp_action_scale: JTP's phi per leg joint (rad).
     :param cpg_frequency: the trot's frequency (Hz; the paper's robot used 1.75).
     :param cpg_foot_height: the trot's maximum foot height h (m).
@@ -131,7 +132,7 @@ class HoneyBadgerRealEnv(gym.Env):
         kd: float = C.KD,
         damping_kd: float = C.DAMPING_KD,
         action_filter: str = "one_euro",
-        action_filter_kwargs: dict[str, float] | None = None,
+        action_filter_kwargs: dict[str, float | str] | None = None,
         jtp_action_scale: Sequence[float] = C.JTP_ACTION_SCALE,
         cpg_frequency: float = C.CPG_FREQUENCY_ROBOT,
         cpg_foot_height: float = C.CPG_FOOT_HEIGHT,

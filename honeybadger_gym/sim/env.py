@@ -74,7 +74,8 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
     :param torque_limit: motor torque limit (N m).
     :param action_filter: ``"one_euro"`` (the paper's), ``"low_pass"`` or ``"none"``.
     :param action_filter_kwargs: the filter's keywords (One-Euro: ``mincutoff``, ``beta``, ``dcutoff``;
-        low-pass: ``cutoff``).
+        low-pass: ``cutoff``; both: ``start``, ``"first"`` or ``"zero"``, where the filter starts each episode,
+        :data:`~honeybadger_gym.control.filters.FILTER_STARTS`).
     :param jtp_action_scale: JTP's phi for (j0, j1, j2) (rad).
     :param cpg_frequency: the trot's frequency (Hz).
     :param cpg_foot_height: the trot's maximum foot height h (m).
@@ -144,7 +145,7 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         kd: float = C.KD,
         torque_limit: float = C.TORQUE_LIMIT,
         action_filter: str = "one_euro",
-        action_filter_kwargs: dict[str, float] | None = None,
+        action_filter_kwargs: dict[str, float | str] | None = None,
         jtp_action_scale: Sequence[float] = C.JTP_ACTION_SCALE,
         cpg_frequency: float = C.CPG_FREQUENCY,
         cpg_foot_height: float = C.CPG_FOOT_HEIGHT,
