@@ -162,6 +162,32 @@ def test_action_gain_reaches_the_real_envs_targets():
     robot.close()
 
 
+def test_a_filter_started_at_zero_eases_the_robots_first_command_as_in_the_sim():
+    """With ``start="zero"`` the first targets sent after each reset are smoothed from the standing pose, as the sim
+    env's are; by default (the filter starts at the first action) they are the action's in full."""
+    full = np.tile(C.JTP_ACTION_SCALE, 4)
+    for start, first in (("zero", 0.496), ("first", 1.0)):
+        env, robot, _ = make_env(action_filter_kwargs={"start": start})
+        sim = gym.make("HoneyBadger-TrackX-JTP-v0", action_filter_kwargs={"start": start}).unwrapped
+        sim_targets: list[np.ndarray] = []
+        targets_of = sim.core.joint_targets
+        sim.core.joint_targets = lambda a, f=targets_of, kept=sim_targets: kept.append(f(a)) or kept[-1]
+        for episode in range(2):  # a reset starts the filter again
+            env.reset(seed=episode)
+            sim.reset(seed=episode)
+            env.step(np.ones(12))
+            sim.step(np.ones(12))
+            kind, sent = robot.commands[-1]
+            assert kind == "position"
+            np.testing.assert_allclose(sent - C.NOMINAL_JOINT_POS, first * full, atol=1e-3)
+            np.testing.assert_array_equal(sent, sim_targets[-1])
+            env.step(np.ones(12))  # the second step moves on towards the action (0.708 of it, or stays at 1)
+            assert np.all(robot.commands[-1][1] - C.NOMINAL_JOINT_POS >= sent - C.NOMINAL_JOINT_POS - 1e-12)
+        env.close()
+        sim.close()
+        robot.close()
+
+
 def test_track_xy_reward_reaches_the_real_envs_reward():
     """The real env's TrackXY task term under ``track_xy_reward="release"`` is the sim env's, and standing pays 0."""
     env, robot, _ = make_env(task="track_xy", track_xy_reward="release")
