@@ -6,9 +6,11 @@ import argparse
 from pathlib import Path
 
 import gymnasium as gym
+import numpy as np
 import pytest
 
 import honeybadger_gym  # noqa: F401  (registers the envs)
+from honeybadger_gym import constants as C
 from sb3_crossq_loco import CrossQ
 from sb3_crossq_loco.callbacks import LocomotionMetricsCallback, TargetEntropySchedule
 from sb3_crossq_loco.configs import (
@@ -156,6 +158,21 @@ def test_only_maxx_jtp_lowers_its_target_entropy_late_in_the_shipped_config_and_
     for name, end in (("crossq_entropy_late.yml", -24.0), ("crossq_entropy_late-15.yml", -15.0)):
         (theirs,) = load_callbacks("HoneyBadger-MaxX-JTP-v0", experiments / name)
         assert (theirs.start, theirs.end, theirs.start_step, theirs.end_step) == (-6.0, end, 10_000, 20_000)
-        assert load_hyperparams("HoneyBadger-MaxX-JTP-v0", experiments / name) == load_hyperparams(
+        # the same entry, but for the filter's start, which the table's runs took as an env override since
+        kwargs, env_kwargs, steps = load_hyperparams("HoneyBadger-MaxX-JTP-v0", experiments / name)
+        assert (kwargs, {**env_kwargs, "action_filter_kwargs": {"start": "zero"}}, steps) == load_hyperparams(
             "HoneyBadger-MaxX-JTP-v0")
     assert load_callbacks("HoneyBadger-MaxX-JTP-v0", overrides={"callback": None}) == []
+
+
+def test_only_maxx_jtp_starts_its_action_filter_at_zero_in_the_shipped_config():
+    config = read_config("crossq")
+    for env_id in config:
+        start = load_hyperparams(env_id)[1].get("action_filter_kwargs", {}).get("start", "first")
+        assert start == ("zero" if env_id == "HoneyBadger-MaxX-JTP-v0" else "first"), env_id
+    # and the env gets it: the first action after a reset reaches half of its offset
+    env = gym.make("HoneyBadger-MaxX-JTP-v0", **load_hyperparams("HoneyBadger-MaxX-JTP-v0")[1]).unwrapped
+    env.reset(seed=0)
+    np.testing.assert_allclose(env.core.joint_targets(np.ones(12)) - C.NOMINAL_JOINT_POS,
+                               0.496 * np.tile(C.JTP_ACTION_SCALE, 4), atol=1e-3)
+    env.close()

@@ -61,6 +61,15 @@ HoneyBadger-MaxX-JTP-v0:
         end: -15.0
         start_step: 10000
         end_step: 20000
+  env_kwargs:
+    <<: *filter
+    # The filter starts each episode at rest at the zero action, the standing pose, instead of at the
+    # policy's first action (2026-12-18, "Found on 2026-12-18, late"): a jump from standing then reaches
+    # the joints over a few steps, not at once. 20 seeds: median 1.45 m/s against 1.39, no eval fall
+    # against 2 seeds (at steps 3 and 4), 35.5 falls in training against 42.5, none within an episode's
+    # first 10 steps against 16.
+    action_filter_kwargs:
+      start: zero
 HoneyBadger-MaxX-CPG-v0: *crossq
 
 HoneyBadger-TrackXY-JTP-v0:
