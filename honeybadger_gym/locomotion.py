@@ -153,7 +153,8 @@ def make_controller(control: str, control_dt: float, action_filter: str = "one_e
     :param control: ``"jtp"`` (joint target prediction) or ``"cpg"`` (central pattern generator).
     :param control_dt: the policy period (s).
     :param action_filter: ``"one_euro"``, ``"low_pass"`` or ``"none"``.
-    :param action_filter_kwargs: the filter's keywords.
+    :param action_filter_kwargs: the filter's keywords (``start``: where it starts each episode,
+        :data:`~honeybadger_gym.control.filters.FILTER_STARTS`).
     :param jtp_action_scale: JTP's phi for (j0, j1, j2) (rad).
     :param cpg_frequency: the trot's frequency (Hz).
     :param cpg_foot_height: the trot's maximum foot height h (m).

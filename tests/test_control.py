@@ -103,8 +103,13 @@ def test_one_euro_started_at_zero_ramps_a_jump_from_rest_over_a_few_steps():
     assert OneEuroFilter(DT)(np.ones(1))[0] == 1.0  # the default: the first sample passes
     with pytest.raises(ValueError, match="unknown filter start 'rest'"):
         make_filter("low_pass", DT, start="rest")
-    with pytest.raises(ValueError, match="takes no keywords"):
-        make_filter("none", DT, start="zero")
+    # switched off, a config's start still holds (there is no state to start) and is still checked
+    x = np.linspace(-1, 1, 12)
+    np.testing.assert_array_equal(make_filter("none", DT, start="zero")(x), x)
+    with pytest.raises(ValueError, match="unknown filter start 'rest'"):
+        make_filter("none", DT, start="rest")
+    with pytest.raises(ValueError, match="takes no keywords but start, got \\['cutoff'\\]"):
+        make_filter("none", DT, cutoff=1.0)
 
 
 # ------------------------------------------------------------------------------------------ JTP

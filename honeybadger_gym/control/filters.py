@@ -35,13 +35,22 @@ FILTER_STARTS: tuple[str, ...] = ("first", "zero")
 
 
 def _check_start(start: str) -> str:
+    """:param start: a filter's ``start``. :return: it, if it is one of :data:`FILTER_STARTS`; else a ValueError."""
     if start not in FILTER_STARTS:
         raise ValueError(f"unknown filter start {start!r}; choose one of {list(FILTER_STARTS)}")
     return start
 
 
 class NoFilter:
-    """The identity: actions pass unchanged."""
+    """The identity: actions pass unchanged.
+
+    :param start: accepted, and checked, as the other filters' (:data:`FILTER_STARTS`), so that a config's
+        ``action_filter_kwargs={"start": ...}`` still holds when the filter is switched off; without a state,
+        either start gives the same actions.
+    """
+
+    def __init__(self, start: str = "first") -> None:
+        self.start = _check_start(start)
 
     def reset(self) -> None:
         """Nothing to forget."""
@@ -148,7 +157,7 @@ def make_filter(name: str, dt: float, **kwargs: Any) -> OneEuroFilter | LowPassF
     if name not in FILTERS:
         raise ValueError(f"unknown action_filter {name!r}; choose one of {sorted(FILTERS)}")
     if name == "none":
-        if kwargs:
-            raise ValueError(f"action_filter 'none' takes no keywords, got {sorted(kwargs)}")
-        return NoFilter()
+        if set(kwargs) - {"start"}:
+            raise ValueError(f"action_filter 'none' takes no keywords but start, got {sorted(kwargs)}")
+        return NoFilter(**kwargs)
     return FILTERS[name](dt, **kwargs)
