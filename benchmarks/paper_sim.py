@@ -41,7 +41,7 @@ from stable_baselines3.common.monitor import Monitor
 import honeybadger_gym
 from honeybadger_gym.constants import MAX_EPISODE_STEPS
 from sb3_crossq_loco import CrossQ
-from sb3_crossq_loco.configs import entry_callbacks, json_keywords, load_entry, split_entry
+from sb3_crossq_loco.configs import entry_callbacks, json_keywords, load_entry, merge_env_kwargs, split_entry
 from sb3_crossq_loco.evaluation import (
     compass,
     evaluate_locomotion,
@@ -189,7 +189,8 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
     :param learning_starts: override of the config's random steps.
     :param n_threads: torch threads (None: torch's default).
     :param models: if given, the trained model is saved there as ``<env>_s<seed>.zip``.
-    :param env_overrides: env keywords over the config's (for experiments; training and evaluation).
+    :param env_overrides: env keywords over the config's (for experiments; training and evaluation), dict values
+        merged key by key (:func:`~sb3_crossq_loco.configs.merge_env_kwargs`).
     :param algo_overrides: CrossQ keywords over the config's (:func:`merge_algo_kwargs`).
     :param config: the rl_zoo3 config: a shipped one's name (``"crossq"``, ``"crossq_mirror"``) or a YAML file.
     :param eval_every: if given, also evaluate every this many steps (:class:`CheckpointEvaluation`); the run file
@@ -199,7 +200,7 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
     """
     entry = load_entry(env_id, config)
     kwargs, env_kwargs, config_steps = split_entry(entry)
-    env_kwargs.update(env_overrides or {})
+    env_kwargs = merge_env_kwargs(env_kwargs, env_overrides)
     kwargs = merge_algo_kwargs(kwargs, algo_overrides)
     if learning_starts is not None:
         kwargs["learning_starts"] = learning_starts
@@ -519,7 +520,8 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1, help="torch threads (0: torch's default)")
     parser.add_argument("--models", type=Path, default=None, help="save the trained models in this folder")
     parser.add_argument("--env-kwargs", type=json_keywords, default=None,
-                        help='env keywords over the config\'s, as JSON (e.g. \'{"action_filter": "none"}\')')
+                        help='env keywords over the config\'s, as JSON (e.g. \'{"action_filter": "none"}\'); dict '
+                             'values (action_filter_kwargs, ...) merge key by key')
     parser.add_argument("--algo-kwargs", type=json_keywords, default=None,
                         help="CrossQ keywords over the config's, as JSON; policy_kwargs merge key by key "
                              '(e.g. \'{"target_entropy": -6.0, "policy_kwargs": {"renorm_warmup_steps": 1000}}\')')

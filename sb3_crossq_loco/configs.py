@@ -23,7 +23,7 @@ import yaml
 from stable_baselines3.common.callbacks import BaseCallback
 
 __all__ = ["ZOO_CONFIGS", "config_entry_id", "config_path", "entry_callbacks", "is_config_name", "json_keywords",
-           "load_callbacks", "load_entry", "load_hyperparams", "read_config", "split_entry"]
+           "load_callbacks", "load_entry", "load_hyperparams", "merge_env_kwargs", "read_config", "split_entry"]
 
 #: The project's rl_zoo3 hyperparameter files, shipped with the package (``zoo_configs/`` in the repo).
 ZOO_CONFIGS = Path(__file__).resolve().parent / "zoo_configs"
@@ -135,6 +135,24 @@ def split_entry(entry: dict[str, Any], default_timesteps: int = 20_000) -> tuple
         if isinstance(kwargs.get(key), float):
             kwargs[key] = int(kwargs[key])
     return kwargs, env_kwargs, n_timesteps
+
+
+def merge_env_kwargs(env_kwargs: dict[str, Any], overrides: dict[str, Any] | None) -> dict[str, Any]:
+    """Env keywords with ``overrides`` over them. A keyword whose value is a dict on both sides
+    (``action_filter_kwargs``, ``curriculum_kwargs``, ``transport_kwargs``, ...) is merged key by key, so overriding
+    a filter's ``beta`` keeps the config's ``start``; any other value replaces the config's.
+
+    :param env_kwargs: the keywords to start from (e.g. a config entry's, not changed)
+    :param overrides: keywords to set; None changes nothing
+    :return: a new dict
+    """
+    merged = dict(env_kwargs)
+    for key, value in (overrides or {}).items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = {**merged[key], **value}
+        else:
+            merged[key] = value
+    return merged
 
 
 def load_entry(

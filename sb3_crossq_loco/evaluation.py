@@ -17,7 +17,7 @@ import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from honeybadger_gym.constants import STARTUP_STEPS
-from sb3_crossq_loco.configs import load_hyperparams
+from sb3_crossq_loco.configs import load_hyperparams, merge_env_kwargs
 
 #: The directions of :func:`compass`'s commands, from forward (+x) counter-clockwise.
 COMPASS_DIRECTIONS: tuple[str, ...] = (
@@ -54,10 +54,10 @@ def config_evaluation_env_kwargs(env_id: str, config: str | Path = "crossq",
     :param env_id: the env (a real-robot id takes its simulated env's entry).
     :param config: the zoo config: a shipped one's name (``"crossq_symmetric"``) or a YAML file.
     :param overrides: env keywords the model was trained with over the config's (e.g. ``paper_sim.py
-        --env-kwargs``).
+        --env-kwargs``), dict values merged key by key (:func:`~sb3_crossq_loco.configs.merge_env_kwargs`).
     :return: keywords of ``gym.make``.
     """
-    return evaluation_env_kwargs({**load_hyperparams(env_id, config)[1], **(overrides or {})})
+    return evaluation_env_kwargs(merge_env_kwargs(load_hyperparams(env_id, config)[1], overrides))
 
 
 def along_across(vector: Any, direction: tuple[float, float]) -> tuple[Any, Any]:

@@ -20,9 +20,11 @@ from sb3_crossq_loco.configs import (
     json_keywords,
     load_callbacks,
     load_hyperparams,
+    merge_env_kwargs,
     read_config,
     split_entry,
 )
+from sb3_crossq_loco.evaluation import config_evaluation_env_kwargs
 
 
 def test_each_env_entry_splits_into_algorithm_env_and_length():
@@ -158,7 +160,7 @@ def test_only_maxx_jtp_lowers_its_target_entropy_late_in_the_shipped_config_and_
     for name, end in (("crossq_entropy_late.yml", -24.0), ("crossq_entropy_late-15.yml", -15.0)):
         (theirs,) = load_callbacks("HoneyBadger-MaxX-JTP-v0", experiments / name)
         assert (theirs.start, theirs.end, theirs.start_step, theirs.end_step) == (-6.0, end, 10_000, 20_000)
-        # the same entry, but for the filter's start, which the table's runs took as an env override since
+        # the same entry but for the filter's start, which the table's runs took as an env override
         kwargs, env_kwargs, steps = load_hyperparams("HoneyBadger-MaxX-JTP-v0", experiments / name)
         assert (kwargs, {**env_kwargs, "action_filter_kwargs": {"start": "zero"}}, steps) == load_hyperparams(
             "HoneyBadger-MaxX-JTP-v0")
@@ -175,4 +177,29 @@ def test_only_maxx_jtp_starts_its_action_filter_at_zero_in_the_shipped_config():
     env.reset(seed=0)
     np.testing.assert_allclose(env.core.joint_targets(np.ones(12)) - C.NOMINAL_JOINT_POS,
                                0.496 * np.tile(C.JTP_ACTION_SCALE, 4), atol=1e-3)
+    env.close()
+
+
+def test_env_overrides_merge_dict_keywords_key_by_key_and_replace_the_others():
+    config = {"action_filter": "one_euro", "action_filter_kwargs": {"start": "zero"}, "reward_scale": 10}
+    merged = merge_env_kwargs(config, {"action_filter_kwargs": {"beta": 0.05}, "reward_scale": 1, "curriculum": True})
+    assert merged == {"action_filter": "one_euro", "action_filter_kwargs": {"start": "zero", "beta": 0.05},
+                      "reward_scale": 1, "curriculum": True}
+    assert config == {"action_filter": "one_euro", "action_filter_kwargs": {"start": "zero"}, "reward_scale": 10}
+    assert merge_env_kwargs(config, {"action_filter_kwargs": None})["action_filter_kwargs"] is None  # replaced
+    assert merge_env_kwargs(config, None) == config
+
+
+@pytest.mark.parametrize(("overrides", "start", "filter_name"), [
+    ({"action_filter": "none"}, "zero", "NoFilter"),  # paper_sim's help example: the filter off, its start kept
+    ({"action_filter_kwargs": {"beta": 0.05}}, "zero", "OneEuroFilter"),  # a figure changed, the start kept
+    ({"action_filter_kwargs": {"start": "first"}}, "first", "OneEuroFilter"),
+])
+def test_maxx_jtp_takes_filter_overrides_over_its_entry(overrides, start, filter_name):
+    env = gym.make("HoneyBadger-MaxX-JTP-v0", **config_evaluation_env_kwargs("HoneyBadger-MaxX-JTP-v0",
+                                                                             overrides=overrides)).unwrapped
+    filt = env.core.controller.filter
+    assert (type(filt).__name__, filt.start) == (filter_name, start)
+    if "beta" in overrides.get("action_filter_kwargs", {}):
+        assert filt.beta == 0.05
     env.close()
