@@ -218,6 +218,27 @@ def test_a_session_applies_its_configs_entropy_schedule_at_the_step_of_each_upda
     assert seen[49][1] == -2.0 and seen[99][1] == pytest.approx(-5.0) and seen[-1][1] == -8.0
 
 
+def test_a_resumed_session_keeps_the_env_keywords_it_saved_when_the_config_changed_since(tmp_path):
+    """A config edited between two segments (here: the filter's start added) must not change the robot's env
+    mid-session; an env keyword given to the resume still merges into the saved ones key by key."""
+    config = tmp_path / "entry.yml"
+    config.write_text(f"{ENV_ID}:\n  n_timesteps: 300\n  policy: MlpPolicy\n  env_kwargs:\n    reward_scale: 10\n")
+    first = session(tmp_path, total_steps=150, config_file=config)
+    assert first.env_kwargs == {"reward_scale": 10} and first.env.unwrapped.core.controller.filter.start == "first"
+    first.run()
+    config.write_text(config.read_text() + "    action_filter_kwargs:\n      start: zero\n")
+    resumed = OnRobotSession.resume(tmp_path / "run", total_steps=200, console="none", log_formats=("csv",),
+                                    env_kwargs={"action_filter_kwargs": {"beta": 0.2}})
+    assert resumed.env_kwargs == {"reward_scale": 10, "action_filter_kwargs": {"beta": 0.2}}
+    assert resumed.env.unwrapped.core.controller.filter.start == "first"
+    assert resumed.run()["steps"] == 200
+    # a new session from the edited config takes it, and an override merges into its filter keywords
+    fresh = session(tmp_path, name="fresh", total_steps=50, config_file=config,
+                    env_kwargs={"action_filter_kwargs": {"beta": 0.2}})
+    assert fresh.env_kwargs["action_filter_kwargs"] == {"start": "zero", "beta": 0.2}
+    fresh.env.close()
+
+
 @pytest.mark.parametrize(("callback", "hyperparams", "named"), [
     ("sb3_crossq_loco.callbacks.LocomotionMetricsCallback", {}, "LocomotionMetricsCallback"),
     (None, {"ent_coef": 0.1}, "fixed entropy coefficient"),

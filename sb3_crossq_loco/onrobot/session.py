@@ -23,6 +23,7 @@ from stable_baselines3.common.save_util import load_from_zip_file
 
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from honeybadger_gym import constants as C
+from sb3_crossq_loco.configs import merge_env_kwargs
 from sb3_crossq_loco.crossq import CrossQ
 from sb3_crossq_loco.onrobot.checkpoint import Checkpoint, CheckpointError, CheckpointManager, atomic_write
 from sb3_crossq_loco.onrobot.config import load_entropy_schedules, load_hyperparams
@@ -117,7 +118,9 @@ class OnRobotSession:
     :param total_steps: session length in env steps (default: the config's ``n_timesteps``)
     :param log_dir: run directory (default: ``logs/onrobot/<env_id>_<n>``, the next free ``n``)
     :param hyperparams: CrossQ keywords replacing the config's (rl_zoo3 names)
-    :param env_kwargs: env keywords added to the config's
+    :param env_kwargs: env keywords over the config's, dict values merged key by key
+        (:func:`~sb3_crossq_loco.configs.merge_env_kwargs`); a resumed session takes the keywords it saved instead
+        of the config's, so a config changed since does not change the robot's env mid-session
     :param config_file: rl_zoo3 config (default: the project's ``zoo_configs/crossq.yml``); of its entry's
         ``callback`` key, a session applies the target-entropy schedules
         (:class:`~sb3_crossq_loco.callbacks.TargetEntropySchedule`, before each update, at the steps collected so
@@ -180,7 +183,8 @@ class OnRobotSession:
         #: the config entry's target-entropy schedules, which the learner applies (the only callbacks a session runs)
         self.entropy_schedules = load_entropy_schedules(env_id, config_file, hyperparams)
         self.env_id = env_id
-        self.env_kwargs = {**config_env_kwargs, **(env_kwargs or {})}
+        # a resumed session's env_kwargs are the complete ones it saved (resume() puts them there)
+        self.env_kwargs = merge_env_kwargs({} if _resume_from is not None else config_env_kwargs, env_kwargs)
         self.hyperparams = dict(hyperparams or {})
         self.config_file = None if config_file is None else str(config_file)
         self.total_steps = int(total_steps if total_steps is not None else n_timesteps)
@@ -258,7 +262,8 @@ class OnRobotSession:
 
         :param run_dir: the run directory (``logs/onrobot/<env_id>_<n>``)
         :param overrides: constructor keywords replacing the run's (``total_steps``, ``console``, ``env``, ...);
-            ``env_kwargs`` are merged into the run's (e.g. a new ``transport_kwargs`` after a network change)
+            ``env_kwargs`` are merged into the run's saved ones key by key (e.g. a new ``transport_kwargs`` domain
+            after a network change); the config's env keywords are not read again
         :return: the session, ready to :meth:`run`
         :raises FileNotFoundError: if the directory or its checkpoints are missing
         :raises CheckpointError: if no checkpoint there is complete and intact
@@ -277,7 +282,7 @@ class OnRobotSession:
         kwargs: dict[str, Any] = {key: saved[key] for key in (
             "total_steps", "hyperparams", "env_kwargs", "config_file", "realtime", "utd", "checkpoint_every",
             "keep_checkpoints", "seed", "status_every", "catch_up", "catch_up_lag") if key in saved}
-        env_kwargs = {**(kwargs.get("env_kwargs") or {}), **(overrides.pop("env_kwargs", None) or {})}
+        env_kwargs = merge_env_kwargs(kwargs.get("env_kwargs") or {}, overrides.pop("env_kwargs", None))
         kwargs.update(overrides, env_kwargs=env_kwargs)
         return cls(saved["env_id"], log_dir=run_dir, _resume_from=checkpoint,
                    _resumed_init_from=saved.get("init_from"), **kwargs)
