@@ -82,11 +82,12 @@ class LowPassFilter:
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """:param x: the raw sample. :return: the filtered sample."""
         x = np.asarray(x, dtype=float)
-        if self._y is None and self.start == "first":
-            self._y = x.copy()
-        else:
-            y = np.zeros_like(x) if self._y is None else self._y
-            self._y = y + self.alpha * (x - y)
+        if self._y is None:
+            if self.start == "first":
+                self._y = x.copy()
+                return x.copy()
+            self._y = np.zeros_like(x)
+        self._y = self._y + self.alpha * (x - self._y)
         return self._y.copy()
 
 
