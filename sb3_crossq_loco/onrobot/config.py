@@ -9,7 +9,7 @@ from sb3_crossq_loco import configs
 from sb3_crossq_loco.callbacks import TargetEntropySchedule
 from sb3_crossq_loco.configs import config_entry_id
 
-__all__ = ["config_entry_id", "load_entropy_schedules", "load_hyperparams"]
+__all__ = ["config_entry_id", "load_hyperparams", "load_session_config"]
 
 
 def load_hyperparams(
@@ -24,31 +24,39 @@ def load_hyperparams(
         ``action_filter``, ``curriculum``, ...)
     :raises ValueError: if the entry names a policy other than ``MlpPolicy``
     """
-    entry = configs.load_entry(env_id, config_file, overrides)
-    policy = entry.get("policy", "MlpPolicy")
-    if policy != "MlpPolicy":
-        raise ValueError(f"on-robot sessions use CrossQ's MlpPolicy (flat observations), the config says {policy!r}")
-    return configs.split_entry(entry)
+    return _split(configs.load_entry(env_id, config_file, overrides))
 
 
-def load_entropy_schedules(
+def load_session_config(
     env_id: str, config_file: str | Path | None = None, overrides: dict[str, Any] | None = None
-) -> list[TargetEntropySchedule]:
-    """The target-entropy schedules of an env's config entry (its ``callback`` key), which a session's learner
-    applies before each update, at the env steps collected so far (:class:`sb3_crossq_loco.onrobot.learner.Learner`).
-    A session runs no other callbacks: it does not train through ``learn``.
+) -> tuple[dict[str, Any], dict[str, Any], int, list[TargetEntropySchedule]]:
+    """What a session takes from its config, from one read of the entry: :func:`load_hyperparams`, and the
+    target-entropy schedules of the entry's ``callback`` key, which a session's learner applies before each update,
+    at the env steps collected so far (:class:`sb3_crossq_loco.onrobot.learner.Learner`). A session runs no other
+    callbacks: it does not train through ``learn``.
 
     :param env_id: the env id
     :param config_file: the YAML file (default: the project's ``zoo_configs/crossq.yml``)
     :param overrides: keys replacing the config's
-    :return: the schedules (empty for an entry without callbacks)
-    :raises ValueError: if the entry names a callback other than
+    :return: ``(crossq_kwargs, env_kwargs, n_timesteps, entropy_schedules)``, the schedules empty for an entry
+        without callbacks
+    :raises ValueError: as :func:`load_hyperparams`, and if the entry names a callback other than
         :class:`~sb3_crossq_loco.callbacks.TargetEntropySchedule`
     """
-    callbacks = configs.entry_callbacks(configs.load_entry(env_id, config_file, overrides))
-    others = [type(callback).__name__ for callback in callbacks if not isinstance(callback, TargetEntropySchedule)]
+    entry = configs.load_entry(env_id, config_file, overrides)
+    hyperparams = _split(entry)
+    schedules = configs.entry_callbacks(entry)
+    others = [type(callback).__name__ for callback in schedules if not isinstance(callback, TargetEntropySchedule)]
     if others:
         raise ValueError(f"on-robot sessions run no SB3 callbacks (they do not train through learn()), and the "
                          f"config's entry for {env_id} names {', '.join(others)}; only TargetEntropySchedule is "
                          f"applied (by the learner)")
-    return callbacks  # type: ignore[return-value]
+    return (*hyperparams, schedules)  # type: ignore[return-value]
+
+
+def _split(entry: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any], int]:
+    """:func:`load_hyperparams` of a loaded entry."""
+    policy = entry.get("policy", "MlpPolicy")
+    if policy != "MlpPolicy":
+        raise ValueError(f"on-robot sessions use CrossQ's MlpPolicy (flat observations), the config says {policy!r}")
+    return configs.split_entry(entry)

@@ -26,7 +26,7 @@ from honeybadger_gym import constants as C
 from sb3_crossq_loco.configs import merge_env_kwargs
 from sb3_crossq_loco.crossq import CrossQ
 from sb3_crossq_loco.onrobot.checkpoint import Checkpoint, CheckpointError, CheckpointManager, atomic_write
-from sb3_crossq_loco.onrobot.config import load_entropy_schedules, load_hyperparams
+from sb3_crossq_loco.onrobot.config import load_session_config
 from sb3_crossq_loco.onrobot.console import Console, make_console
 from sb3_crossq_loco.onrobot.learner import ActingActor, Learner, ThreadSafeReplayBuffer, renice_thread
 from sb3_crossq_loco.onrobot.pacing import RealtimePacer
@@ -179,9 +179,9 @@ class OnRobotSession:
             raise ValueError(f"console must be 'auto', 'rich', 'plain' or 'none', got {console!r}")
         if env is None:
             _check_env_id(env_id)
-        crossq_kwargs, config_env_kwargs, n_timesteps = load_hyperparams(env_id, config_file, hyperparams)
+        crossq_kwargs, config_env_kwargs, n_timesteps, schedules = load_session_config(env_id, config_file, hyperparams)
         #: the config entry's target-entropy schedules, which the learner applies (the only callbacks a session runs)
-        self.entropy_schedules = load_entropy_schedules(env_id, config_file, hyperparams)
+        self.entropy_schedules = schedules
         self.env_id = env_id
         # a resumed session's env_kwargs are the complete ones it saved (resume() puts them there)
         self.env_kwargs = merge_env_kwargs({} if _resume_from is not None else config_env_kwargs, env_kwargs)
