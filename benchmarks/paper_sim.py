@@ -30,6 +30,7 @@ import json
 import math
 import statistics
 import time
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -205,7 +206,8 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
     if learning_starts is not None:
         kwargs["learning_starts"] = learning_starts
     monitor = out / f"{env_id}_s{seed}"
-    keywords = ("fell", "safety_trigger") + (("curriculum_open_bins",) if env_kwargs.get("curriculum") else ())
+    keywords = ("fell", "fall_cause", "safety_trigger")
+    keywords += ("curriculum_open_bins",) if env_kwargs.get("curriculum") else ()
     env = Monitor(gym.make(env_id, **env_kwargs), str(monitor), info_keywords=keywords)
     model = CrossQ("MlpPolicy", env, seed=seed, n_threads=n_threads, **kwargs)
     code = _code_version()  # the code this process runs (read before the run, which takes minutes)
@@ -232,6 +234,7 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
                    train_seconds=seconds, compiled_updates=bool(getattr(model, "_compiled", False)),
                    code=code,
                    training_episodes=len(episodes), falls_during_training=sum(bool(e.get("fell")) for e in episodes),
+                   falls_during_training_by_cause=falls_by_cause(episodes),
                    safety_during_training=_safety_count(f"{monitor}.monitor.csv"), episodes_log=episodes)
     if checkpoints is not None:
         summary["checkpoint_evals"] = checkpoints.results
@@ -241,6 +244,17 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
     (out / "runs").mkdir(exist_ok=True)
     (out / "runs" / f"{env_id}_s{seed}.json").write_text(json.dumps(summary))
     return summary
+
+
+def falls_by_cause(episodes: list[dict[str, Any]]) -> dict[str, int]:
+    """How many training episodes ended in a fall, by the fall's cause.
+
+    :param episodes: from :func:`~sb3_crossq_loco.evaluation.read_monitor` (``fell`` and ``fall_cause``).
+    :return: cause (``"tilt"``, ``"angular_speed"``, ``"trunk_contact"``; ``"unknown"`` where the Monitor did not log
+        one) to count, for the causes that occurred, most frequent first.
+    """
+    counts = Counter(e.get("fall_cause") or "unknown" for e in episodes if e.get("fell"))
+    return dict(counts.most_common())
 
 
 def _code_version() -> str | None:

@@ -228,7 +228,8 @@ def read_monitor(path: str | Path) -> list[dict[str, float]]:
 
     :param path: the file.
     :return: one dict per episode: ``return``, ``length``, ``time`` (s since the start), ``step``
-        (env steps at its end) and, when the Monitor logged it, ``fell``.
+        (env steps at its end) and, when the Monitor logged them, ``fell`` and ``fall_cause`` (the env's
+        ``info["fall_cause"]`` at the episode's end: ``"tilt"``, ``"angular_speed"``, ``"trunk_contact"``, or None).
     """
     with open(path, encoding="utf-8") as f:
         f.readline()  # the JSON header line
@@ -239,6 +240,8 @@ def read_monitor(path: str | Path) -> list[dict[str, float]]:
         episode = {"return": float(row["r"]), "length": int(row["l"]), "time": float(row["t"]), "step": step}
         if "fell" in row:
             episode["fell"] = row["fell"] == "True"
+        if "fall_cause" in row:
+            episode["fall_cause"] = row["fall_cause"] if row["fall_cause"] not in ("", "None") else None
         episodes.append(episode)
     return episodes
 

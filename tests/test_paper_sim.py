@@ -35,6 +35,8 @@ def test_paper_sim_smoke(tmp_path, load_benchmark):
     run = json.loads((tmp_path / "runs" / f"{ENV}_s0.json").read_text())
     assert len(run["per_command"]) == 8 and run["yaw_drift_deg"] >= 0.0
     assert run["train_steps"] == 150 and run["falls_during_training"] <= run["training_episodes"]
+    assert sum(run["falls_during_training_by_cause"].values()) == run["falls_during_training"]
+    assert set(run["falls_during_training_by_cause"]) <= {"tilt", "angular_speed", "trunk_contact"}
     assert run["compiled_updates"] is False  # 50 updates: "auto" stays eager
     assert run["code"] is None or len(run["code"].split("+")[0]) >= 7  # the commit the run was made with
     assert run["config"] == "crossq_mirror"
@@ -84,6 +86,41 @@ def test_curriculum_openings_are_read_from_the_monitor_file(tmp_path, load_bench
                     "1.0,400,1.0,False,,\"(1, 1)\"\n2.0,400,2.0,False,,\"(1, 2)\"\n"
                     "3.0,200,3.0,True,,\"(1, 2)\"\n4.0,400,4.0,False,,\"(2, 2)\"\n")
     assert paper_sim._curriculum_openings(str(path)) == [(800, 1, 2), (1400, 2, 2)]
+
+
+def test_training_falls_are_counted_by_their_cause_from_the_monitor(tmp_path, load_benchmark):
+    """A Monitor logging ``fall_cause`` (as ``run`` sets it up) gives each training fall's cause back, by cause."""
+    import gymnasium as gym
+    import mujoco
+    from stable_baselines3.common.monitor import Monitor
+
+    from sb3_crossq_loco.evaluation import read_monitor
+
+    paper_sim = load_benchmark("paper_sim")
+    monitor = tmp_path / "run"
+    env = Monitor(gym.make("HoneyBadger-TrackX-JTP-v0", reset_noise_scale=0.0, max_episode_steps=3), str(monitor),
+                  info_keywords=("fell", "fall_cause", "safety_trigger"))
+    inner = env.unwrapped
+    tilt = np.deg2rad(40) / 2
+    for trunk in ({"quat": [np.cos(tilt), np.sin(tilt), 0, 0], "height": 0.5}, {"spin": 8.0}, None,
+                  {"quat": [np.cos(tilt), 0, np.sin(tilt), 0], "height": 0.5}):
+        env.reset(seed=0)
+        if trunk is not None and "quat" in trunk:
+            inner.data.qpos[3:7], inner.data.qpos[2] = trunk["quat"], trunk["height"]
+        elif trunk is not None:
+            inner.data.qvel[5] = trunk["spin"]
+        mujoco.mj_forward(inner.model, inner.data)
+        for _ in range(3):  # a fall ends the episode at once; a standing robot is cut off after 3 steps
+            if env.step(np.zeros(12))[2]:
+                break
+    env.close()
+    episodes = read_monitor(f"{monitor}.monitor.csv")
+    assert [(e["fell"], e["fall_cause"], e["length"]) for e in episodes] == [
+        (True, "tilt", 1), (True, "angular_speed", 1), (False, None, 3), (True, "tilt", 1)]
+    assert paper_sim.falls_by_cause(episodes) == {"tilt": 2, "angular_speed": 1}
+    # a Monitor file of before the column: the falls are still counted, their cause unknown
+    assert paper_sim.falls_by_cause([{"fell": True}, {"fell": False}, {"fell": True}]) == {"unknown": 2}
+    assert paper_sim.falls_by_cause([]) == {}
 
 
 def test_the_papers_figures_are_checked_exactly_on_each_run(load_benchmark):
