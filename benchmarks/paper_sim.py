@@ -19,7 +19,9 @@ training (its own env, the deterministic policy), and its time is not counted as
 Evaluation figures per episode: mean and max forward velocity v_x (body frame), tracking error
 |v_xy - command| (m/s), the yaw drift (the total heading change over the episode, unwrapped: a full circle is 360 deg),
 the lateral drift (world-frame sideways displacement per metre walked along the start heading),
-falls, safety triggers and the squared action-rate norm ||a_t - a_{t-1}||^2.
+falls, safety triggers and the squared action-rate norm ||a_t - a_{t-1}||^2. Training figures: falls and safety
+triggers (the falls also by cause, ``falls_during_training_by_cause`` in the run file: tilt, angular speed or trunk
+contact) and the wall-clock time of ``learn``.
 """
 
 from __future__ import annotations
