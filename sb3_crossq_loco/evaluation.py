@@ -223,7 +223,7 @@ def evaluate_locomotion(
     return summary
 
 
-def read_monitor(path: str | Path) -> list[dict[str, float]]:
+def read_monitor(path: str | Path) -> list[dict[str, Any]]:
     """Episodes from an SB3 ``Monitor`` CSV file (``*.monitor.csv``).
 
     :param path: the file.
