@@ -237,7 +237,8 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
                    code=code,
                    training_episodes=len(episodes), falls_during_training=sum(bool(e.get("fell")) for e in episodes),
                    falls_during_training_by_cause=falls_by_cause(episodes),
-                   safety_during_training=_safety_count(f"{monitor}.monitor.csv"), episodes_log=episodes)
+                   safety_during_training=sum(e.get("safety_trigger") is not None for e in episodes),
+                   episodes_log=episodes)
     if checkpoints is not None:
         summary["checkpoint_evals"] = checkpoints.results
         summary["checkpoint_eval_seconds"] = checkpoints.seconds
@@ -300,15 +301,6 @@ def _curriculum_openings(path: str) -> list[tuple[int, int, int]]:
             openings.append((step, *bins))
             last = bins
     return openings
-
-
-def _safety_count(path: str) -> int:
-    """Training episodes that ended on a safety trigger (the Monitor CSV's ``safety_trigger`` column)."""
-    import csv
-
-    with open(path, encoding="utf-8") as f:
-        f.readline()
-        return sum(row.get("safety_trigger", "") not in ("", "None") for row in csv.DictReader(f))
 
 
 NOTES_MARKER = "<!-- notes: paper_sim.py rewrites the report above this line and keeps what follows -->"

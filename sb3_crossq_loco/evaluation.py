@@ -228,8 +228,9 @@ def read_monitor(path: str | Path) -> list[dict[str, Any]]:
 
     :param path: the file.
     :return: one dict per episode: ``return``, ``length``, ``time`` (s since the start), ``step``
-        (env steps at its end) and, when the Monitor logged them, ``fell`` and ``fall_cause`` (the env's
-        ``info["fall_cause"]`` at the episode's end: ``"tilt"``, ``"angular_speed"``, ``"trunk_contact"``, or None).
+        (env steps at its end) and, when the Monitor logged them, ``fell``, ``fall_cause`` and ``safety_trigger``
+        (the env's ``info`` at the episode's end; a cause is a string such as ``"tilt"`` or
+        ``"joint_limit:fr_j1"``, or None).
     """
     with open(path, encoding="utf-8") as f:
         f.readline()  # the JSON header line
@@ -240,8 +241,9 @@ def read_monitor(path: str | Path) -> list[dict[str, Any]]:
         episode = {"return": float(row["r"]), "length": int(row["l"]), "time": float(row["t"]), "step": step}
         if "fell" in row:
             episode["fell"] = row["fell"] == "True"
-        if "fall_cause" in row:
-            episode["fall_cause"] = row["fall_cause"] if row["fall_cause"] not in ("", "None") else None
+        for cause in ("fall_cause", "safety_trigger"):
+            if cause in row:
+                episode[cause] = row[cause] if row[cause] not in ("", "None") else None
         episodes.append(episode)
     return episodes
 

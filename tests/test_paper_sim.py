@@ -88,6 +88,17 @@ def test_curriculum_openings_are_read_from_the_monitor_file(tmp_path, load_bench
     assert paper_sim._curriculum_openings(str(path)) == [(800, 1, 2), (1400, 2, 2)]
 
 
+def test_safety_triggers_and_fall_causes_are_read_from_the_monitor_file(tmp_path):
+    """Empty or ``None`` cells are no cause; any other text is the cause, kept as written."""
+    from sb3_crossq_loco.evaluation import read_monitor
+
+    path = tmp_path / "run.monitor.csv"
+    path.write_text('#{"t_start": 0}\nr,l,t,fell,fall_cause,safety_trigger\n'
+                    "1.0,400,1.0,False,,\n2.0,21,2.0,False,None,joint_limit:fr_j1\n3.0,30,3.0,True,tilt,None\n")
+    assert [(e["fell"], e["fall_cause"], e["safety_trigger"]) for e in read_monitor(path)] == [
+        (False, None, None), (False, None, "joint_limit:fr_j1"), (True, "tilt", None)]
+
+
 def test_training_falls_are_counted_by_their_cause_from_the_monitor(tmp_path, load_benchmark):
     """A Monitor logging ``fall_cause`` (as ``run`` sets it up) gives each training fall's cause back, by cause."""
     import gymnasium as gym
