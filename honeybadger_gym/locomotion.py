@@ -273,6 +273,56 @@ def mirror_maps(control: str, cpg_offset_space: str = "cartesian", cpg_phase_obs
     return MirrorMaps(perm, sign, joints.copy(), action_sign)
 
 
+@dataclass(frozen=True)
+class CommandRelabeling:
+    """How a TrackXY transition reads under another command: hindsight relabelling of the velocity command.
+
+    The command is part of the observation and of the reward only: the robot's motion does not depend on it (the
+    physics, the falls and the episode's end are the same under any command). So a transition ``(o, a, r, o')``
+    recorded under command ``c`` is also a transition under any other command ``c'``: ``o`` and ``o'`` with ``c'``
+    written into their command block, and the reward recomputed for ``c'`` from what the step stored in its info
+    (:data:`INFO_KEY`: the body-frame ``(v_x, v_y)`` the task term was computed on, and the sum of the other
+    terms, which do not depend on the command). :class:`sb3_crossq_loco.CrossQ` uses that with
+    ``command_relabeling=p`` (it reads this from the env's ``command_relabeling`` attribute): not the paper's
+    CrossQ, an option of ours.
+
+    :param command_index: the observation indices of the command's (v_x, v_y).
+    :param command_obs_scale: the observation's scale of those two entries.
+    :param command_low: the lower end of the commands drawn for relabelling, for v_x and v_y alike (m/s).
+    :param command_high: their upper end (m/s): the task's own U(low, high)^2.
+    :param reward_scale: the env's factor before the max(., 0) clip.
+    :param task_reward: TrackXY's task term, ``"paper"`` (r_track-xy) or ``"release"``.
+    :param v_norm: the task term's normaliser (m/s).
+    """
+
+    #: The step info's key of the stored ``(v_x, v_y, other terms)``.
+    INFO_KEY = "command_relabel"
+
+    command_index: np.ndarray
+    command_obs_scale: np.ndarray
+    command_low: float
+    command_high: float
+    reward_scale: float
+    task_reward: str = "paper"
+    v_norm: float = C.TARGET_VELOCITY
+
+    def commands(self, uniform: np.ndarray) -> np.ndarray:
+        """:param uniform: U(0, 1) draws, shape ``(n, 2)``. :return: commands from the task's square, ``(n, 2)``."""
+        return self.command_low + (self.command_high - self.command_low) * np.asarray(uniform, dtype=float)
+
+    def rewards(self, stored: np.ndarray, commands: np.ndarray) -> np.ndarray:
+        """The env's reward of stored steps under other commands.
+
+        :param stored: the steps' :data:`INFO_KEY` values, shape ``(n, 3)``: v_x, v_y, the sum of the non-task terms.
+        :param commands: the commands, shape ``(n, 2)`` (m/s).
+        :return: max(reward_scale * (r_task(v, command) + others), 0), shape ``(n,)``: the env's reward exactly.
+        """
+        stored = np.asarray(stored, dtype=float)
+        task_term = rewards.track_xy_error_array if self.task_reward == "release" else rewards.track_xy_velocity_array
+        task = task_term(stored[:, 0], stored[:, 1], commands, self.v_norm)
+        return np.maximum(self.reward_scale * (task + stored[:, 2]), 0.0)
+
+
 class SlidingMean:
     """The mean of the last ``size`` samples pushed (of all pushed so far while fewer have come).
 
@@ -340,7 +390,9 @@ class LocomotionCore:
         clipped to a maximum deviation phi" in the paper's words): it is reached at |a| = 1 / gain, where a
         tanh-squashed policy's mean can get to (results/sim_results.md, "Found on 2026-12-18, afternoon").
 
-    The attribute ``mirror`` holds the observation's and the action's left-right mirror (:class:`MirrorMaps`).
+    The attribute ``mirror`` holds the observation's and the action's left-right mirror (:class:`MirrorMaps`);
+    ``relabeling`` how a TrackXY step reads under another command (:class:`CommandRelabeling`; None for the
+    forward tasks), whose stored figures each TrackXY step's info carries under ``CommandRelabeling.INFO_KEY``.
     """
 
     def __init__(self, task: Task, controller: JTPController | CPGController, control_dt: float,
@@ -388,6 +440,13 @@ class LocomotionCore:
             self.mirror = mirror_maps(control, controller.offset_space, controller.phase_observation)
         else:
             self.mirror = mirror_maps(control)
+        self.relabeling: CommandRelabeling | None = None
+        if task.name == "track_xy":
+            where = self.slices["command"]
+            self.relabeling = CommandRelabeling(
+                command_index=np.arange(where.start, where.stop), command_obs_scale=self.scale_vector[where].copy(),
+                command_low=float(task.command_range[0]), command_high=float(task.command_range[1]),
+                reward_scale=float(reward_scale), task_reward=task.track_xy_reward, v_norm=task.target_velocity)
         # JTP's targets stay in nominal +- phi (the filters average actions in [-1, 1]): when that box
         # lies inside the joint ranges, clipping the targets again would change nothing.
         self._clip_targets = not (isinstance(controller, JTPController) and bool(
@@ -456,6 +515,10 @@ class LocomotionCore:
         self.episode_steps += 1
         info = {"fell": fall is not None, "fall_cause": fall, "safety_trigger": safety, "reward_terms": terms,
                 "velocity": true_velocity}
+        if self.relabeling is not None:
+            velocity = state.linear_velocity
+            info[CommandRelabeling.INFO_KEY] = np.array(
+                [velocity[0], velocity[1], terms["yaw"] + terms["upright"] + terms["energy"]])
         if self._track_velocity:
             bins = self.task.curriculum.open_bins  # type: ignore[union-attr]
             info["curriculum_open_bins"] = (bins["left"], bins["right"])

@@ -110,3 +110,53 @@ def total_reward(terms: dict[str, float], scale: float = 1.0) -> float:
     :return: max(scale * sum(terms), 0).
     """
     return max(scale * sum(terms.values()), 0.0)
+
+
+def track_velocity_array(v: np.ndarray, v_bar: np.ndarray) -> np.ndarray:
+    """:func:`track_velocity` element-wise, for arrays of velocities and (positive) target speeds.
+
+    :param v: velocities along the target directions (m/s).
+    :param v_bar: the target speeds (m/s), positive, broadcast against ``v``.
+    :return: r_track of each pair.
+    """
+    v, v_bar = np.asarray(v, dtype=float), np.asarray(v_bar, dtype=float)
+    ramp = 1.0 - np.abs(v - v_bar) / (2.0 * v_bar)
+    inside = (v >= v_bar) & (v <= 2.0 * v_bar)
+    outside = (v <= -v_bar) | (v >= 4.0 * v_bar)
+    return np.where(inside, 1.0, np.where(outside, 0.0, ramp))
+
+
+def track_xy_velocity_array(vx: np.ndarray, vy: np.ndarray, command: np.ndarray,
+                            v_norm: float = C.TARGET_VELOCITY) -> np.ndarray:
+    """:func:`track_xy_velocity` for a batch: ``command`` of shape ``(n, 2)``, ``vx`` and ``vy`` of shape ``(n,)``.
+
+    :param vx: forward velocities, body frame (m/s).
+    :param vy: lateral velocities, body frame (m/s).
+    :param command: the commanded (v_x, v_y) of each row (m/s).
+    :param v_norm: normaliser of the cross-track penalty (m/s).
+    :return: r_track-xy of each row (a zero command: 1 - |v| / v_norm).
+    """
+    vx, vy, command = np.asarray(vx, dtype=float), np.asarray(vy, dtype=float), np.asarray(command, dtype=float)
+    cx, cy = command[:, 0], command[:, 1]
+    speed = np.hypot(cx, cy)
+    moving = speed >= 1e-6
+    safe = np.where(moving, speed, 1.0)
+    ux, uy = cx / safe, cy / safe
+    along, across = vx * ux + vy * uy, -vx * uy + vy * ux
+    walking = track_velocity_array(along, safe) - np.abs(across) / v_norm
+    return np.where(moving, walking, 1.0 - np.hypot(vx, vy) / v_norm)
+
+
+def track_xy_error_array(vx: np.ndarray, vy: np.ndarray, command: np.ndarray,
+                         v_norm: float = C.TARGET_VELOCITY) -> np.ndarray:
+    """:func:`track_xy_error` for a batch (shapes as :func:`track_xy_velocity_array`).
+
+    :param vx: forward velocities, body frame (m/s).
+    :param vy: lateral velocities, body frame (m/s).
+    :param command: the commanded (v_x, v_y) of each row (m/s).
+    :param v_norm: the error at which the term reaches 0 (m/s).
+    :return: clip(1 - ||(vx, vy) - command|| / v_norm, 0, 1) of each row.
+    """
+    command = np.asarray(command, dtype=float)
+    error = np.hypot(np.asarray(vx, dtype=float) - command[:, 0], np.asarray(vy, dtype=float) - command[:, 1])
+    return np.clip(1.0 - error / v_norm, 0.0, 1.0)

@@ -30,7 +30,7 @@ from gymnasium import spaces
 from honeybadger_gym import constants as C
 from honeybadger_gym.estimation import VelocityEstimator
 from honeybadger_gym.kinematics import HoneyBadgerKinematics
-from honeybadger_gym.locomotion import LocomotionCore, MirrorMaps, RobotState, make_controller
+from honeybadger_gym.locomotion import CommandRelabeling, LocomotionCore, MirrorMaps, RobotState, make_controller
 from honeybadger_gym.real import TRANSPORTS, make_transport  # noqa: F401  (one factory; both re-exported here)
 from honeybadger_gym.real.clock import Ticker
 from honeybadger_gym.real.operator import Operator, make_operator
@@ -215,6 +215,11 @@ class HoneyBadgerRealEnv(gym.Env):
     def mirror_maps(self) -> MirrorMaps:
         """The observation's and the action's left-right mirror (what ``CrossQ(mirror_augmentation=True)`` reads)."""
         return self.core.mirror
+
+    @property
+    def command_relabeling(self) -> CommandRelabeling | None:
+        """How a step reads under another command (what ``CrossQ(command_relabeling=p)`` reads); None off TrackXY."""
+        return self.core.relabeling
 
     # ------------------------------------------------------------------------------ commands
     def _send(self, targets: np.ndarray) -> None:

@@ -20,7 +20,15 @@ from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
 from honeybadger_gym import constants as C
-from honeybadger_gym.locomotion import CONTROLS, LocomotionCore, MirrorMaps, RobotState, make_controller, rotate_to_body
+from honeybadger_gym.locomotion import (
+    CONTROLS,
+    CommandRelabeling,
+    LocomotionCore,
+    MirrorMaps,
+    RobotState,
+    make_controller,
+    rotate_to_body,
+)
 from honeybadger_gym.tasks import Task
 
 OBSERVATION_NOISE = ("none", "robot")
@@ -285,6 +293,11 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
     def mirror_maps(self) -> MirrorMaps:
         """The observation's and the action's left-right mirror (what ``CrossQ(mirror_augmentation=True)`` reads)."""
         return self.core.mirror
+
+    @property
+    def command_relabeling(self) -> CommandRelabeling | None:
+        """How a step reads under another command (what ``CrossQ(command_relabeling=p)`` reads); None off TrackXY."""
+        return self.core.relabeling
 
     def _check_model(self) -> None:
         m = self.model

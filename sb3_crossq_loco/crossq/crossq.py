@@ -141,6 +141,16 @@ class CrossQ(OffPolicyAlgorithm):
         may be combined with. The policy then has no side to prefer: a turn one way is as likely as the same turn the
         other way. About twice the actor's cost per update, and the hand-written actor update does not apply (the
         autograd one does). Not with gSDE. Default ``False`` (the paper's CrossQ).
+    :param command_relabeling: Fraction in [0, 1] of each replay batch's transitions that get a new velocity command
+        (hindsight relabelling): the command drawn from the task's own range, written into the observation and the
+        next observation, and the reward recomputed for it; exact for a command-conditioned task whose motion does
+        not depend on the command. The env must have a ``command_relabeling`` attribute that is not None (the
+        HoneyBadger TrackXY envs: :class:`honeybadger_gym.locomotion.CommandRelabeling`) with ``INFO_KEY`` (the step
+        info's key of what the reward is recomputed from, stored with each transition), ``command_index``,
+        ``command_obs_scale``, ``commands(uniform)`` and ``rewards(stored, commands)``; it is saved with the model.
+        Applied before ``mirror_augmentation``. Needs flat ``Box`` observations, no ``VecNormalize``, ``n_steps=1``
+        and the default replay buffer. With the omnidirectional curriculum the new commands still come from the whole
+        task range, not the curriculum's open bins. Default 0 (the paper's CrossQ).
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -186,6 +196,7 @@ class CrossQ(OffPolicyAlgorithm):
         use_fused_actor: bool = True,
         mirror_augmentation: bool = False,
         symmetric_actor: bool = False,
+        command_relabeling: float = 0.0,
     ) -> None:
         kwargs = policy_kwargs or {}
         norm = kwargs.get("norm", "batch_renorm")
@@ -217,6 +228,14 @@ class CrossQ(OffPolicyAlgorithm):
             raise ValueError("symmetric_actor=True does not work with gSDE (use_sde=True): its noise is not mirrored")
         self.symmetric_actor = symmetric_actor
         self.mirror_arrays: tuple[np.ndarray, ...] | None = None  # (obs perm, obs sign, action perm, action sign)
+        if isinstance(command_relabeling, bool) or not (
+            isinstance(command_relabeling, (int, float)) and 0.0 <= command_relabeling <= 1.0
+        ):
+            raise ValueError(f"command_relabeling must be a fraction in [0, 1], got {command_relabeling!r}")
+        self.command_relabeling = float(command_relabeling)
+        self.relabel_spec: Any = None  # the env's command_relabeling, saved with the model
+        self._relabel_index: th.Tensor | None = None
+        self._relabel_scale: th.Tensor | None = None
         self._mirror: tuple[th.Tensor, ...] | None = None
         super().__init__(
             policy,
@@ -265,6 +284,7 @@ class CrossQ(OffPolicyAlgorithm):
             and TensorReplayBuffer.supports(self.observation_space, self.action_space, self.optimize_memory_usage)
         ):
             self.replay_buffer_class = TensorReplayBuffer
+        self._setup_relabeling()
         super()._setup_model()
         self._setup_mirror()
         self.policy.flatten_parameters()
@@ -287,6 +307,67 @@ class CrossQ(OffPolicyAlgorithm):
             self.ent_coef_tensor = th.tensor(float(self.ent_coef), device=self.device)
         self._reset_stats()
         self._setup_compile()
+
+    def _setup_relabeling(self) -> None:
+        """Read the env's ``command_relabeling`` (or the saved one) and have the replay buffer store what it needs."""
+        self._relabel_index = None
+        if self.command_relabeling == 0.0:
+            return
+        what = f"command_relabeling={self.command_relabeling}"
+        if self._vec_normalize_env is not None:
+            raise ValueError(f"{what} does not work with VecNormalize: the relabelled command and reward would "
+                             "have to be normalised as the stored ones were")
+        if self.replay_buffer_class is not TensorReplayBuffer:
+            raise ValueError(f"{what} needs the default replay buffer (TensorReplayBuffer: flat Box observations, "
+                             f"n_steps=1, optimize_memory_usage=False), got {self.replay_buffer_class}")
+        if self.relabel_spec is None:
+            if self.env is None:
+                raise ValueError(f"{what} needs the env (for its command_relabeling) or a saved model's")
+            try:
+                spec = self.env.get_attr("command_relabeling", indices=0)[0]
+            except AttributeError:
+                spec = None
+            if spec is None:
+                env_id = getattr(self.env.get_attr("spec", indices=0)[0], "id", "this env")
+                raise ValueError(f"{what} needs an env whose command_relabeling attribute describes its command "
+                                 f"(the HoneyBadger TrackXY envs have one); {env_id} has none")
+            self.relabel_spec = spec
+        spec = self.relabel_spec
+        index = np.asarray(spec.command_index)
+        obs_dim = int(np.prod(self.observation_space.shape))  # type: ignore[arg-type]
+        if index.ndim != 1 or index.size == 0 or index.min() < 0 or index.max() >= obs_dim:
+            raise ValueError(f"{what}: the command's observation indices must lie in range({obs_dim}), got {index}")
+        self._relabel_index = th.as_tensor(index, dtype=th.long)
+        self._relabel_scale = th.as_tensor(np.asarray(spec.command_obs_scale), dtype=th.float32)
+        probe = np.asarray(spec.rewards(np.zeros((1, 3)), np.zeros((1, index.size))))
+        if probe.shape != (1,):
+            raise ValueError(f"{what}: command_relabeling.rewards must return one reward per row, got {probe.shape}")
+        self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "extra_info_key": spec.INFO_KEY, "extra_dim": 3}
+
+    def _relabel_batch(
+        self, obs: th.Tensor, next_obs: th.Tensor, rewards: th.Tensor, stored: th.Tensor
+    ) -> None:
+        """Give a ``command_relabeling`` share of the batch's rows a new command (torch's generator), in place.
+
+        :param obs: Observations ``(B, obs_dim)``, of a freshly gathered batch
+        :param next_obs: Next observations ``(B, obs_dim)``
+        :param rewards: Rewards ``(B, 1)``
+        :param stored: The rows' stored info figures ``(B, 3)``
+        """
+        assert self._relabel_index is not None and self._relabel_scale is not None
+        rows = th.nonzero(th.rand(rewards.shape[0]) < self.command_relabeling).squeeze(1)
+        n = int(rows.numel())
+        if n == 0:
+            return
+        uniform = th.rand(n, int(self._relabel_index.numel()), dtype=th.float64)
+        commands = np.asarray(self.relabel_spec.commands(uniform.numpy()), dtype=np.float64)
+        new_rewards = self.relabel_spec.rewards(stored[rows].double().cpu().numpy(), commands)
+        observed = th.as_tensor(commands, dtype=th.float32) * self._relabel_scale
+        cols = self._relabel_index.to(obs.device)
+        rows_d = rows.to(obs.device)
+        obs[rows_d.unsqueeze(1), cols.unsqueeze(0)] = observed.to(obs.device)
+        next_obs[rows_d.unsqueeze(1), cols.unsqueeze(0)] = observed.to(obs.device)
+        rewards[rows_d, 0] = th.as_tensor(np.asarray(new_rewards), dtype=th.float32, device=rewards.device)
 
     def _setup_mirror(self) -> None:
         """Read the env's ``mirror_maps`` (or the saved ones) and check them, for ``mirror_augmentation`` and
@@ -429,9 +510,14 @@ class CrossQ(OffPolicyAlgorithm):
             ``(B, 1)`` tensor (n-step returns)
         """
         buffer = self.replay_buffer
-        if isinstance(buffer, TensorReplayBuffer) and self._vec_normalize_env is None:
-            obs, actions, next_obs, rewards, not_dones = buffer.sample_tensors(batch_size)
+        if self._relabel_index is not None:
+            assert isinstance(buffer, TensorReplayBuffer)
+            obs, actions, next_obs, rewards, not_dones, stored = buffer.sample_tensors(batch_size, with_extras=True)
+            self._relabel_batch(obs, next_obs, rewards, stored)
             discounts: Any = self.gamma
+        elif isinstance(buffer, TensorReplayBuffer) and self._vec_normalize_env is None:
+            obs, actions, next_obs, rewards, not_dones = buffer.sample_tensors(batch_size)
+            discounts = self.gamma
         else:
             data = buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
             discounts = data.discounts if data.discounts is not None else self.gamma
@@ -810,6 +896,8 @@ class CrossQ(OffPolicyAlgorithm):
             "_own_code",
             "_gamma_tensor",
             "_mirror",
+            "_relabel_index",
+            "_relabel_scale",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
