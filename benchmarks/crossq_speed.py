@@ -53,6 +53,7 @@ def algorithms(
     env_id: str, learning_starts: int, policy_delay: int = 3, autograd: bool = False, sbx: bool = False,
     mirror: bool = False,
     symmetric_actor: bool = False,
+    relabel: bool = False,
 ) -> dict[str, Callable[[int], BaseAlgorithm]]:
     """Constructors of the compared algorithms (``seed -> model``).
 
@@ -67,6 +68,8 @@ def algorithms(
         applied to half of each batch)
     :param symmetric_actor: Also benchmark ``CrossQ(symmetric_actor=True)`` (compiled updates; the actor's pass over
         each observation and its mirror image, through autograd)
+    :param relabel: Also benchmark ``CrossQ(command_relabeling=0.5)`` (compiled updates; half of each batch given a
+        new command and its reward; needs a TrackXY env, ``--env HoneyBadger-TrackXY-JTP-v0``)
     :return: Name -> constructor
     """
     crossq = dict(learning_rate=5e-3, batch_size=128, learning_starts=learning_starts, policy_delay=policy_delay)
@@ -106,6 +109,8 @@ def algorithms(
         algos["crossq (ours, mirrored)"] = ours(use_compile=True, mirror_augmentation=True)
     if symmetric_actor:
         algos["crossq (ours, symmetric actor)"] = ours(use_compile=True, symmetric_actor=True)
+    if relabel:
+        algos["crossq (ours, relabelled commands)"] = ours(use_compile=True, command_relabeling=0.5)
     if autograd:
         algos["crossq (ours, autograd)"] = ours(use_compile=False, use_fused_critic=False, use_fused_actor=False)
     return algos
@@ -123,7 +128,7 @@ def bench(args: argparse.Namespace, threads: int) -> dict[str, Any]:
     # JAX takes every core whatever torch's thread count: SBX only in the turns with as many threads as cores
     sbx = args.sbx and threads == (os.cpu_count() or threads)
     makers = algorithms(args.env, args.learning_starts, args.policy_delay, args.autograd, sbx, args.mirror,
-                        args.symmetric_actor)
+                        args.symmetric_actor, args.relabel)
     if args.no_sac:
         makers.pop("SAC-20")
     for name, make in makers.items():
@@ -175,6 +180,8 @@ def main() -> None:
     parser.add_argument("--no-sac", action="store_true", help="skip SAC-20 (slow)")
     parser.add_argument("--mirror", action="store_true", help="also time CrossQ(mirror_augmentation=True)")
     parser.add_argument("--symmetric-actor", action="store_true", help="also time CrossQ(symmetric_actor=True)")
+    parser.add_argument("--relabel", action="store_true",
+                        help="also time CrossQ(command_relabeling=0.5) (a TrackXY --env)")
     parser.add_argument("--sbx", action="store_true",
                         help="also time SBX's JAX CrossQ (needs sbx-rl and jax; only with as many threads as cores)")
     parser.add_argument("--json", default=None, help="write the results to this file")

@@ -297,6 +297,8 @@ class CommandRelabeling:
 
     #: The step info's key of the stored ``(v_x, v_y, other terms)``.
     INFO_KEY = "command_relabel"
+    #: How many figures each step stores under :data:`INFO_KEY`.
+    STORED_SIZE = 3
 
     command_index: np.ndarray
     command_obs_scale: np.ndarray

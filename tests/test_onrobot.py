@@ -270,6 +270,26 @@ def test_a_session_from_the_mirror_config_mirrors_with_the_envs_maps_and_resumes
     assert resumed.run()["updates"] == 100
 
 
+def test_a_session_relabels_commands_with_the_envs_relabelling_and_resumes_so(tmp_path):
+    """``command_relabeling`` on the robot: the spaces-only env carries the session env's relabelling, the control
+    loop stores what the reward is recomputed from, and a resumed session has the same rows and goes on."""
+    first = OnRobotSession("HoneyBadger-TrackXY-CPG-v0", log_dir=tmp_path / "run", total_steps=150,
+                           hyperparams={**SMALL, "command_relabeling": 0.5}, checkpoint_every=100, console="none",
+                           log_formats=("csv",), seed=0)
+    spec = first.env.unwrapped.command_relabeling
+    assert first.model.command_relabeling == 0.5 and first.model.relabel_spec == spec
+    assert first.run()["updates"] == 50
+    buffer = first.model.replay_buffer
+    stored = buffer.extras[:150, 0].astype(np.float64)
+    assert np.ptp(stored[:, 0]) > 0  # velocities stored, not zeros
+    np.testing.assert_allclose(spec.rewards(stored, buffer.observations[:150, 0][:, [48, 49]]),
+                               buffer.rewards[:150, 0], atol=1e-5)
+    resumed = OnRobotSession.resume(tmp_path / "run", total_steps=200, console="none", log_formats=("csv",))
+    assert resumed.model.command_relabeling == 0.5
+    np.testing.assert_array_equal(resumed.model.replay_buffer.extras[:150], buffer.extras[:150])
+    assert resumed.run()["updates"] == 100
+
+
 def test_a_session_from_the_symmetric_config_acts_by_the_mirror_and_resumes_so(tmp_path):
     """``-conf crossq_symmetric`` on the robot: the actor built on the spaces-only env is mirror-equivariant with the
     session env's maps, before and after a resume."""

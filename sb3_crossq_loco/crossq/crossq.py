@@ -146,7 +146,8 @@ class CrossQ(OffPolicyAlgorithm):
         next observation, and the reward recomputed for it; exact for a command-conditioned task whose motion does
         not depend on the command. The env must have a ``command_relabeling`` attribute that is not None (the
         HoneyBadger TrackXY envs: :class:`honeybadger_gym.locomotion.CommandRelabeling`) with ``INFO_KEY`` (the step
-        info's key of what the reward is recomputed from, stored with each transition), ``command_index``,
+        info's key of the ``STORED_SIZE`` figures the reward is recomputed from, stored with each transition),
+        ``command_index``,
         ``command_obs_scale``, ``commands(uniform)`` and ``rewards(stored, commands)``; it is saved with the model.
         Applied before ``mirror_augmentation``. Needs flat ``Box`` observations, no ``VecNormalize``, ``n_steps=1``
         and the default replay buffer. With the omnidirectional curriculum the new commands still come from the whole
@@ -317,7 +318,8 @@ class CrossQ(OffPolicyAlgorithm):
         if self._vec_normalize_env is not None:
             raise ValueError(f"{what} does not work with VecNormalize: the relabelled command and reward would "
                              "have to be normalised as the stored ones were")
-        if self.replay_buffer_class is not TensorReplayBuffer:
+        buffer_class = self.replay_buffer_class
+        if not (isinstance(buffer_class, type) and issubclass(buffer_class, TensorReplayBuffer)):
             raise ValueError(f"{what} needs the default replay buffer (TensorReplayBuffer: flat Box observations, "
                              f"n_steps=1, optimize_memory_usage=False), got {self.replay_buffer_class}")
         if self.relabel_spec is None:
@@ -339,10 +341,12 @@ class CrossQ(OffPolicyAlgorithm):
             raise ValueError(f"{what}: the command's observation indices must lie in range({obs_dim}), got {index}")
         self._relabel_index = th.as_tensor(index, dtype=th.long)
         self._relabel_scale = th.as_tensor(np.asarray(spec.command_obs_scale), dtype=th.float32)
-        probe = np.asarray(spec.rewards(np.zeros((1, 3)), np.zeros((1, index.size))))
+        stored_size = int(spec.STORED_SIZE)
+        probe = np.asarray(spec.rewards(np.zeros((1, stored_size)), np.zeros((1, index.size))))
         if probe.shape != (1,):
             raise ValueError(f"{what}: command_relabeling.rewards must return one reward per row, got {probe.shape}")
-        self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "extra_info_key": spec.INFO_KEY, "extra_dim": 3}
+        self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "extra_info_key": spec.INFO_KEY,
+                                     "extra_dim": stored_size}
 
     def _relabel_batch(
         self, obs: th.Tensor, next_obs: th.Tensor, rewards: th.Tensor, stored: th.Tensor
@@ -352,7 +356,7 @@ class CrossQ(OffPolicyAlgorithm):
         :param obs: Observations ``(B, obs_dim)``, of a freshly gathered batch
         :param next_obs: Next observations ``(B, obs_dim)``
         :param rewards: Rewards ``(B, 1)``
-        :param stored: The rows' stored info figures ``(B, 3)``
+        :param stored: The rows' stored info figures ``(B, STORED_SIZE)``
         """
         assert self._relabel_index is not None and self._relabel_scale is not None
         rows = th.nonzero(th.rand(rewards.shape[0]) < self.command_relabeling).squeeze(1)

@@ -71,14 +71,15 @@ class ThreadSafeReplayBuffer(TensorReplayBuffer):
         with self.lock:
             super().add(*args, **kwargs)
 
-    def sample_tensors(self, batch_size: int) -> tuple[th.Tensor, ...]:
+    def sample_tensors(self, batch_size: int, with_extras: bool = False) -> tuple[th.Tensor, ...]:
         """:meth:`TensorReplayBuffer.sample_tensors` under the buffer's lock.
 
         :param batch_size: number of transitions
+        :param with_extras: also return the rows' stored info block
         :return: see :meth:`TensorReplayBuffer.sample_tensors`
         """
         with self.lock:
-            return super().sample_tensors(batch_size)
+            return super().sample_tensors(batch_size, with_extras)
 
     def rows(self, start: int, stop: int) -> np.ndarray:
         """Copies of the stored rows of transitions ``start`` to ``stop`` (global transition indices, counted from

@@ -44,15 +44,17 @@ _SWITCH_INTERVAL = 0.0005
 
 class _SpacesEnv(gym.Env):
     """An env with the session env's spaces only: the model is built on it, so SB3 never steps the robot. It
-    carries the session env's ``mirror_maps`` too, if it has them (``mirror_augmentation=True`` reads them).
+    carries the session env's ``mirror_maps`` too, if it has them (``mirror_augmentation=True`` reads them), and its
+    ``command_relabeling`` (what ``command_relabeling=p`` reads).
     """
 
     def __init__(self, observation_space: spaces.Space, action_space: spaces.Space,
-                 mirror_maps: Any | None = None) -> None:
+                 mirror_maps: Any | None = None, command_relabeling: Any | None = None) -> None:
         self.observation_space = observation_space
         self.action_space = action_space
         if mirror_maps is not None:
             self.mirror_maps = mirror_maps
+        self.command_relabeling = command_relabeling
 
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
         raise RuntimeError("the session steps the env itself; SB3 never resets it")
@@ -289,7 +291,8 @@ class OnRobotSession:
 
     def _build_model(self, crossq_kwargs: dict[str, Any], log_formats: tuple[str, ...]) -> None:
         env = self.env
-        spaces_env = _SpacesEnv(env.observation_space, env.action_space, getattr(env.unwrapped, "mirror_maps", None))
+        spaces_env = _SpacesEnv(env.observation_space, env.action_space, getattr(env.unwrapped, "mirror_maps", None),
+                                getattr(env.unwrapped, "command_relabeling", None))
         if self.resumed_from is not None:
             self.model = CrossQ.load(self.resumed_from.model_path, env=spaces_env, device="cpu")
         else:
@@ -514,8 +517,10 @@ class OnRobotSession:
                 self._dump_work.append(called - last_return)
             # the transition, as SB3's collect_rollouts stores it (time-limit truncations bootstrap)
             done = terminated or truncated
-            buffer.add(obs[None], next_obs[None], scaled[None], np.array([reward]), np.array([done]),
-                       [{"TimeLimit.truncated": truncated and not terminated}])
+            stored_info = {"TimeLimit.truncated": truncated and not terminated}
+            if buffer.extra_info_key is not None:  # what command_relabeling recomputes the reward from
+                stored_info[buffer.extra_info_key] = info[buffer.extra_info_key]
+            buffer.add(obs[None], next_obs[None], scaled[None], np.array([reward]), np.array([done]), [stored_info])
             steps += 1
             counters["steps"] = steps  # (model.num_timesteps is set when the model is saved, to its checkpoint's)
             learner.step_done(steps)
