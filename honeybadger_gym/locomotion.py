@@ -505,7 +505,8 @@ class LocomotionCore:
         :param true_velocity: the best known body-frame velocity (true in simulation), for the
             curriculum and ``info["velocity"]``.
         :return: observation, reward, terminated, and the info keys ``fell``, ``fall_cause``,
-            ``safety_trigger``, ``reward_terms``, ``velocity``; with the omnidirectional curriculum also
+            ``safety_trigger``, ``reward_terms``, ``velocity``; for TrackXY also ``command_relabel``
+            (:class:`CommandRelabeling`'s v_x, v_y and other terms); with the omnidirectional curriculum also
             ``curriculum_open_bins``, the number of open bins of the (left, right) half circles.
         """
         obs = self.observe(observed)

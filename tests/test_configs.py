@@ -119,6 +119,23 @@ def test_the_symmetric_config_is_the_papers_with_the_symmetric_actor_and_the_mir
     assert model.actor.mirror is not None and model._mirror is None
 
 
+def test_the_relabel_config_is_the_symmetric_one_with_relabelled_commands_and_the_wider_sideways_box():
+    """``crossq_relabel.yml``: ``crossq_symmetric.yml``'s TrackXY-CPG entry with ``command_relabeling: 0.5`` and the
+    CPG's sideways box at +-0.09 m, and nothing else; the model and the env built from it have both."""
+    symmetric, relabel = read_config("crossq_symmetric"), read_config("crossq_relabel")
+    env_id = "HoneyBadger-TrackXY-CPG-v0"
+    assert set(relabel) == {env_id}
+    base = symmetric[env_id]
+    assert relabel[env_id] == {**base, "command_relabeling": 0.5,
+                               "env_kwargs": {**base["env_kwargs"], "cpg_offset_bound": [0.12, 0.09, 0.02]}}
+    kwargs, env_kwargs, steps = load_hyperparams(env_id, "crossq_relabel")
+    assert steps == 50_000 and kwargs["command_relabeling"] == 0.5
+    env = gym.make(env_id, **env_kwargs)
+    np.testing.assert_allclose(env.unwrapped.core.controller.bound, [0.12, 0.09, 0.02])
+    model = CrossQ("MlpPolicy", env, **{**kwargs, "learning_starts": 10})
+    assert model.relabel_spec is env.unwrapped.command_relabeling and model.actor.mirror is not None
+
+
 SCHEDULE = "sb3_crossq_loco.callbacks.TargetEntropySchedule"
 
 
