@@ -60,7 +60,10 @@ def _fill(model, steps=300, seed=0):
     for _ in range(steps):
         action = rng.uniform(-1, 1, (1, 12)).astype(np.float32)
         next_obs, reward, done, infos = env.step(action)
-        model.replay_buffer.add(obs, next_obs, action, reward, done, infos)
+        stored_next = next_obs.copy()
+        if done[0]:  # as SB3 stores it: the episode's last observation, not the next one's first
+            stored_next[0] = infos[0]["terminal_observation"]
+        model.replay_buffer.add(obs, stored_next, action, reward, done, infos)
         obs = next_obs
 
 

@@ -10,6 +10,7 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 from test_crossq import FAST as SMALL  # the small CrossQ of the other CrossQ tests
 from test_crossq import one_thread  # noqa: F401  (autouse: one torch thread, as there)
+from test_crossq_mirror import _fill  # random transitions straight into a model's replay buffer
 
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from honeybadger_gym import rewards
@@ -119,21 +120,6 @@ def test_the_forward_tasks_have_no_command_to_relabel(make_env):
         assert env.command_relabeling is None
         env.reset(seed=0)
         assert CommandRelabeling.INFO_KEY not in env.step(np.zeros(12))[4]
-
-
-def _fill(model, steps=300, seed=0):
-    env = model.get_env()
-    rng = np.random.default_rng(seed)
-    env.seed(seed)
-    obs = env.reset()
-    for _ in range(steps):
-        action = rng.uniform(-1, 1, (1, 12)).astype(np.float32)
-        next_obs, reward, done, infos = env.step(action)
-        stored_next = next_obs.copy()
-        if done[0]:  # as SB3 stores it: the episode's last observation, not the next one's first
-            stored_next[0] = infos[0]["terminal_observation"]
-        model.replay_buffer.add(obs, stored_next, action, reward, done, infos)
-        obs = next_obs
 
 
 @pytest.mark.parametrize("mirror", [False, True])
