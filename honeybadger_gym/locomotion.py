@@ -520,8 +520,8 @@ class LocomotionCore:
                 "velocity": true_velocity}
         if self.relabeling is not None:
             velocity = state.linear_velocity
-            info[CommandRelabeling.INFO_KEY] = np.array(
-                [velocity[0], velocity[1], terms["yaw"] + terms["upright"] + terms["energy"]])
+            others = sum(value for name, value in terms.items() if name != "task")  # none of them reads the command
+            info[CommandRelabeling.INFO_KEY] = np.array([velocity[0], velocity[1], others])
         if self._track_velocity:
             bins = self.task.curriculum.open_bins  # type: ignore[union-attr]
             info["curriculum_open_bins"] = (bins["left"], bins["right"])

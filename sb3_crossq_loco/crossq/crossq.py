@@ -330,9 +330,8 @@ class CrossQ(OffPolicyAlgorithm):
             except AttributeError:
                 spec = None
             if spec is None:
-                env_id = getattr(self.env.get_attr("spec", indices=0)[0], "id", "this env")
                 raise ValueError(f"{what} needs an env whose command_relabeling attribute describes its command "
-                                 f"(the HoneyBadger TrackXY envs have one); {env_id} has none")
+                                 f"(the HoneyBadger TrackXY envs have one); {self._env_id()} has none")
             self.relabel_spec = spec
         spec = self.relabel_spec
         index = np.asarray(spec.command_index)
@@ -347,6 +346,11 @@ class CrossQ(OffPolicyAlgorithm):
             raise ValueError(f"{what}: command_relabeling.rewards must return one reward per row, got {probe.shape}")
         self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "extra_info_key": spec.INFO_KEY,
                                      "extra_dim": stored_size}
+
+    def _env_id(self) -> str:
+        """:return: the env's Gymnasium id, for error messages ("this env" if it has none)."""
+        assert self.env is not None
+        return getattr(self.env.get_attr("spec", indices=0)[0], "id", "this env")
 
     def _relabel_batch(
         self, obs: th.Tensor, next_obs: th.Tensor, rewards: th.Tensor, stored: th.Tensor
@@ -366,12 +370,11 @@ class CrossQ(OffPolicyAlgorithm):
         uniform = th.rand(n, int(self._relabel_index.numel()), dtype=th.float64)
         commands = np.asarray(self.relabel_spec.commands(uniform.numpy()), dtype=np.float64)
         new_rewards = self.relabel_spec.rewards(stored[rows].double().cpu().numpy(), commands)
-        observed = th.as_tensor(commands, dtype=th.float32) * self._relabel_scale
-        cols = self._relabel_index.to(obs.device)
-        rows_d = rows.to(obs.device)
-        obs[rows_d.unsqueeze(1), cols.unsqueeze(0)] = observed.to(obs.device)
-        next_obs[rows_d.unsqueeze(1), cols.unsqueeze(0)] = observed.to(obs.device)
-        rewards[rows_d, 0] = th.as_tensor(np.asarray(new_rewards), dtype=th.float32, device=rewards.device)
+        observed = (th.as_tensor(commands, dtype=th.float32) * self._relabel_scale).to(obs.device)
+        where = (rows.to(obs.device).unsqueeze(1), self._relabel_index.to(obs.device).unsqueeze(0))
+        obs[where] = observed
+        next_obs[where] = observed
+        rewards[where[0][:, 0], 0] = th.as_tensor(np.asarray(new_rewards), dtype=th.float32, device=rewards.device)
 
     def _setup_mirror(self) -> None:
         """Read the env's ``mirror_maps`` (or the saved ones) and check them, for ``mirror_augmentation`` and
@@ -396,7 +399,7 @@ class CrossQ(OffPolicyAlgorithm):
             try:
                 maps = self.env.get_attr("mirror_maps", indices=0)[0]
             except AttributeError as error:
-                env_id = getattr(self.env.get_attr("spec", indices=0)[0], "id", "this env")
+                env_id = self._env_id()
                 raise ValueError(
                     f"{what} needs an env with a mirror_maps attribute (observation_perm, "
                     f"observation_sign, action_perm, action_sign); {env_id} has none"
@@ -514,14 +517,13 @@ class CrossQ(OffPolicyAlgorithm):
             ``(B, 1)`` tensor (n-step returns)
         """
         buffer = self.replay_buffer
-        if self._relabel_index is not None:
-            assert isinstance(buffer, TensorReplayBuffer)
-            obs, actions, next_obs, rewards, not_dones, stored = buffer.sample_tensors(batch_size, with_extras=True)
-            self._relabel_batch(obs, next_obs, rewards, stored)
+        if isinstance(buffer, TensorReplayBuffer) and self._vec_normalize_env is None:
+            if self._relabel_index is None:
+                obs, actions, next_obs, rewards, not_dones = buffer.sample_tensors(batch_size)
+            else:  # (command_relabeling refuses VecNormalize and other buffers at set-up)
+                obs, actions, next_obs, rewards, not_dones, stored = buffer.sample_tensors(batch_size, with_extras=True)
+                self._relabel_batch(obs, next_obs, rewards, stored)
             discounts: Any = self.gamma
-        elif isinstance(buffer, TensorReplayBuffer) and self._vec_normalize_env is None:
-            obs, actions, next_obs, rewards, not_dones = buffer.sample_tensors(batch_size)
-            discounts = self.gamma
         else:
             data = buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
             discounts = data.discounts if data.discounts is not None else self.gamma
