@@ -371,10 +371,11 @@ class CrossQ(OffPolicyAlgorithm):
         commands = np.asarray(self.relabel_spec.commands(uniform.numpy()), dtype=np.float64)
         new_rewards = self.relabel_spec.rewards(stored[rows].double().cpu().numpy(), commands)
         observed = (th.as_tensor(commands, dtype=th.float32) * self._relabel_scale).to(obs.device)
-        where = (rows.to(obs.device).unsqueeze(1), self._relabel_index.to(obs.device).unsqueeze(0))
+        rows = rows.to(obs.device)
+        where = (rows.unsqueeze(1), self._relabel_index.to(obs.device).unsqueeze(0))  # the rows' command block
         obs[where] = observed
         next_obs[where] = observed
-        rewards[where[0][:, 0], 0] = th.as_tensor(np.asarray(new_rewards), dtype=th.float32, device=rewards.device)
+        rewards[rows, 0] = th.as_tensor(np.asarray(new_rewards), dtype=th.float32, device=rewards.device)
 
     def _setup_mirror(self) -> None:
         """Read the env's ``mirror_maps`` (or the saved ones) and check them, for ``mirror_augmentation`` and
