@@ -10,14 +10,19 @@ Gait families (actions in [-1, 1]; amplitudes above 1 clip, so the search can re
   legs mirrored (the joints' sign conventions): j1 = b1 + a1 sin(theta), j2 = b2 + a2 sin(theta + phi),
   theta = 2 pi f t (+ pi for pair B), and the hip's abduction j0 = a0 sin(theta + p0) signed so that it
   moves every foot the same way sideways. Parameters (f, a1, a2, phi, b1, b2, a0, p0); the search starts
-  a0 at 0 and spreads it by the command's sideways share.
+  a0 at 0 and spreads it by the command's sideways share. ``--split-abduction`` (family ``jtp_split``) adds
+  k0, the rear hips' abduction as a multiple of the front hips' (1: alike), since the feet stand unevenly
+  about the trunk's centre (front x = +0.159 m, rear -0.227 m) and a sideways push of both alike turns it.
 - CPG: foot offsets on the env's own trot clock, each axis a sine of the leg's phase:
   x = a_x sin(2 pi psi + p_x), and so for y and z. Parameters (a_x, p_x, a_y, p_y, a_z, p_z). With the env's
   ``cpg_offset_space="joint"`` the same sines drive the joints that move the feet that way, signed so that every
   leg does alike (the left legs mirrored): x drives j1 (the swing along), y j0 (the abduction), z j2 (the knee).
 
 The score of a gait is the mean velocity along the command minus the speed across it, over the episode
-after its first 2 s; a gait that falls scores -1 plus the fraction of the episode it stood. The zero
+after its first 2 s; a gait that falls scores -1 plus the fraction of the episode it stood. With
+``--score reward`` it is instead the env's reward per step over the planned episode (a fall forfeits the
+steps it did not walk), so the search looks for the gait the paper's reward pays most, yaw and energy terms
+included, and the zero action's figure tells whether any gait of the family out-earns standing. The zero
 action (JTP: the nominal pose; CPG: the bare trot) is measured in the same run as the baseline. The best
 gait is then evaluated over 10 s from three seeds, with its per-step reward terms and its episode return at
 the reward scale of ``zoo_configs/crossq.yml``.
@@ -25,6 +30,7 @@ the reward scale of ``zoo_configs/crossq.yml``.
     python benchmarks/open_loop_gait.py --env HoneyBadger-MaxX-JTP-v0
     python benchmarks/open_loop_gait.py --env HoneyBadger-TrackXY-CPG-v0 --command 0 0.5
     python benchmarks/open_loop_gait.py --env HoneyBadger-MaxX-JTP-v0 --fix f=5.0   # the best trot at 5 Hz
+    python benchmarks/open_loop_gait.py --env HoneyBadger-TrackXY-JTP-v0 --command 0 0.5 --score reward
 
 ``--fix NAME=VALUE`` holds a parameter instead of searching it: with the frequency held, the search finds the
 fastest trot at that frequency, e.g. at one of the periods the 40 Hz control allows (5 Hz: 8 steps, 4.44 Hz: 9).
@@ -47,6 +53,9 @@ from honeybadger_gym.control.cpg import OFFSET_SPACES
 from honeybadger_gym.kinematics import HoneyBadgerKinematics
 from sb3_crossq_loco.configs import json_keywords, load_hyperparams
 
+#: What :func:`search` maximises: ``"speed"`` (along the command minus across, after the first 2 s) or ``"reward"``.
+SCORES: tuple[str, ...] = ("speed", "reward")
+
 #: Each family's parameters, with the search's bounds and its starting mean and spread.
 FAMILIES: dict[str, dict[str, Any]] = {
     "jtp": {
@@ -54,6 +63,13 @@ FAMILIES: dict[str, dict[str, Any]] = {
         "low": (1.0, 0.0, 0.0, -math.pi, -0.6, -0.6, 0.0, -math.pi),
         "high": (6.0, 2.5, 2.5, math.pi, 0.6, 0.6, 2.5, math.pi),
         "mean": (3.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0), "spread": (1.0, 0.6, 0.6, 1.5, 0.3, 0.3, 0.0, 1.5),
+    },
+    "jtp_split": {
+        "names": ("f", "a1", "a2", "phi", "b1", "b2", "a0", "p0", "k0"),
+        "low": (1.0, 0.0, 0.0, -math.pi, -0.6, -0.6, 0.0, -math.pi, -2.0),
+        "high": (6.0, 2.5, 2.5, math.pi, 0.6, 0.6, 2.5, math.pi, 2.0),
+        "mean": (3.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0),
+        "spread": (1.0, 0.6, 0.6, 1.5, 0.3, 0.3, 0.0, 1.5, 0.5),
     },
     "cpg": {
         "names": ("a_x", "p_x", "a_y", "p_y", "a_z", "p_z"),
@@ -67,6 +83,8 @@ JTP_SIDE = np.sign(C.NOMINAL_JOINT_POS[1::3])
 #: The sign of each leg's j0 that moves its foot to +y (the trunk's left), from the kinematics at the nominal pose.
 JTP_J0_LEFT = np.sign([HoneyBadgerKinematics().foot_jacobians(C.NOMINAL_JOINT_POS)[leg, 1, 3 * leg]
                        for leg in range(len(C.LEG_NAMES))])
+#: True for the rear legs (their hips behind the trunk's centre).
+JTP_REAR = np.array([C.HIP_PLACEMENT[leg][0][0] < 0 for leg in C.LEG_NAMES])
 #: The trot's phase offset of each leg (rad): 0 for pair A, pi for pair B.
 JTP_PAIR_PHASE = np.array([0.0 if leg in C.TROT_PAIRS[0] else math.pi for leg in range(len(C.LEG_NAMES))])
 
@@ -75,14 +93,16 @@ def jtp_action(params: Sequence[float], t: float) -> np.ndarray:
     """The JTP family's action at time ``t`` (s).
 
     :param params: (f, a1, a2, phi, b1, b2, a0, p0): frequency (Hz), amplitudes, the knee's phase lag (rad),
-        biases, and the abduction's amplitude and phase (rad).
+        biases, and the abduction's amplitude and phase (rad); a ninth value, k0, scales the rear hips'
+        abduction against the front hips' (family ``jtp_split``; without it 1).
     :param t: time since the episode's start (s).
     :return: 12 values in [-1, 1].
     """
-    f, a1, a2, phi, b1, b2, a0, p0 = params
+    f, a1, a2, phi, b1, b2, a0, p0 = params[:8]
+    k0 = params[8] if len(params) > 8 else 1.0
     theta = 2.0 * math.pi * f * t + JTP_PAIR_PHASE
     action = np.zeros((len(C.LEG_NAMES), 3))
-    action[:, 0] = JTP_J0_LEFT * a0 * np.sin(theta + p0)
+    action[:, 0] = JTP_J0_LEFT * np.where(JTP_REAR, k0, 1.0) * a0 * np.sin(theta + p0)
     action[:, 1] = JTP_SIDE * (b1 + a1 * np.sin(theta))
     action[:, 2] = JTP_SIDE * (b2 + a2 * np.sin(theta + phi))
     return np.clip(action.ravel(), -1.0, 1.0)
@@ -112,14 +132,15 @@ def rollout(env: gym.Env, family: str, params: Sequence[float] | None, command: 
     """Run one open-loop episode.
 
     :param env: the unwrapped sim env.
-    :param family: ``"jtp"`` or ``"cpg"``.
+    :param family: a key of :data:`FAMILIES`: ``"jtp"``, ``"jtp_split"`` or ``"cpg"``.
     :param params: the gait's parameters; None: the zero action.
     :param command: the commanded (v_x, v_y) the score measures along (TrackXY also gets it as its command).
     :param seconds: episode length (s).
     :param seed: the reset's seed.
     :return: ``score``, ``fell``, ``steps``, ``along`` and ``across`` (m/s, after the first 2 s), ``whole`` (the
         mean along over the whole episode from standing, as ``paper_sim.py``'s eval mean v_x for a forward command),
-        ``return`` (the env's reward summed) and ``terms`` (each reward term's mean per step).
+        ``return`` (the env's reward summed), ``reward`` (that sum over the planned steps, so a fall forfeits the
+        rest) and ``terms`` (each reward term's mean per step).
     """
     options = {"command": tuple(command)} if env.task_name == "track_xy" else None
     env.reset(seed=seed, options=options)
@@ -129,7 +150,7 @@ def rollout(env: gym.Env, family: str, params: Sequence[float] | None, command: 
     for k in range(steps):
         if params is None:
             action = np.zeros(C.NUM_JOINTS)
-        elif family == "jtp":
+        elif family.startswith("jtp"):
             action = jtp_action(params, k * env.control_dt)
         else:
             controller = env.core.controller
@@ -150,14 +171,14 @@ def rollout(env: gym.Env, family: str, params: Sequence[float] | None, command: 
     score = -1.0 + done / steps if fell else mean_along - mean_across
     return {"score": score, "fell": fell, "steps": done, "along": mean_along, "across": mean_across,
             "whole": float(np.mean(along)) if along else 0.0,
-            "return": total, "terms": {name: value / done for name, value in terms.items()}}
+            "return": total, "reward": total / steps, "terms": {name: value / done for name, value in terms.items()}}
 
 
 def starting_distribution(family: str, command: Sequence[float], fixed: Mapping[str, float] | None = None
                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The search's bounds and its first round's mean and spread.
 
-    :param family: ``"jtp"`` or ``"cpg"``.
+    :param family: a key of :data:`FAMILIES`: ``"jtp"``, ``"jtp_split"`` or ``"cpg"``.
     :param command: the commanded (v_x, v_y); JTP's abduction is searched in proportion to its sideways share.
     :param fixed: parameters held at a value, by name: their bounds close on it and their spread is 0.
     :return: (low, high, mean, spread), one entry per parameter of ``FAMILIES[family]["names"]``.
@@ -166,7 +187,7 @@ def starting_distribution(family: str, command: Sequence[float], fixed: Mapping[
     spec = FAMILIES[family]
     low, high = np.array(spec["low"], dtype=float), np.array(spec["high"], dtype=float)
     mean, spread = np.array(spec["mean"], dtype=float), np.array(spec["spread"], dtype=float)
-    if family == "jtp":  # the abduction's amplitude: spread by the command's sideways share
+    if family.startswith("jtp"):  # the abduction's amplitude: spread by the command's sideways share
         spread[spec["names"].index("a0")] = 0.8 * abs(float(command[1])) / max(float(np.hypot(*command)), 1e-9)
     for name, value in (fixed or {}).items():
         if name not in spec["names"]:
@@ -181,11 +202,11 @@ def starting_distribution(family: str, command: Sequence[float], fixed: Mapping[
 
 def search(env: gym.Env, family: str, command: Sequence[float], iterations: int, population: int, elite: int,
            seconds: float, seed: int, verbose: bool = True,
-           fixed: Mapping[str, float] | None = None) -> tuple[list[float], float, list[float]]:
+           fixed: Mapping[str, float] | None = None, score: str = "speed") -> tuple[list[float], float, list[float]]:
     """Cross-entropy search for the family's best gait.
 
     :param env: the unwrapped sim env.
-    :param family: ``"jtp"`` or ``"cpg"``.
+    :param family: a key of :data:`FAMILIES`: ``"jtp"``, ``"jtp_split"`` or ``"cpg"``.
     :param command: the commanded (v_x, v_y).
     :param iterations: rounds of the search.
     :param population: gaits tried per round.
@@ -195,17 +216,21 @@ def search(env: gym.Env, family: str, command: Sequence[float], iterations: int,
     :param verbose: print each round's best.
     :param fixed: parameters held at a value instead of searched, by name (e.g. ``{"f": 5.0}``: the best trot at
         5 Hz); each value must lie in the family's bounds.
+    :param score: one of :data:`SCORES`: ``"speed"`` (the rollout's ``score``) or ``"reward"`` (its ``reward``).
     :return: the best gait's parameters, its score and the best score after each round (for :func:`still_rising`).
     """
     if not 0 < elite <= population:
         raise ValueError(f"need 0 < elite <= population, got elite {elite}, population {population}")
+    if score not in SCORES:
+        raise ValueError(f"unknown score {score!r}; choose one of {list(SCORES)}")
+    key, unit = ("score", "m/s") if score == "speed" else ("reward", "per step")
     spec = FAMILIES[family]
     low, high, mean, spread = starting_distribution(family, command, fixed)
     rng = np.random.default_rng(seed)
     best_params, best_score, history = [float(x) for x in mean], -math.inf, []
     for round_ in range(iterations):
         candidates = np.clip(mean + spread * rng.standard_normal((population, len(mean))), low, high)
-        scores = np.array([rollout(env, family, c, command, seconds, seed)["score"] for c in candidates])
+        scores = np.array([rollout(env, family, c, command, seconds, seed)[key] for c in candidates])
         top = int(np.argmax(scores))
         if scores[top] > best_score:
             best_params, best_score = [float(x) for x in candidates[top]], float(scores[top])
@@ -215,7 +240,7 @@ def search(env: gym.Env, family: str, command: Sequence[float], iterations: int,
         mean, spread = chosen.mean(axis=0), chosen.std(axis=0) + 0.02 * (high - low) / (2 * math.pi)
         if verbose:
             shown = ", ".join(f"{n} {x:.2f}" for n, x in zip(spec["names"], best_params))
-            print(f"round {round_ + 1}/{iterations}: best score {best_score:.3f} m/s ({shown})", flush=True)
+            print(f"round {round_ + 1}/{iterations}: best score {best_score:.3f} {unit} ({shown})", flush=True)
     return best_params, best_score, history
 
 
@@ -264,6 +289,11 @@ def main() -> None:
     parser.add_argument("--elite", type=int, default=12, help="the best gaits each round's next one is drawn around")
     parser.add_argument("--seconds", type=float, default=6.0, help="episode length of each trial (s)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--score", choices=SCORES, default="speed",
+                        help="what the search maximises: the speed along the command (default) or the env's "
+                             "reward per step")
+    parser.add_argument("--split-abduction", action="store_true",
+                        help="JTP: search the rear hips' abduction as a multiple k0 of the front hips' (jtp_split)")
     parser.add_argument("--env-kwargs", type=json_keywords, default={}, help="env keywords, as JSON")
     parser.add_argument("--fix", type=fixed_parameter, action="append", default=[], metavar="NAME=VALUE",
                         help="hold a gait parameter at a value instead of searching it, e.g. f=5.0 (the trot's "
@@ -272,6 +302,10 @@ def main() -> None:
 
     env = gym.make(args.env, reset_noise_scale=0.0, **args.env_kwargs).unwrapped
     family = env.control
+    if args.split_abduction:
+        if family != "jtp":
+            parser.error(f"--split-abduction needs a JTP env; {args.env} is {family.upper()}")
+        family = "jtp_split"
     command = args.command or (C.TARGET_VELOCITY, 0.0)
     fixed = dict(args.fix)
     try:  # a name or value the family refuses is a usage error, before any trial runs
@@ -280,13 +314,14 @@ def main() -> None:
         parser.error(f"--fix: {error}")
     scale = float(load_hyperparams(args.env)[1].get("reward_scale", 1.0))
     held = "".join(f"; {name} held at {value:g}" for name, value in fixed.items())
-    print(f"{args.env}: open-loop {family.upper()} trot along {tuple(command)}; "
-          f"{args.iterations} x {args.population} trials of {args.seconds:g} s{held}")
+    print(f"{args.env}: open-loop {env.control.upper()} trot along {tuple(command)}; "
+          f"{args.iterations} x {args.population} trials of {args.seconds:g} s{held}; scored by {args.score}")
     params, _, history = search(env, family, command, args.iterations, args.population, args.elite, args.seconds,
-                                args.seed, fixed=fixed)
+                                args.seed, fixed=fixed, score=args.score)
     gain = still_rising(history)
     if gain is not None:
-        print(f"note: the search was still improving when it stopped (+{gain:.3f} m/s over its last quarter of "
+        unit = "m/s" if args.score == "speed" else "per step"
+        print(f"note: the search was still improving when it stopped (+{gain:.3f} {unit} over its last quarter of "
               f"rounds): a faster gait may be in reach with more --iterations")
     names = FAMILIES[family]["names"]
     print("best gait: " + json.dumps({n: round(x, 3) for n, x in zip(names, params)}))
@@ -297,10 +332,12 @@ def main() -> None:
         falls = sum(r["fell"] for r in runs)
         terms = {n: round(float(np.mean([r["terms"].get(n, 0.0) for r in runs])), 3) for n in runs[0]["terms"]}
         returns = ", ".join(f"{scale * r['return']:.0f}" for r in runs)
+        per_step = ", ".join(f"{r['reward']:.3f}" for r in runs)
         print(f"{label}: speed along the command in 10 s episodes from 3 seeds, after the first 2 s {speeds} m/s "
               f"(across: {np.mean([r['across'] for r in runs]):.2f}), over the whole episode from standing {whole} "
               f"m/s; falls {falls} of 3; "
-              f"reward terms per step {terms}; episode return at the config's reward scale x{scale:g}: {returns}")
+              f"reward terms per step {terms}; reward per step as the env pays it {per_step}; "
+              f"episode return at the config's reward scale x{scale:g}: {returns}")
 
 
 if __name__ == "__main__":

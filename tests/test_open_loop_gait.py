@@ -166,3 +166,49 @@ def test_script_prints_the_baseline_and_the_best_gait():
     assert "zero action (baseline)" in result.stdout and "best open-loop gait" in result.stdout
     assert "episode return at the config's reward scale x10" in result.stdout
     assert "over the whole episode from standing" in result.stdout
+
+
+def test_split_abduction_scales_only_the_rear_hips(gait):
+    sideways = (2.0, 0.3, 0.2, 0.4, 0.0, 0.0, 0.5, math.pi / 2)
+    assert gait.JTP_REAR.tolist() == [False, False, True, True]  # fr, fl, rl, rr
+    for t in (0.0, 0.07, 0.19):
+        alike = gait.jtp_action(sideways, t).reshape(4, 3)
+        np.testing.assert_array_equal(gait.jtp_action((*sideways, 1.0), t).reshape(4, 3), alike)  # k0 = 1: alike
+        split = gait.jtp_action((*sideways, 0.4), t).reshape(4, 3)
+        np.testing.assert_array_equal(split[:2], alike[:2])  # the front legs untouched
+        np.testing.assert_allclose(split[2:, 0], 0.4 * alike[2:, 0], atol=1e-12)  # the rear hips' j0 scaled
+        np.testing.assert_array_equal(split[2:, 1:], alike[2:, 1:])  # their j1 and j2 untouched
+    names = gait.FAMILIES["jtp_split"]["names"]
+    assert names[:8] == gait.FAMILIES["jtp"]["names"] and names[8] == "k0"
+    low, high, mean, spread = gait.starting_distribution("jtp_split", (0.0, 0.5))
+    assert mean[8] == 1.0 and spread[8] > 0 and spread[names.index("a0")] == pytest.approx(0.8)
+
+
+def test_search_by_reward_maximises_the_reward_per_planned_step(gait):
+    env = gym.make("HoneyBadger-TrackXY-JTP-v0", reset_noise_scale=0.0).unwrapped
+    try:
+        standing = gait.rollout(env, "jtp", None, (0.0, 0.5), 2.5, 0)
+        # standing earns r_track-xy's 0.5 less its small penalties, every one of the 100 steps
+        assert standing["steps"] == 100 and standing["reward"] == pytest.approx(standing["return"] / 100)
+        assert 0.45 < standing["reward"] < 0.5
+        params, best, history = gait.search(env, "jtp", (0.0, 0.5), iterations=2, population=3, elite=2,
+                                            seconds=2.5, seed=0, verbose=False, score="reward")
+        run = gait.rollout(env, "jtp", params, (0.0, 0.5), 2.5, 0)
+        assert best == pytest.approx(run["reward"]) and best != pytest.approx(run["score"])
+        with pytest.raises(ValueError, match="unknown score 'return'"):
+            gait.search(env, "jtp", (0.0, 0.5), 1, 3, 2, 2.5, 0, score="return")
+    finally:
+        env.close()
+    # a fall forfeits the steps it did not walk
+    cpg = gym.make("HoneyBadger-TrackX-CPG-v0", reset_noise_scale=0.0).unwrapped
+    try:
+        fall = gait.rollout(cpg, "cpg", (3.0, 1.0, 3.0, 2.0, 3.0, 3.0), (0.5, 0.0), 6.0, 0)
+        assert fall["fell"] and fall["reward"] == pytest.approx(fall["return"] / 240)
+    finally:
+        cpg.close()
+
+
+def test_script_refuses_split_abduction_on_a_cpg_env():
+    result = subprocess.run([sys.executable, str(SCRIPT), "--env", "HoneyBadger-TrackX-CPG-v0", "--split-abduction"],
+                            capture_output=True, text=True, timeout=120, check=False)
+    assert result.returncode == 2 and "--split-abduction needs a JTP env" in result.stderr
