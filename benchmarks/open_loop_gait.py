@@ -174,35 +174,43 @@ def rollout(env: gym.Env, family: str, params: Sequence[float] | None, command: 
             "return": total, "reward": total / steps, "terms": {name: value / done for name, value in terms.items()}}
 
 
-def starting_distribution(family: str, command: Sequence[float], fixed: Mapping[str, float] | None = None
+def starting_distribution(family: str, command: Sequence[float], fixed: Mapping[str, float] | None = None,
+                          start: Mapping[str, float] | None = None
                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The search's bounds and its first round's mean and spread.
 
     :param family: a key of :data:`FAMILIES`: ``"jtp"``, ``"jtp_split"`` or ``"cpg"``.
     :param command: the commanded (v_x, v_y); JTP's abduction is searched in proportion to its sideways share.
     :param fixed: parameters held at a value, by name: their bounds close on it and their spread is 0.
+    :param start: parameters whose first round is drawn around a value instead of the family's starting mean, by
+        name (e.g. a gait found by a speed search, to search the reward near it); they are still searched.
     :return: (low, high, mean, spread), one entry per parameter of ``FAMILIES[family]["names"]``.
-    :raises ValueError: a fixed name the family does not have, or a value outside its bounds.
+    :raises ValueError: a fixed or started name the family does not have, or a value outside its bounds.
     """
     spec = FAMILIES[family]
     low, high = np.array(spec["low"], dtype=float), np.array(spec["high"], dtype=float)
     mean, spread = np.array(spec["mean"], dtype=float), np.array(spec["spread"], dtype=float)
     if family.startswith("jtp"):  # the abduction's amplitude: spread by the command's sideways share
         spread[spec["names"].index("a0")] = 0.8 * abs(float(command[1])) / max(float(np.hypot(*command)), 1e-9)
-    for name, value in (fixed or {}).items():
-        if name not in spec["names"]:
-            raise ValueError(f"cannot fix {name!r}: the {family} family's parameters are {', '.join(spec['names'])}")
-        i = spec["names"].index(name)
-        if not low[i] <= value <= high[i]:
-            raise ValueError(f"cannot fix {name} at {value:g}: outside its bounds [{low[i]:g}, {high[i]:g}]")
-        low[i] = high[i] = mean[i] = float(value)
-        spread[i] = 0.0
+    for verb, values in (("start", start), ("fix", fixed)):
+        for name, value in (values or {}).items():
+            if name not in spec["names"]:
+                raise ValueError(f"cannot {verb} {name!r}: the {family} family's parameters are "
+                                 f"{', '.join(spec['names'])}")
+            i = spec["names"].index(name)
+            if not low[i] <= value <= high[i]:
+                raise ValueError(f"cannot {verb} {name} at {value:g}: outside its bounds [{low[i]:g}, {high[i]:g}]")
+            mean[i] = float(value)
+            if verb == "fix":
+                low[i] = high[i] = float(value)
+                spread[i] = 0.0
     return low, high, mean, spread
 
 
 def search(env: gym.Env, family: str, command: Sequence[float], iterations: int, population: int, elite: int,
            seconds: float, seed: int, verbose: bool = True,
-           fixed: Mapping[str, float] | None = None, score: str = "speed") -> tuple[list[float], float, list[float]]:
+           fixed: Mapping[str, float] | None = None, score: str = "speed",
+           start: Mapping[str, float] | None = None) -> tuple[list[float], float, list[float]]:
     """Cross-entropy search for the family's best gait.
 
     :param env: the unwrapped sim env.
@@ -217,6 +225,8 @@ def search(env: gym.Env, family: str, command: Sequence[float], iterations: int,
     :param fixed: parameters held at a value instead of searched, by name (e.g. ``{"f": 5.0}``: the best trot at
         5 Hz); each value must lie in the family's bounds.
     :param score: one of :data:`SCORES`: ``"speed"`` (the rollout's ``score``) or ``"reward"`` (its ``reward``).
+    :param start: parameters the first round is drawn around, by name (:func:`starting_distribution`); the first
+        round then also tries that starting gait itself.
     :return: the best gait's parameters, its score and the best score after each round (for :func:`still_rising`).
     """
     if not 0 < elite <= population:
@@ -225,11 +235,13 @@ def search(env: gym.Env, family: str, command: Sequence[float], iterations: int,
         raise ValueError(f"unknown score {score!r}; choose one of {list(SCORES)}")
     key, unit = ("score", "m/s") if score == "speed" else ("reward", "per step")
     spec = FAMILIES[family]
-    low, high, mean, spread = starting_distribution(family, command, fixed)
+    low, high, mean, spread = starting_distribution(family, command, fixed, start)
     rng = np.random.default_rng(seed)
     best_params, best_score, history = [float(x) for x in mean], -math.inf, []
     for round_ in range(iterations):
         candidates = np.clip(mean + spread * rng.standard_normal((population, len(mean))), low, high)
+        if start and round_ == 0:
+            candidates[0] = mean  # the started gait itself is tried, so the search ends no worse than it
         scores = np.array([rollout(env, family, c, command, seconds, seed)[key] for c in candidates])
         top = int(np.argmax(scores))
         if scores[top] > best_score:
@@ -289,6 +301,9 @@ def main() -> None:
     parser.add_argument("--elite", type=int, default=12, help="the best gaits each round's next one is drawn around")
     parser.add_argument("--seconds", type=float, default=6.0, help="episode length of each trial (s)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--start", type=fixed_parameter, action="append", default=[], metavar="NAME=VALUE",
+                        help="draw the first round of a gait parameter around a value (still searched), e.g. to "
+                             "search the reward near a gait a speed search found; repeatable")
     parser.add_argument("--score", choices=SCORES, default="speed",
                         help="what the search maximises: the speed along the command (default) or the env's "
                              "reward per step")
@@ -307,17 +322,18 @@ def main() -> None:
             parser.error(f"--split-abduction needs a JTP env; {args.env} is {family.upper()}")
         family = "jtp_split"
     command = args.command or (C.TARGET_VELOCITY, 0.0)
-    fixed = dict(args.fix)
+    fixed, start = dict(args.fix), dict(args.start)
     try:  # a name or value the family refuses is a usage error, before any trial runs
-        starting_distribution(family, command, fixed)
+        starting_distribution(family, command, fixed, start)
     except ValueError as error:
-        parser.error(f"--fix: {error}")
+        parser.error(f"--{'fix' if str(error).startswith('cannot fix') else 'start'}: {error}")
     scale = float(load_hyperparams(args.env)[1].get("reward_scale", 1.0))
     held = "".join(f"; {name} held at {value:g}" for name, value in fixed.items())
+    held += "".join(f"; {name} started at {value:g}" for name, value in start.items())
     print(f"{args.env}: open-loop {env.control.upper()} trot along {tuple(command)}; "
           f"{args.iterations} x {args.population} trials of {args.seconds:g} s{held}; scored by {args.score}")
     params, _, history = search(env, family, command, args.iterations, args.population, args.elite, args.seconds,
-                                args.seed, fixed=fixed, score=args.score)
+                                args.seed, fixed=fixed, score=args.score, start=start)
     gain = still_rising(history)
     if gain is not None:
         unit = "m/s" if args.score == "speed" else "per step"

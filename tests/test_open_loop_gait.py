@@ -212,3 +212,27 @@ def test_script_refuses_split_abduction_on_a_cpg_env():
     result = subprocess.run([sys.executable, str(SCRIPT), "--env", "HoneyBadger-TrackX-CPG-v0", "--split-abduction"],
                             capture_output=True, text=True, timeout=120, check=False)
     assert result.returncode == 2 and "--split-abduction needs a JTP env" in result.stderr
+
+
+def test_a_started_search_tries_its_start_and_keeps_searching_it(gait):
+    start = {"f": 4.0, "a2": 0.8, "a0": 1.6}
+    low, high, mean, spread = gait.starting_distribution("jtp", (0.0, 0.5), start=start)
+    names = gait.FAMILIES["jtp"]["names"]
+    for name, value in start.items():
+        i = names.index(name)
+        assert mean[i] == value and low[i] < value < high[i] and spread[i] > 0  # moved, not held
+    free = gait.starting_distribution("jtp", (0.0, 0.5))
+    np.testing.assert_array_equal(spread, free[3])
+    with pytest.raises(ValueError, match="cannot start 'k0'"):
+        gait.starting_distribution("jtp", (0.0, 0.5), start={"k0": 1.0})  # only jtp_split has it
+    with pytest.raises(ValueError, match=r"cannot start a0 at 3: outside its bounds \[0, 2.5\]"):
+        gait.starting_distribution("jtp", (0.0, 0.5), start={"a0": 3.0})
+    env = gym.make("HoneyBadger-TrackXY-JTP-v0", reset_noise_scale=0.0).unwrapped
+    try:
+        whole = dict(zip(names, (4.0, 0.0, 0.8, -1.4, 0.3, -0.1, 1.6, -1.9)))
+        started = gait.rollout(env, "jtp", list(whole.values()), (0.0, 0.5), 2.5, 0)
+        _, best, _ = gait.search(env, "jtp", (0.0, 0.5), iterations=1, population=2, elite=1, seconds=2.5, seed=0,
+                                 verbose=False, score="reward", start=whole)
+        assert best >= started["reward"]  # the started gait itself is among the first round's trials
+    finally:
+        env.close()
