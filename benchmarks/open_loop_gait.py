@@ -31,6 +31,8 @@ the reward scale of ``zoo_configs/crossq.yml``.
     python benchmarks/open_loop_gait.py --env HoneyBadger-TrackXY-CPG-v0 --command 0 0.5
     python benchmarks/open_loop_gait.py --env HoneyBadger-MaxX-JTP-v0 --fix f=5.0   # the best trot at 5 Hz
     python benchmarks/open_loop_gait.py --env HoneyBadger-TrackXY-JTP-v0 --command 0 0.5 --score reward
+    python benchmarks/open_loop_gait.py --env HoneyBadger-TrackXY-JTP-v0 --command 0 0.5 --score reward \
+        --start f=4.0 --start a2=0.76 --start a0=1.76   # the reward's best gait near a given one
 
 ``--fix NAME=VALUE`` holds a parameter instead of searching it: with the frequency held, the search finds the
 fastest trot at that frequency, e.g. at one of the periods the 40 Hz control allows (5 Hz: 8 steps, 4.44 Hz: 9).

@@ -236,3 +236,10 @@ def test_a_started_search_tries_its_start_and_keeps_searching_it(gait):
         assert best >= started["reward"]  # the started gait itself is among the first round's trials
     finally:
         env.close()
+
+
+def test_script_refuses_a_bad_start_before_searching():
+    result = subprocess.run([sys.executable, str(SCRIPT), "--env", "HoneyBadger-MaxX-JTP-v0", "--start", "a0=9"],
+                            capture_output=True, text=True, timeout=120, check=False)
+    assert result.returncode == 2 and "--start: cannot start a0 at 9" in result.stderr
+    assert "round 1" not in result.stdout
