@@ -12,7 +12,8 @@ Gait families (actions in [-1, 1]; amplitudes above 1 clip, so the search can re
   moves every foot the same way sideways. Parameters (f, a1, a2, phi, b1, b2, a0, p0); the search starts
   a0 at 0 and spreads it by the command's sideways share. ``--split-abduction`` (family ``jtp_split``) adds
   k0, the rear hips' abduction as a multiple of the front hips' (1: alike), since the feet stand unevenly
-  about the trunk's centre (front x = +0.159 m, rear -0.227 m) and a sideways push of both alike turns it.
+  about the trunk's centre (front x = +0.159 m, rear -0.227 m). (On TrackXY-JTP's sideways trot k0 from 0.5 to 2
+  left the yaw rocking as it was: results/sim_results.md, "Found on 2026-12-24, last".)
 - CPG: foot offsets on the env's own trot clock, each axis a sine of the leg's phase:
   x = a_x sin(2 pi psi + p_x), and so for y and z. Parameters (a_x, p_x, a_y, p_y, a_z, p_z). With the env's
   ``cpg_offset_space="joint"`` the same sines drive the joints that move the feet that way, signed so that every
@@ -22,7 +23,8 @@ The score of a gait is the mean velocity along the command minus the speed acros
 after its first 2 s; a gait that falls scores -1 plus the fraction of the episode it stood. With
 ``--score reward`` it is instead the env's reward per step over the planned episode (a fall forfeits the
 steps it did not walk), so the search looks for the gait the paper's reward pays most, yaw and energy terms
-included, and the zero action's figure tells whether any gait of the family out-earns standing. The zero
+included. From the family's usual start such a search can end standing even where a moving gait pays more
+(TrackXY-JTP sideways at c_yaw 0.1); ``--start NAME=VALUE`` draws its first round around a known gait instead. The zero
 action (JTP: the nominal pose; CPG: the bare trot) is measured in the same run as the baseline. The best
 gait is then evaluated over 10 s from three seeds, with its per-step reward terms and its episode return at
 the reward scale of ``zoo_configs/crossq.yml``.
