@@ -57,8 +57,9 @@ from honeybadger_gym.control.cpg import OFFSET_SPACES
 from honeybadger_gym.kinematics import HoneyBadgerKinematics
 from sb3_crossq_loco.configs import json_keywords, load_hyperparams
 
-#: What :func:`search` maximises: ``"speed"`` (along the command minus across, after the first 2 s) or ``"reward"``.
-SCORES: tuple[str, ...] = ("speed", "reward")
+#: What :func:`search` maximises, each with the :func:`rollout` figure it reads and that figure's unit: ``"speed"``
+#: (along the command minus across, after the first 2 s) or ``"reward"`` (the env's reward per planned step).
+SCORES: dict[str, tuple[str, str]] = {"speed": ("score", "m/s"), "reward": ("reward", "per step")}
 
 #: Each family's parameters, with the search's bounds and its starting mean and spread.
 FAMILIES: dict[str, dict[str, Any]] = {
@@ -237,7 +238,7 @@ def search(env: gym.Env, family: str, command: Sequence[float], iterations: int,
         raise ValueError(f"need 0 < elite <= population, got elite {elite}, population {population}")
     if score not in SCORES:
         raise ValueError(f"unknown score {score!r}; choose one of {list(SCORES)}")
-    key, unit = ("score", "m/s") if score == "speed" else ("reward", "per step")
+    key, unit = SCORES[score]
     spec = FAMILIES[family]
     low, high, mean, spread = starting_distribution(family, command, fixed, start)
     rng = np.random.default_rng(seed)
@@ -327,10 +328,11 @@ def main() -> None:
         family = "jtp_split"
     command = args.command or (C.TARGET_VELOCITY, 0.0)
     fixed, start = dict(args.fix), dict(args.start)
-    try:  # a name or value the family refuses is a usage error, before any trial runs
-        starting_distribution(family, command, fixed, start)
-    except ValueError as error:
-        parser.error(f"--{'fix' if str(error).startswith('cannot fix') else 'start'}: {error}")
+    for flag, given in (("fix", {"fixed": fixed}), ("start", {"start": start})):
+        try:  # a name or value the family refuses is a usage error, before any trial runs
+            starting_distribution(family, command, **given)
+        except ValueError as error:
+            parser.error(f"--{flag}: {error}")
     scale = float(load_hyperparams(args.env)[1].get("reward_scale", 1.0))
     held = "".join(f"; {name} held at {value:g}" for name, value in fixed.items())
     held += "".join(f"; {name} started at {value:g}" for name, value in start.items())
@@ -340,9 +342,8 @@ def main() -> None:
                                 args.seed, fixed=fixed, score=args.score, start=start)
     gain = still_rising(history)
     if gain is not None:
-        unit = "m/s" if args.score == "speed" else "per step"
-        print(f"note: the search was still improving when it stopped (+{gain:.3f} {unit} over its last quarter of "
-              f"rounds): a faster gait may be in reach with more --iterations")
+        print(f"note: the search was still improving when it stopped (+{gain:.3f} {SCORES[args.score][1]} over its "
+              f"last quarter of rounds): a faster gait may be in reach with more --iterations")
     names = FAMILIES[family]["names"]
     print("best gait: " + json.dumps({n: round(x, 3) for n, x in zip(names, params)}))
     for label, gait in (("zero action (baseline)", None), ("best open-loop gait", params)):
