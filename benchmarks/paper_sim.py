@@ -234,7 +234,7 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
                    algo_overrides=algo_overrides or {}, config_callback=entry.get("callback"),
                    train_steps=total,
                    train_seconds=seconds, compiled_updates=bool(getattr(model, "_compiled", False)),
-                   code=code,
+                   code=code, machine=machine_description(),
                    training_episodes=len(episodes), falls_during_training=sum(bool(e.get("fell")) for e in episodes),
                    falls_during_training_by_cause=falls_by_cause(episodes),
                    safety_during_training=sum(e.get("safety_trigger") is not None for e in episodes),
@@ -258,6 +258,63 @@ def falls_by_cause(episodes: list[dict[str, Any]]) -> dict[str, int]:
     """
     counts = Counter(e.get("fall_cause") or "unknown" for e in episodes if e.get("fell"))
     return dict(counts.most_common())
+
+
+def machine_description(cpuinfo: str | Path = "/proc/cpuinfo") -> dict[str, Any]:
+    """What a run's floats depend on besides the code: the CPU and the torch build.
+
+    The same commit and seed give the same run figure for figure on one machine, but not across CPUs: the kernels
+    torch picks for a CPU round differently, and a seed's run then settles elsewhere (2026-12-24: MaxX-JTP seed 0
+    ran 1.42 m/s on the machine of the table and 1.27 on a Zen 5 one, at the same commit). Run files keep this so
+    a figure can be traced to the machine that made it.
+
+    :param cpuinfo: the file to read the CPU from (Linux's ``/proc/cpuinfo``); a missing or unreadable file leaves
+        the CPU fields at None.
+    :return: ``cpu`` (the model name), ``cpu_family`` and ``cpu_model`` (the vendor's numbers, as text),
+        ``cpu_count``, ``torch``, ``torch_cpu_capability`` (the vector ISA torch's kernels use: ``"AVX2"``,
+        ``"AVX512"``, ...) and ``python``.
+    """
+    import os
+    import platform
+
+    import torch
+
+    fields: dict[str, str] = {}
+    try:
+        with open(cpuinfo, encoding="utf-8", errors="replace") as f:
+            for line in f:
+                key, sep, value = line.partition(":")
+                if not sep:
+                    if fields:
+                        break  # the first processor's block is enough
+                    continue
+                fields.setdefault(key.strip(), value.strip())
+    except OSError:
+        pass
+    return {
+        "cpu": fields.get("model name") or platform.processor() or None,
+        "cpu_family": fields.get("cpu family"),
+        "cpu_model": fields.get("model"),
+        "cpu_count": os.cpu_count(),
+        "torch": torch.__version__,
+        "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "python": platform.python_version(),
+    }
+
+
+def machine_label(machine: dict[str, Any] | None) -> str | None:
+    """:param machine: a run file's ``machine`` (:func:`machine_description`), or None for a file without one.
+    :return: the CPU with its family and model numbers and torch's vector ISA, e.g. ``"AMD EPYC (family 26, model 2;
+        torch AVX512)"``; None for None.
+    """
+    if not machine:
+        return None
+    numbers = ", ".join(f"{name} {machine[key]}" for name, key in (("family", "cpu_family"), ("model", "cpu_model"))
+                        if machine.get(key))
+    capability = f"torch {machine['torch_cpu_capability']}" if machine.get("torch_cpu_capability") else ""
+    detail = "; ".join(part for part in (numbers, capability) if part)
+    cpu = machine.get("cpu") or "unknown CPU"
+    return f"{cpu} ({detail})" if detail else cpu
 
 
 def _code_version() -> str | None:
@@ -356,6 +413,11 @@ def write_report(results: dict[str, list[dict[str, Any]]], out: Path) -> Path:
              if r.get("config", "crossq") != "crossq"]
     if other:
         lines += ["", "Runs made with another config than `zoo_configs/crossq.yml`: " + "; ".join(other) + "."]
+    machines = Counter(machine_label(r.get("machine")) for runs in results.values() for r in runs)
+    if set(machines) != {None}:  # say which machines made the runs once any run file records one
+        counts = "; ".join(f"{label or 'not recorded (run files before 2026-12-24)'}: {n} runs"
+                           for label, n in machines.items())
+        lines += ["", f"Machines the runs were made on (a seed's run differs from one CPU to another): {counts}."]
     lines += ["", "The paper's figures, checked on each seed (`CRITERIA` in `benchmarks/paper_sim.py`; "
                   "`sim_summary.png` draws the first of each env):", "",
               "| env | the paper's figure | seeds that meet it | the seeds' figures |", "| --- | --- | --- | --- |"]

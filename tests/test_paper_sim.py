@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 import yaml
 
 from honeybadger_gym.constants import STARTUP_STEPS
@@ -40,6 +41,10 @@ def test_paper_sim_smoke(tmp_path, load_benchmark):
     assert run["compiled_updates"] is False  # 50 updates: "auto" stays eager
     assert run["code"] is None or len(run["code"].split("+")[0]) >= 7  # the commit the run was made with
     assert run["config"] == "crossq_mirror"
+    assert run["machine"]["torch"] == torch.__version__ and run["machine"]["cpu_count"] >= 1
+    module = load_benchmark("paper_sim")
+    assert f"Machines the runs were made on (a seed's run differs from one CPU to another): " \
+           f"{module.machine_label(run['machine'])}: 1 runs." in report
     assert f"Runs made with another config than `zoo_configs/crossq.yml`: `{ENV}` seed 0: crossq_mirror." in report
     # the report is rebuilt from the kept runs alone
     (tmp_path / "sim_results.md").unlink()
@@ -48,7 +53,6 @@ def test_paper_sim_smoke(tmp_path, load_benchmark):
     assert again.returncode == 0, again.stderr[-2000:]
     assert (tmp_path / "sim_results.md").read_text() == report
     # the report ends with the marker; hand-written notes below it survive a rewrite, what is above it is replaced
-    module = load_benchmark("paper_sim")
     assert report.endswith(f"\n\n{module.NOTES_MARKER}\n")
     notes = f"{module.NOTES_MARKER}\n\n## Why\n\nBecause.\n"
     (tmp_path / "sim_results.md").write_text("# an old table\n\n" + notes)
@@ -271,3 +275,22 @@ def test_a_runs_config_callbacks_train_with_it_and_are_recorded(tmp_path, load_b
     assert plain["config_callback"] is None
     assert CrossQ.load(tmp_path / "plain_models" / f"{env_id}_s0.zip").target_entropy == -2.0
     assert scheduled["mean_vx"] != plain["mean_vx"]  # the updates differ from step 61 on
+
+
+def test_the_machine_is_read_from_the_first_processor_of_cpuinfo(tmp_path, load_benchmark):
+    module = load_benchmark("paper_sim")
+    cpuinfo = tmp_path / "cpuinfo"
+    cpuinfo.write_text("processor\t: 0\nvendor_id\t: AuthenticAMD\ncpu family\t: 26\nmodel\t\t: 2\n"
+                       "model name\t: AMD EPYC 9B45\nflags\t\t: fpu avx512f\n\n"
+                       "processor\t: 1\ncpu family\t: 25\nmodel\t\t: 17\nmodel name\t: another CPU\n")
+    machine = module.machine_description(cpuinfo)
+    assert (machine["cpu"], machine["cpu_family"], machine["cpu_model"]) == ("AMD EPYC 9B45", "26", "2")
+    assert machine["torch"] == torch.__version__
+    assert machine["torch_cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+    label = module.machine_label(machine)
+    assert label == f"AMD EPYC 9B45 (family 26, model 2; torch {machine['torch_cpu_capability']})"
+    # no cpuinfo (not Linux): the CPU fields stay empty and the label says what it knows
+    bare = module.machine_description(tmp_path / "missing")
+    assert bare["cpu_family"] is None and bare["cpu_model"] is None and bare["torch"] == torch.__version__
+    assert module.machine_label({"cpu": None, "torch_cpu_capability": None}) == "unknown CPU"
+    assert module.machine_label(None) is None  # a run file from before machines were recorded
