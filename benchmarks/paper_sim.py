@@ -27,6 +27,7 @@ contact) and the wall-clock time of ``learn``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
 import math
@@ -279,18 +280,15 @@ def machine_description(cpuinfo: str | Path = "/proc/cpuinfo") -> dict[str, Any]
 
     import torch
 
-    fields: dict[str, str] = {}
-    try:
-        with open(cpuinfo, encoding="utf-8", errors="replace") as f:
-            for line in f:
-                key, sep, value = line.partition(":")
-                if not sep:
-                    if fields:
-                        break  # the first processor's block is enough
-                    continue
-                fields.setdefault(key.strip(), value.strip())
-    except OSError:
-        pass
+    fields: dict[str, str] = {}  # stays empty without the file (not Linux)
+    with contextlib.suppress(OSError), open(cpuinfo, encoding="utf-8", errors="replace") as f:
+        for line in f:
+            key, sep, value = line.partition(":")
+            if not sep:
+                if fields:
+                    break  # the first processor's block is enough
+                continue
+            fields.setdefault(key.strip(), value.strip())
     return {
         "cpu": fields.get("model name") or platform.processor() or None,
         "cpu_family": fields.get("cpu family"),
