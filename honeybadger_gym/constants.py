@@ -134,6 +134,12 @@ PEAK_TORQUE: Final = 18.0
 #: Joint PD gains used on the robot and in the CPG simulation (paper).
 KP: Final = 60.0
 KD: Final = 3.0
+#: The gains and the torque limit either env accepts, (min, max), both inclusive (N m / rad, N m s / rad, N m).
+#: Our choice: a stiffness beyond 200 (over three times the paper's) or a damping beyond 20 makes the drives'
+#: 1 kHz PD law ring on this robot's joint inertia; a torque limit above the motors' peak is no limit at all.
+KP_RANGE: Final = (0.0, 200.0)
+KD_RANGE: Final = (0.0, 20.0)
+TORQUE_LIMIT_RANGE: Final = (0.0, PEAK_TORQUE)
 
 # --------------------------------------------------------------------------------------------
 # Standing pose
@@ -254,6 +260,18 @@ SENSOR_RATE: Final = 200.0
 DRIVE_RATE: Final = 1000.0
 #: A state older than this (nothing new on a sensor stream) is a safety trigger (s).
 STALE_STATE_TIMEOUT: Final = 0.100
+#: The stale timeout the real env accepts, (min, max) (s): above a second a robot whose link is lost walks blind
+#: for longer than a stride of recovery allows.
+STALE_STATE_TIMEOUT_RANGE: Final = (0.001, 1.0)
+#: A sensor stream slower than this is a safety trigger (Hz), measured over SENSOR_RATE_WINDOW. Our choice: half the
+#: robot's SENSOR_RATE, and twice the control rate, so that every 40 Hz tick has readings newer than the last tick's.
+MIN_SENSOR_RATE: Final = 100.0
+#: The window over which a sensor stream's rate is measured (s).
+SENSOR_RATE_WINDOW: Final = 0.5
+#: An IMU quaternion whose norm is off 1 by more than this is refused, and is a safety trigger; within it, it is
+#: renormalised. An AHRS sends unit quaternions to float precision; a norm of 0.5 or 2 (or 0) is a fault, and read as
+#: it is, a norm-0.5 quaternion of a robot rolled 45 deg reads as 10.8 deg.
+QUATERNION_NORM_TOLERANCE: Final = 0.01
 #: A stream found stale gets this much longer to deliver before it is a safety trigger (s): silence must last,
 #: not be the env's own process (or the whole machine) waking up late before the robot's next reading is in.
 #: A link lost is seen within STALE_STATE_TIMEOUT + STALE_STATE_GRACE.
@@ -263,6 +281,8 @@ COMMAND_TIMEOUT: Final = 0.100
 #: Damping mode: zero stiffness, this damping, no feed-forward (N m s / rad). Our choice: the
 #: drives' kd, enough to let a standing robot sink slowly instead of dropping.
 DAMPING_KD: Final = 3.0
+#: The damping gain the real env accepts, (min, max) (N m s / rad): zero damping drops the robot.
+DAMPING_KD_RANGE: Final = (0.1, KD_RANGE[1])
 #: Roll or pitch beyond this on the robot is a safety trigger (rad); falls use FALL_TILT.
 SAFETY_TILT: Final = FALL_TILT
 #: A trunk angular speed beyond this on the robot is a safety trigger (rad/s).

@@ -38,6 +38,7 @@ from honeybadger_gym.control.cpg import OFFSET_SPACES, PHASE_OBSERVATIONS, CPGCo
 from honeybadger_gym.control.filters import make_filter
 from honeybadger_gym.control.jtp import JTPController
 from honeybadger_gym.tasks import Task
+from honeybadger_gym.validation import check_number, check_vector
 
 #: The control architectures.
 CONTROLS: tuple[str, ...] = ("jtp", "cpg")
@@ -173,7 +174,19 @@ def make_controller(control: str, control_dt: float, action_filter: str = "one_e
     """
     if control not in CONTROLS:
         raise ValueError(f"unknown control {control!r}; choose one of {list(CONTROLS)}")
-    filt = make_filter(action_filter, control_dt, **(action_filter_kwargs or {}))
+    # Every keyword is checked whatever the control, so that a wrong one is never silently carried (a bad CPG
+    # figure in a JTP env's config would break the day the config is used for the CPG).
+    jtp_action_scale = check_vector("jtp_action_scale", jtp_action_scale, 3, 0.0, math.pi, low_open=True, unit="rad")
+    cpg_frequency = check_number("cpg_frequency", cpg_frequency, 0.0, 0.5 / control_dt, low_open=True, unit="Hz")
+    cpg_foot_height = check_number("cpg_foot_height", cpg_foot_height, 0.0, 0.3, unit="m")
+    if cpg_offset_bound is not None:
+        unit = "rad" if cpg_offset_space == "joint" else "m"
+        cpg_offset_bound = check_vector("cpg_offset_bound", cpg_offset_bound, 3, 0.0, 1.0, unit=unit)
+    if not isinstance(action_filter_kwargs, (Mapping, type(None))):
+        raise ValueError(f"action_filter_kwargs must be a dict of the filter's keywords, got {action_filter_kwargs!r}")
+    filter_kwargs = {key: value if key == "start" else check_number(f"action_filter_kwargs[{key!r}]", value, 0.0)
+                     for key, value in (action_filter_kwargs or {}).items()}
+    filt = make_filter(action_filter, control_dt, **filter_kwargs)
     if control == "jtp":
         return JTPController(filt, jtp_action_scale)
     from honeybadger_gym.kinematics import HoneyBadgerKinematics
@@ -406,12 +419,22 @@ class LocomotionCore:
                  safety_angular_speed: float | None = None, safety_torque: float | None = None,
                  yaw_rate_window: float = 0.0, action_gain: float = 1.0) -> None:
         self.task, self.controller, self.control_dt = task, controller, control_dt
-        if not (math.isfinite(action_gain) and action_gain > 0):
-            raise ValueError(f"action_gain must be a positive number, got {action_gain}")
-        self.action_gain = float(action_gain)
-        if not yaw_rate_window >= 0:
-            raise ValueError(f"yaw_rate_window must be >= 0 seconds, got {yaw_rate_window}")
-        self.yaw_rate_window = float(yaw_rate_window)
+        # What the reward, the falls and the safety read: finite numbers in range, checked before any step.
+        self.action_gain = check_number("action_gain", action_gain, 0.0, low_open=True)
+        self.yaw_rate_window = check_number("yaw_rate_window", yaw_rate_window, 0.0, unit="s")
+        reward_scale = check_number("reward_scale", reward_scale, 0.0, low_open=True)
+        upright_coefficient = check_number("upright_coefficient", upright_coefficient, 0.0)
+        energy_coefficient = check_number("energy_coefficient", energy_coefficient, 0.0)
+        fall_tilt = check_number("fall_tilt", fall_tilt, 0.0, math.pi, low_open=True, unit="rad")
+        fall_angular_speed = check_number("fall_angular_speed", fall_angular_speed, 0.0, low_open=True, unit="rad/s")
+        joint_limit_margin = check_number("joint_limit_margin", joint_limit_margin, 0.0, 0.5, unit="rad")
+        if safety_tilt is not None:
+            safety_tilt = check_number("safety_tilt", safety_tilt, 0.0, math.pi, low_open=True, unit="rad")
+        if safety_angular_speed is not None:
+            safety_angular_speed = check_number("safety_angular_speed", safety_angular_speed, 0.0, low_open=True,
+                                                unit="rad/s")
+        if safety_torque is not None:
+            safety_torque = check_number("safety_torque", safety_torque, 0.0, low_open=True, unit="N m")
         self._yaw_rate = SlidingMean(int(round(self.yaw_rate_window / control_dt)))
         self.safety_tilt, self.safety_angular_speed = safety_tilt, safety_angular_speed
         self.safety_torque = safety_torque
@@ -422,7 +445,8 @@ class LocomotionCore:
         unknown = set(observation_scales or {}) - set(scales)
         if unknown:
             raise ValueError(f"unknown observation_scales keys {sorted(unknown)}; valid: {sorted(scales)}")
-        scales.update(observation_scales or {})
+        scales.update({name: check_number(f"observation_scales[{name!r}]", value)
+                       for name, value in (observation_scales or {}).items()})
         self.scale_vector = np.empty(self.observation_size)
         for name, where in self.slices.items():
             self.scale_vector[where] = scales[name]

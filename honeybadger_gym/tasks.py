@@ -9,6 +9,7 @@ import numpy as np
 
 from honeybadger_gym import constants as C
 from honeybadger_gym import rewards
+from honeybadger_gym.validation import check_number, check_vector
 
 #: Task names accepted by the envs, with the names used in the env ids.
 TASK_IDS = {"track_x": "TrackX", "max_x": "MaxX", "track_xy": "TrackXY"}
@@ -139,16 +140,16 @@ class Task:
         if track_xy_reward != "paper" and name != "track_xy":
             raise ValueError(f"track_xy_reward={track_xy_reward!r} is only defined for the track_xy task")
         self.track_xy_reward = track_xy_reward
-        if not target_velocity > 0:
-            raise ValueError(f"target_velocity must be positive, got {target_velocity}")
+        target_velocity = check_number("target_velocity", target_velocity, 0.0, low_open=True, unit="m/s")
         if curriculum and name != "track_xy":
             raise ValueError("curriculum=True is only defined for the track_xy task")
-        low, high = command_range
+        low, high = check_vector("command_range", command_range, 2, unit="m/s")
         if not low <= high:
             raise ValueError(f"command_range must be (low, high) with low <= high, got {command_range}")
-        self.name, self.target_velocity, self.command_range = name, float(target_velocity), (low, high)
+        self.name, self.target_velocity, self.command_range = name, target_velocity, (low, high)
         self.curriculum = OmniCurriculum(**(curriculum_kwargs or {})) if curriculum else None
-        self.yaw_coefficient = C.REWARD_YAW[name] if yaw_coefficient is None else float(yaw_coefficient)
+        self.yaw_coefficient = (C.REWARD_YAW[name] if yaw_coefficient is None
+                                else check_number("yaw_coefficient", yaw_coefficient, 0.0))
 
     def sample_command(self, rng: np.random.Generator, command: Any = None) -> np.ndarray:
         """The episode's command (v_x, v_y), body frame.

@@ -341,7 +341,7 @@ def test_action_gain_reaches_the_box_at_one_over_the_gain_and_is_sending_the_gai
     np.testing.assert_allclose(obs_gain[prev], np.clip(1.25 * actions[-1], -1, 1))
     assert not np.allclose(obs_gain[prev], actions[-1])
     for bad in (0.0, -1.0, float("nan"), float("inf")):
-        with pytest.raises(ValueError, match="action_gain must be a positive number"):
+        with pytest.raises(ValueError, match=r"action_gain must be a finite number in \(0, inf\)"):
             make_env(action_gain=bad)
 
 

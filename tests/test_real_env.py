@@ -364,14 +364,16 @@ def test_estimator_integrates_each_imu_sample():
 
 
 def test_bad_keywords_are_named():
+    robot = FakeRobot()
     with pytest.raises(TypeError, match="unknown keyword"):
-        HoneyBadgerRealEnv(transport=FakeRobot(), kpp=3)
+        HoneyBadgerRealEnv(transport=robot, kpp=3)
     with pytest.raises(ValueError, match="command_mode"):
-        HoneyBadgerRealEnv(transport=FakeRobot(), command_mode="torque")
+        HoneyBadgerRealEnv(transport=robot, command_mode="torque")
     with pytest.raises(ValueError, match="operator"):
-        HoneyBadgerRealEnv(transport=FakeRobot(), operator="robot")
-    with pytest.raises(ValueError, match=r"stale_grace \(-0.01\) >= 0"):
-        HoneyBadgerRealEnv(transport=FakeRobot(), stale_grace=-0.01)
+        HoneyBadgerRealEnv(transport=robot, operator="robot")
+    with pytest.raises(ValueError, match=r"stale_grace must be a finite number in \[0, 0.1\] s, got -0.01"):
+        HoneyBadgerRealEnv(transport=robot, stale_grace=-0.01)
+    robot.close()
     with pytest.raises(ValueError, match="transport"):
         make_transport("zenoh")
 

@@ -19,8 +19,9 @@ import inspect
 import math
 import threading
 import time
+import warnings
 from collections.abc import Mapping, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from typing import Any
 
 import gymnasium as gym
@@ -34,8 +35,10 @@ from honeybadger_gym.locomotion import CommandRelabeling, LocomotionCore, Mirror
 from honeybadger_gym.real import TRANSPORTS, make_transport  # noqa: F401  (one factory; both re-exported here)
 from honeybadger_gym.real.clock import Ticker
 from honeybadger_gym.real.operator import Operator, make_operator
+from honeybadger_gym.real.readings import StreamRate, unit_quaternion
 from honeybadger_gym.real.transport import ImuReading, JointReading, Transport
 from honeybadger_gym.tasks import Task
+from honeybadger_gym.validation import check_number
 
 COMMAND_MODES = ("position", "pd")
 
@@ -49,14 +52,26 @@ class HoneyBadgerRealEnv(gym.Env):
     ``info`` carries what the sim envs' does (``reward_terms``, ``fell``, ``fall_cause``,
     ``safety_trigger``, ``command``, ``velocity`` (here the estimate), ``action_rate``), plus
     ``timing`` (``period``, ``busy``, ``late``, ``overrun``, ``overruns``, ``skipped``, ``ticks``, and
-    ``env_time``: the time spent inside ``step()``), ``targets`` (the joint targets sent) and, when
+    ``env_time``: the time spent inside ``step()``), ``targets`` (the joint targets sent), ``sensor_rate``
+    (readings per second of ``joint_states`` and ``imu`` over the last
+    :data:`~honeybadger_gym.constants.SENSOR_RATE_WINDOW`; None until measured) and, when
     the twin publishes its truth, ``true_velocity``. The reset info has ``operator_intervention``.
 
     Safety (each ends the episode, sends the motors to damping and is named in
     ``info["safety_trigger"]``): ``"nan"`` (a non-finite reading), ``"joint_limit:<joint>"`` (within
     ``joint_limit_margin`` of a limit), ``"tilt"``, ``"angular_speed"``, ``"torque:<joint>"``,
     ``"stale_state:joint_states"`` / ``"stale_state:imu"`` (nothing new for ``stale_timeout``, and still nothing
-    ``stale_grace`` later).
+    ``stale_grace`` later), ``"quaternion_norm"`` (an orientation whose norm is off 1 by more than
+    :data:`~honeybadger_gym.constants.QUATERNION_NORM_TOLERANCE`; within it, it is renormalised),
+    ``"sensor_rate:joint_states"`` / ``"sensor_rate:imu"`` (a stream slower than ``min_sensor_rate``). A step that
+    ends on one of these without a valid reading (every one but the joint limit, tilt, speed and torque) returns a
+    zero observation and reward with ``info["observation_valid"] = False``: learn nothing from it (an on-robot
+    session does not store it). A transport error (a message that cannot be decoded: a joint missing or named twice,
+    fields of the wrong length) damps the motors, then raises; the next :meth:`reset` works once the robot sends good
+    messages again.
+
+    Every gain, timeout and coefficient is checked at construction, before anything is sent: a value that is not a
+    finite number in its documented range is a ValueError naming the keyword.
 
     :param task: ``"track_x"``, ``"max_x"`` or ``"track_xy"``.
     :param control: ``"jtp"`` or ``"cpg"``.
@@ -71,9 +86,10 @@ class HoneyBadgerRealEnv(gym.Env):
     :param curriculum: TrackXY: the omnidirectional curriculum.
     :param curriculum_kwargs: keywords of :class:`~honeybadger_gym.tasks.OmniCurriculum`.
     :param control_frequency: the policy frequency (Hz).
-    :param kp: stiffness sent in ``"pd"`` mode and used for the stand-up (N m / rad).
-    :param kd: damping sent in ``"pd"`` mode (N m s / rad).
-    :param damping_kd: the damping mode's gain (N m s / rad).
+    :param kp: stiffness sent in ``"pd"`` mode and used for the stand-up (N m / rad), above 0 and within
+        :data:`~honeybadger_gym.constants.KP_RANGE`.
+    :param kd: damping sent in ``"pd"`` mode (N m s / rad), in :data:`~honeybadger_gym.constants.KD_RANGE`.
+    :param damping_kd: the damping mode's gain (N m s / rad), in :data:`~honeybadger_gym.constants.DAMPING_KD_RANGE`.
     :param action_filter: ``"one_euro"``, ``"low_pass"`` or ``"none"``.
     :param action_filter_kwargs: the filter's keywords, as the simulated env's (``start="zero"`` smooths the first
         actions of an episode from the standing pose).
@@ -104,13 +120,19 @@ class HoneyBadgerRealEnv(gym.Env):
     :param safety_tilt: roll or pitch beyond this is a safety trigger (rad).
     :param safety_angular_speed: angular speed beyond this is a safety trigger (rad/s).
     :param safety_torque: a measured torque beyond this is a safety trigger (N m).
-    :param stale_timeout: a sensor stream silent for this long is a safety trigger (s).
-    :param stale_grace: how much longer a stream found stale may take to deliver before it counts as stale (s): a
-        process (or a machine) that wakes up late finds its newest reading old although the next is a few ms away.
-    :param state_timeout: how long ``reset()`` waits for the robot's first readings (s).
-    :param stand_up_duration: the stand-up's interpolation time (s).
-    :param settle_duration: how long the nominal pose is held after standing up (s).
-    :param stand_up_attempts: stand-ups tried (each after the operator) before ``reset()`` gives up.
+    :param stale_timeout: a sensor stream silent for this long is a safety trigger (s), in
+        :data:`~honeybadger_gym.constants.STALE_STATE_TIMEOUT_RANGE`.
+    :param stale_grace: how much longer a stream found stale may take to deliver before it counts as stale (s, 0 to
+        0.1): a process (or a machine) that wakes up late finds its newest reading old although the next is a few ms
+        away.
+    :param min_sensor_rate: a sensor stream slower than this over the last
+        :data:`~honeybadger_gym.constants.SENSOR_RATE_WINDOW` is a safety trigger (Hz, 0 to
+        :data:`~honeybadger_gym.constants.SENSOR_RATE`; 0 switches the check off): a slow stream makes the policy see
+        the same reading over several ticks.
+    :param state_timeout: how long ``reset()`` waits for the robot's first readings (s, above 0).
+    :param stand_up_duration: the stand-up's interpolation time (s, 0 to 10).
+    :param settle_duration: how long the nominal pose is held after standing up (s, 0 to 10).
+    :param stand_up_attempts: stand-ups tried (each after the operator) before ``reset()`` gives up (at least 1).
     """
 
     metadata = {"render_modes": []}
@@ -156,6 +178,7 @@ class HoneyBadgerRealEnv(gym.Env):
         safety_torque: float = C.SAFETY_TORQUE,
         stale_timeout: float = C.STALE_STATE_TIMEOUT,
         stale_grace: float = C.STALE_STATE_GRACE,
+        min_sensor_rate: float = C.MIN_SENSOR_RATE,
         state_timeout: float = 5.0,
         stand_up_duration: float = C.STAND_UP_DURATION,
         settle_duration: float = 0.25,
@@ -168,22 +191,27 @@ class HoneyBadgerRealEnv(gym.Env):
                             f"{', '.join(valid)}")
         if command_mode not in COMMAND_MODES:
             raise ValueError(f"unknown command_mode {command_mode!r}; choose one of {list(COMMAND_MODES)}")
-        if control_frequency <= 0 or stale_timeout <= 0 or stand_up_duration < 0 or stale_grace < 0:
-            raise ValueError(f"control_frequency ({control_frequency}) and stale_timeout ({stale_timeout}) must be "
-                             f"positive, stand_up_duration ({stand_up_duration}) and stale_grace ({stale_grace}) "
-                             ">= 0")
+        # what reaches the drives and the safety checks: finite and in range, before anything is sent
+        control_frequency = check_number("control_frequency", control_frequency, 0.0, C.SENSOR_RATE, low_open=True,
+                                         unit="Hz")
+        self.kp = check_number("kp", kp, *C.KP_RANGE, low_open=True, unit="N m/rad")
+        self.kd = check_number("kd", kd, *C.KD_RANGE, unit="N m s/rad")
+        self.damping_kd = check_number("damping_kd", damping_kd, *C.DAMPING_KD_RANGE, unit="N m s/rad")
+        self.stale_timeout = check_number("stale_timeout", stale_timeout, *C.STALE_STATE_TIMEOUT_RANGE, unit="s")
+        self.stale_grace = check_number("stale_grace", stale_grace, 0.0, 0.1, unit="s")
+        self.min_sensor_rate = check_number("min_sensor_rate", min_sensor_rate, 0.0, C.SENSOR_RATE, unit="Hz")
+        self.state_timeout = check_number("state_timeout", state_timeout, 0.0, low_open=True, unit="s")
+        self.stand_up_duration = check_number("stand_up_duration", stand_up_duration, 0.0, 10.0, unit="s")
+        self.settle_duration = check_number("settle_duration", settle_duration, 0.0, 10.0, unit="s")
+        if isinstance(stand_up_attempts, bool) or not isinstance(stand_up_attempts, int) or stand_up_attempts < 1:
+            raise ValueError(f"stand_up_attempts must be a whole number >= 1, got {stand_up_attempts!r}")
+        self.stand_up_attempts = stand_up_attempts
         self.task_name, self.control, self.command_mode = task, control, command_mode
         self.control_dt = 1.0 / control_frequency
-        self.kp, self.kd, self.damping_kd = float(kp), float(kd), float(damping_kd)
-        self.stale_timeout, self.state_timeout = float(stale_timeout), float(state_timeout)
-        self.stale_grace = float(stale_grace)
-        self.stand_up_duration, self.settle_duration = float(stand_up_duration), float(settle_duration)
-        self.stand_up_attempts = int(stand_up_attempts)
         self.operator = make_operator(operator)
 
         controller = make_controller(control, self.control_dt, action_filter, action_filter_kwargs,
-                                     tuple(jtp_action_scale), cpg_frequency, cpg_foot_height,
-                                     None if cpg_offset_bound is None else tuple(cpg_offset_bound), task,
+                                     jtp_action_scale, cpg_frequency, cpg_foot_height, cpg_offset_bound, task,
                                      cpg_phase_observation, cpg_offset_space)
         self.core = LocomotionCore(
             Task(task, target_velocity, command_range, curriculum, curriculum_kwargs, yaw_coefficient,
@@ -207,6 +235,9 @@ class HoneyBadgerRealEnv(gym.Env):
         self._end_reason = "start"
         self._last_imu_stamp: float | None = None
         self._last_joint: JointReading | None = None
+        self._rates = {"joint_states": StreamRate(), "imu": StreamRate()}
+        self._sensor_rates: dict[str, float | None] = dict.fromkeys(self._rates)
+        self._rate_warned: set[str] = set()
         self.operator_interventions = 0
         self.damped = False
         self._closed = False
@@ -238,6 +269,16 @@ class HoneyBadgerRealEnv(gym.Env):
         self.transport.send_damping(self.damping_kd)
         self.damped = True
 
+    def abort_episode(self, reason: str) -> None:
+        """End the episode now, as a safety trigger does: the motors go to damping and the next :meth:`reset` hands
+        the robot to the operator first. For a caller that refuses a step the env itself did not end on (an on-robot
+        session that found a non-finite value in it).
+
+        :param reason: why, for the operator (``"safety:<reason>"``).
+        """
+        self._needs_reset, self._end_reason = True, f"safety:{reason}"
+        self.damp()
+
     @contextmanager
     def keep_damping(self, rate: float = 20.0) -> Any:
         """A context manager that keeps sending damping from a thread while the caller waits (for the operator
@@ -265,10 +306,56 @@ class HoneyBadgerRealEnv(gym.Env):
             thread.join()
 
     # ------------------------------------------------------------------------------ state
+    def _check_transport(self) -> None:
+        """Raise a transport error (a message the receive thread could not decode), after sending the motors to
+        damping: the robot never keeps a position target the env no longer follows. The episode ends; the next
+        :meth:`reset` hands the robot to the operator.
+        """
+        try:
+            self.transport.check()
+        except RuntimeError:
+            self._needs_reset, self._end_reason = True, "safety:transport_error"
+            with suppress(Exception):  # the link itself may be what failed: the error below matters more
+                self.damp()
+            raise
+
+    def _drain(self) -> tuple[list[ImuReading], list[JointReading]]:
+        """The readings since the last drain (oldest first), counted into the streams' rates."""
+        imus: list[ImuReading] = self.transport.imu.drain()
+        joints: list[JointReading] = self.transport.joints.drain()
+        self._rates["imu"].add(r.received for r in imus)
+        self._rates["joint_states"].add(r.received for r in joints)
+        return imus, joints
+
+    def sensor_rates(self) -> dict[str, float | None]:
+        """:return: each sensor stream's readings per second over the last
+        :data:`~honeybadger_gym.constants.SENSOR_RATE_WINDOW` (None until it has been watched that long).
+        """
+        now = time.monotonic()
+        return {name: rate.rate(now) for name, rate in self._rates.items()}
+
+    def _slow_stream(self, rates: dict[str, float | None]) -> str | None:
+        """:return: the first stream slower than ``min_sensor_rate`` (warned about once per stream), or None."""
+        for name, rate in rates.items():
+            if rate is not None and rate < self.min_sensor_rate:
+                if name not in self._rate_warned:
+                    self._rate_warned.add(name)
+                    warnings.warn(f"/{name} arrives at {rate:.0f} Hz, below min_sensor_rate {self.min_sensor_rate:g} "
+                                  f"Hz (the robot publishes at {C.SENSOR_RATE:g} Hz): the policy would see the same "
+                                  "reading over several ticks, so the episode ends as a safety trigger. Check the "
+                                  "robot's publishing rate and the network; lower min_sensor_rate only if the robot "
+                                  "is meant to publish that slowly", RuntimeWarning, stacklevel=3)
+                return name
+        return None
+
     def _read(self) -> tuple[RobotState | None, str | None]:
-        """The newest readings as a state, the estimator brought up to date; or the stale stream."""
+        """The newest readings as a state, the estimator brought up to date; or None and the fault that made them
+        unusable (``"stale_state:<stream>"``, ``"quaternion_norm"``, ``"sensor_rate:<stream>"``).
+
+        :raises RuntimeError: for a transport error, after damping (:meth:`_check_transport`).
+        """
         transport = self.transport
-        transport.check()
+        self._check_transport()
         stale = self._stale_streams()
         if stale:  # silence must last: after a stall, the robot's next reading may be a few ms away
             deadline = time.monotonic() + self.stale_grace
@@ -277,12 +364,18 @@ class HoneyBadgerRealEnv(gym.Env):
                 stale = self._stale_streams()
             if stale:
                 return None, f"stale_state:{stale[0]}"
-        imus: list[ImuReading] = transport.imu.drain()
-        joints: list[JointReading] = transport.joints.drain()
+        imus, joints = self._drain()
         joint, imu = transport.joints.latest(), transport.imu.latest()
+        quat = unit_quaternion(imu.orientation)
+        if quat is None:
+            return None, "quaternion_norm"
+        self._sensor_rates = self.sensor_rates()
+        slow = self._slow_stream(self._sensor_rates) if self.min_sensor_rate > 0 else None
+        if slow is not None:
+            return None, f"sensor_rate:{slow}"
         self._estimate(imus, joints)
         state = RobotState(joint_pos=joint.position, joint_vel=joint.velocity, joint_torque=joint.effort,
-                           quat=imu.orientation, angular_velocity=imu.angular_velocity,
+                           quat=quat, angular_velocity=imu.angular_velocity,
                            linear_acceleration=imu.linear_acceleration, linear_velocity=self.estimator.v.copy())
         return state, None
 
@@ -293,7 +386,10 @@ class HoneyBadgerRealEnv(gym.Env):
                 if (r := queue.latest()) is None or now - r.received > self.stale_timeout]
 
     def _estimate(self, imus: list[ImuReading], joints: list[JointReading]) -> None:
-        """Run the estimator over each IMU sample, with the newest joint reading received before it."""
+        """Run the estimator over each IMU sample, with the newest joint reading received before it. A sample that is
+        not finite, or whose quaternion is refused, is skipped: a bad reading never poisons the estimate (and should
+        the estimate itself become non-finite, it restarts from rest).
+        """
         j = 0
         for imu in imus:
             while j < len(joints) and joints[j].received <= imu.received:
@@ -306,21 +402,39 @@ class HoneyBadgerRealEnv(gym.Env):
             self._last_imu_stamp = imu.stamp
             if joint is None:
                 continue
-            values = (imu.orientation, imu.angular_velocity, imu.linear_acceleration, joint.position, joint.velocity)
-            if all(np.isfinite(v).all() for v in values):  # a NaN reading must not poison the estimate
-                self.estimator.update(*values, dt)
+            quat = unit_quaternion(imu.orientation)
+            values = (imu.angular_velocity, imu.linear_acceleration, joint.position, joint.velocity)
+            if quat is not None and all(np.isfinite(v).all() for v in values):
+                self.estimator.update(quat, *values, dt)
         if j < len(joints):
             self._last_joint = joints[-1]
+        if not np.isfinite(self.estimator.v).all():
+            self.estimator.reset()
+
+    def _newest_fault(self) -> str | None:
+        """:return: what makes the newest readings unusable (``"nan"``, ``"quaternion_norm"``), or None."""
+        joint, imu = self.transport.joints.latest(), self.transport.imu.latest()
+        values = (joint.position, joint.velocity, joint.effort, imu.angular_velocity, imu.linear_acceleration)
+        if not all(np.isfinite(v).all() for v in values):
+            return "nan"
+        return "quaternion_norm" if unit_quaternion(imu.orientation) is None else None
 
     def _wait_for_fresh_state(self) -> None:
-        """Wait up to ``state_timeout`` for both sensor streams to be fresh (newer than ``stale_timeout``)."""
+        """Wait up to ``state_timeout`` for both sensor streams to be fresh (newer than ``stale_timeout``) and their
+        newest readings usable (finite, a unit quaternion): a robot whose readings were bad for a moment is stood up
+        once they are good again, not given up on at once.
+        """
         deadline = time.monotonic() + self.state_timeout
         while True:
-            self.transport.check()
+            self._check_transport()
             stale = self._stale_streams()
-            if not stale:
+            fault = None if stale else self._newest_fault()
+            if not stale and fault is None:
                 return
             if time.monotonic() > deadline:
+                if fault is not None:
+                    raise RuntimeError(f"the robot's readings stayed unusable ({fault}) for {self.state_timeout} s: "
+                                       "check its encoders and its IMU")
                 streams = " and ".join("/" + name for name in stale)
                 raise RuntimeError(f"no fresh {streams} within {self.state_timeout} s: is the robot (or "
                                    "the twin) running on this ROS 2 domain, and CYCLONEDDS_URI set to its network?")
@@ -340,8 +454,8 @@ class HoneyBadgerRealEnv(gym.Env):
         :param options: ``{"command": (vx, vy)}`` sets TrackXY's command.
         :return: the first observation and an info dict (``command``, ``operator_intervention``,
             ``stand_up_attempts``).
-        :raises RuntimeError: if the robot's readings do not come (``state_timeout``), go stale, or
-            it fails to stand up ``stand_up_attempts`` times.
+        :raises RuntimeError: if the robot's readings do not come (``state_timeout``), go stale, a transport error
+            is raised (the motors are damped first), or it fails to stand up ``stand_up_attempts`` times.
         """
         super().reset(seed=seed)
         options = dict(options or {})
@@ -350,10 +464,13 @@ class HoneyBadgerRealEnv(gym.Env):
             raise ValueError(f"unknown reset option(s) {sorted(unknown)}; valid: ['command']")
         if self._closed:
             raise RuntimeError("the env is closed")
+        self._needs_reset = True  # until an episode has started: a step now is refused
+        self.estimator.reset()  # whatever the last episode left in it
         self._wait_for_fresh_state()
         intervention = False
         reason = self._end_reason
         attempts = 0
+        state = None
         while attempts < self.stand_up_attempts:
             attempts += 1
             if reason != "timeout":
@@ -361,22 +478,26 @@ class HoneyBadgerRealEnv(gym.Env):
                     self.operator(self, reason)
                 intervention = True
                 self.operator_interventions += 1
+                self._wait_for_fresh_state()
             reason = self._stand_up()
-            if reason is None:
+            if reason is not None:
+                continue
+            # standing: the episode's clock and estimate start from here
+            self.estimator.reset()
+            self._drain()
+            self._last_imu_stamp = None
+            self.ticker.start()
+            state, fault = self._read()
+            if state is not None:
                 break
-        if reason is not None:
+            self.damp()
+            if fault.startswith("stale_state"):
+                raise RuntimeError(f"the robot's state went stale after standing up ({fault})")
+            reason = f"safety:{fault}"
+        if state is None:
             self.damp()
             raise RuntimeError(f"the robot did not stand up in {self.stand_up_attempts} attempts (last: {reason})")
         command = self.core.start_episode(self.np_random, options.get("command"))
-        self.estimator.reset()
-        self.transport.imu.drain()
-        self.transport.joints.drain()
-        self._last_imu_stamp = None
-        self.ticker.start()
-        state, stale = self._read()
-        if state is None:
-            self.damp()
-            raise RuntimeError(f"the robot's state went stale after standing up ({stale})")
         self._needs_reset = False
         self._end_reason = "timeout"  # until the episode ends otherwise, a reset comes from the time limit
         obs = self.core.observe(state)
@@ -406,15 +527,12 @@ class HoneyBadgerRealEnv(gym.Env):
         """Interpolate the joint targets from the measured pose to ``pose`` (smoothstep), then hold it.
 
         :return: None when there, else why it failed (the motors are then in damping).
+        :raises RuntimeError: if the state goes stale (link lost?), or for a transport error (damped first).
         """
         ticker = Ticker(self.control_dt)
-        state, stale = self._read()
-        if state is None:
-            self.damp()
-            raise RuntimeError(f"the robot's state is stale before moving to a pose ({stale}): link lost?")
-        if not state.is_finite():
-            self.damp()
-            return "safety:nan"
+        state, fault = self._read()
+        if state is None or not state.is_finite():
+            return self._refuse_pose(fault or "nan", "before moving to a pose")
         start = np.minimum(np.maximum(state.joint_pos, C.JOINT_LOWER), C.JOINT_UPPER)
         n_move = max(1, int(math.ceil(move_duration / self.control_dt)))
         n_hold = int(math.ceil(hold_duration / self.control_dt))
@@ -423,10 +541,9 @@ class HoneyBadgerRealEnv(gym.Env):
             alpha = s * s * (3.0 - 2.0 * s)  # smoothstep: no jerk at either end
             self._send(start + alpha * (pose - start))
             ticker.wait()
-            state, stale = self._read()
+            state, fault = self._read()
             if state is None:
-                self.damp()
-                raise RuntimeError(f"the robot's state went stale while moving to a pose ({stale}): link lost?")
+                return self._refuse_pose(fault, "while moving to a pose")
             cause = self.core.safety_trigger(state)
             # the joint-limit margin does not apply while legs fold or unfold: only NaN, tilt, speed, torque
             if cause is not None and not cause.startswith("joint_limit"):
@@ -434,12 +551,26 @@ class HoneyBadgerRealEnv(gym.Env):
                 return f"safety:{cause}"
         return None
 
+    def _refuse_pose(self, fault: str, when: str) -> str:
+        """Damp a pose move that met a fault: a stale link raises, any other fault fails the move.
+
+        :param fault: the fault (see :meth:`_read`).
+        :param when: where the move was, for the message.
+        :return: ``"safety:<fault>"``.
+        :raises RuntimeError: for a stale state.
+        """
+        self.damp()
+        if fault.startswith("stale_state"):
+            raise RuntimeError(f"the robot's state is stale {when} ({fault}): link lost?")
+        return f"safety:{fault}"
+
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Send one action, wait for the next tick, and read the robot.
 
         :param action: 12 values in [-1, 1] (clipped); NaN, infinite or wrongly shaped raises
             ValueError and nothing is sent.
         :return: observation, reward, terminated, truncated (always False: TimeLimit truncates), info.
+        :raises RuntimeError: for a transport error (a message that cannot be decoded), after damping.
         """
         entered = time.monotonic()
         a = self.core.validate_action(action)
@@ -453,21 +584,22 @@ class HoneyBadgerRealEnv(gym.Env):
         woke = time.monotonic()
         info: dict[str, Any] = {"command": self.core.command.copy(), "action_rate": self.core.action_rate(),
                                 "targets": targets}
-        state, stale = self._read()
-        if state is None:
-            self.damp()
-            self._needs_reset, self._end_reason = True, f"safety:{stale}"
-            info.update(fell=False, fall_cause=None, safety_trigger=stale, reward_terms={},
-                        velocity=self.estimator.v.copy())
-            obs, reward, terminated = np.zeros(self.observation_space.shape), 0.0, True
-        else:
+        state, fault = self._read()
+        if state is not None:
             obs, reward, terminated, step_info = self.core.finish_step(state, state, state.linear_velocity)
             info.update(step_info)
-            if terminated:
-                self.damp()
-                self._needs_reset = True
-                cause = info["safety_trigger"]
-                self._end_reason = f"safety:{cause}" if cause is not None else f"fall:{info['fall_cause']}"
+            if step_info["safety_trigger"] == "nan":  # a non-finite reading: nothing of this step is usable
+                fault = "nan"
+        if fault is not None:  # no valid reading: a zero observation and reward, never a NaN leaving the env
+            info.update(fell=False, fall_cause=None, safety_trigger=fault, reward_terms={},
+                        velocity=self.estimator.v.copy(), observation_valid=False)
+            obs, reward, terminated = np.zeros(self.observation_space.shape), 0.0, True
+        if terminated:
+            self.damp()
+            self._needs_reset = True
+            cause = info["safety_trigger"]
+            self._end_reason = f"safety:{cause}" if cause is not None else f"fall:{info['fall_cause']}"
+        info["sensor_rate"] = dict(self._sensor_rates)
         truth = self._true_velocity()
         if truth is not None:
             info["true_velocity"] = truth

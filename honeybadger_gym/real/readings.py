@@ -1,16 +1,23 @@
-"""ROS 2 messages to the transport's readings, for either binding.
+"""ROS 2 messages to the transport's readings, for either binding, and the checks a reading passes before use.
 
 Cyclone DDS types (:mod:`honeybadger_gym.real.messages`) and rclpy's generated messages have the
 same field names, so both transports decode with this code: joints put in canonical order by name,
 quaternions from ROS's (x, y, z, w) to our (w, x, y, z), stamps to seconds.
+
+The real env checks what it reads whatever the transport (a user's own :class:`~honeybadger_gym.real.transport.
+Transport` included): a quaternion's norm (:func:`unit_quaternion`) and each stream's rate (:class:`StreamRate`).
 """
 
 from __future__ import annotations
 
+import math
+from collections import deque
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
 
+from honeybadger_gym import constants as C
 from honeybadger_gym.real.transport import ImuReading, JointReading, TruthReading, canonical_order
 
 
@@ -84,3 +91,50 @@ def truth_reading(msg: Any, received: float) -> TruthReading:
                         orientation=quaternion_wxyz(msg.pose.pose.orientation),
                         linear_velocity=vector(msg.twist.twist.linear),
                         angular_velocity=vector(msg.twist.twist.angular))
+
+
+def unit_quaternion(quat: np.ndarray, tolerance: float = C.QUATERNION_NORM_TOLERANCE) -> np.ndarray | None:
+    """An orientation reading, checked: renormalised if its norm is within ``tolerance`` of 1, else refused.
+
+    A quaternion that is not of unit norm does not describe a rotation: read as one it gives wrong angles (a robot
+    rolled 45 deg whose AHRS sends a norm-0.5 quaternion reads as rolled 10.8 deg), and a zero one gives NaN.
+
+    :param quat: the reading (w, x, y, z).
+    :param tolerance: the largest accepted | norm - 1 |.
+    :return: the unit quaternion, or None for a refused one (not finite, or its norm off 1 by more than ``tolerance``).
+    """
+    w, x, y, z = (float(v) for v in quat)
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
+    if not abs(norm - 1.0) <= tolerance:  # also refuses NaN
+        return None
+    return np.array([w, x, y, z]) / norm
+
+
+class StreamRate:
+    """The rate of a sensor stream: its readings per second over the last ``window`` seconds.
+
+    :param window: the window (s).
+    """
+
+    def __init__(self, window: float = C.SENSOR_RATE_WINDOW) -> None:
+        self.window = float(window)
+        self._times: deque[float] = deque()
+        self._first: float | None = None
+
+    def add(self, received: Iterable[float]) -> None:
+        """:param received: when each new reading arrived (``time.monotonic()``, s), oldest first."""
+        for t in received:
+            if self._first is None:
+                self._first = t
+            self._times.append(t)
+
+    def rate(self, now: float) -> float | None:
+        """:param now: the time now (``time.monotonic()``, s).
+        :return: readings per second over the last ``window``, or None while the stream has been watched for less.
+        """
+        times, start = self._times, now - self.window
+        while times and times[0] <= start:
+            times.popleft()
+        if self._first is None or now - self._first < self.window:
+            return None
+        return len(times) / self.window

@@ -86,9 +86,17 @@ def canonical_order(names: Sequence[str]) -> np.ndarray:
 
     :param names: the message's joint names.
     :return: indices ``idx`` such that ``values[idx]`` is in canonical order.
-    :raises ValueError: naming the joints that are missing (extra joints are ignored).
+    :raises ValueError: naming the joints that are missing (extra joints are ignored), or those of ours that are
+        listed more than once (which of two readings of a joint is the true one cannot be told).
     """
-    where = {name: i for i, name in enumerate(names)}
+    where: dict[str, int] = {}
+    repeated = []
+    for i, name in enumerate(names):
+        if name in where and name in C.JOINT_NAMES and name not in repeated:
+            repeated.append(name)
+        where.setdefault(name, i)
+    if repeated:
+        raise ValueError(f"joint_states lists joint(s) {repeated} more than once; it has {list(names)}")
     missing = [name for name in C.JOINT_NAMES if name not in where]
     if missing:
         raise ValueError(f"joint_states lacks joint(s) {missing}; it has {list(names)}")
@@ -144,6 +152,7 @@ class Transport(abc.ABC):
         self.truth = ReadingQueue()
         self.error: str | None = None
         self.sent = 0
+        self._damping_position = C.NOMINAL_JOINT_POS.copy()
 
     # ------------------------------------------------------------------ lifecycle
     @abc.abstractmethod
@@ -151,9 +160,14 @@ class Transport(abc.ABC):
         """Leave the ROS 2 graph (idempotent)."""
 
     def check(self) -> None:
-        """:raises RuntimeError: if a receive thread met an error (the message says which)."""
-        if self.error is not None:
-            raise RuntimeError(f"transport error: {self.error}")
+        """Raise the error a receive thread met, once: the error is cleared as it is raised, so that a robot that
+        sends good messages again can be used again (a message that keeps being bad raises again).
+
+        :raises RuntimeError: if a receive thread met an error since the last check (the message says which).
+        """
+        error, self.error = self.error, None
+        if error is not None:
+            raise RuntimeError(f"transport error: {error}")
 
     def wait_for_state(self, timeout: float) -> bool:
         """Wait until both sensor streams have delivered at least one reading.
@@ -192,12 +206,22 @@ class Transport(abc.ABC):
     def send_damping(self, kd: float = C.DAMPING_KD) -> None:
         """Send the safe damping mode: kp = 0, the given kd, no feed-forward (on the joint-command topic).
 
-        :param kd: the damping gain (N m s / rad).
+        The position field carries the measured joint angles (with kp = 0 the drives do not act on it). A joint whose
+        newest reading is not finite keeps its last finite angle (the nominal pose before any), so a NaN never goes
+        out, even while the robot sends NaN.
+
+        :param kd: the damping gain (N m s / rad): finite and positive.
+        :raises ValueError: for a kd that is not a finite positive number (nothing is sent).
         """
+        if not (isinstance(kd, (int, float)) and np.isfinite(kd) and kd > 0):
+            raise ValueError(f"refusing to send damping with kd {kd!r}: it must be a finite positive number")
         zeros = np.zeros(C.NUM_JOINTS)
         latest = self.joints.latest()
-        position = latest.position if latest is not None else C.NOMINAL_JOINT_POS
-        self.send_joint_command(np.array(position, dtype=float), zeros, zeros, zeros, np.full(C.NUM_JOINTS, kd))
+        if latest is not None:
+            measured = np.asarray(latest.position, dtype=float)
+            finite = np.isfinite(measured)
+            self._damping_position = np.where(finite, measured, self._damping_position)
+        self.send_joint_command(self._damping_position.copy(), zeros, zeros, zeros, np.full(C.NUM_JOINTS, float(kd)))
 
     @abc.abstractmethod
     def request_reset(self, pose: str = "crouch") -> None:

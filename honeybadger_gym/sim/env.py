@@ -30,6 +30,7 @@ from honeybadger_gym.locomotion import (
     rotate_to_body,
 )
 from honeybadger_gym.tasks import Task
+from honeybadger_gym.validation import check_number, check_vector
 
 OBSERVATION_NOISE = ("none", "robot")
 VELOCITY_SOURCES = ("true", "estimated")
@@ -63,10 +64,11 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
     (x, y, z) per foot, bound * a, added to the trot's foot targets.
 
     ``info`` carries ``reward_terms`` (each term of the reward), ``fell`` and ``fall_cause``,
-    ``safety_trigger`` (None or the cause), ``physics_error``, ``command``, ``velocity`` (true body-frame
-    (vx, vy, vz)), ``action_rate`` (||a_t - a_{t-1}||^2), ``action_delay_substeps``, ``position`` (the
-    trunk's world position, m) and ``heading`` (the trunk's yaw in the world, rad, in (-pi, pi]; the
-    heading change over an episode is its yaw drift).
+    ``safety_trigger`` (None or the cause), ``physics_error`` (MuJoCo met a NaN, infinite or huge state: the episode
+    ends with a zero observation, and ``observation_valid`` is False: learn nothing from that step), ``command``,
+    ``velocity`` (true body-frame (vx, vy, vz)), ``action_rate`` (||a_t - a_{t-1}||^2), ``action_delay_substeps``,
+    ``position`` (the trunk's world position, m) and ``heading`` (the trunk's yaw in the world, rad, in (-pi, pi];
+    the heading change over an episode is its yaw drift).
 
     :param task: ``"track_x"`` (track a forward velocity), ``"max_x"`` (as fast as possible) or
         ``"track_xy"`` (omnidirectional).
@@ -77,9 +79,10 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
     :param curriculum_kwargs: keywords of :class:`~honeybadger_gym.tasks.OmniCurriculum`.
     :param control_frequency: policy frequency (Hz).
     :param physics_dt: MuJoCo timestep (s); ``1 / (control_frequency * physics_dt)`` must be whole.
-    :param kp: PD stiffness (N m / rad).
-    :param kd: PD damping (N m s / rad).
-    :param torque_limit: motor torque limit (N m).
+    :param kp: PD stiffness (N m / rad), in :data:`~honeybadger_gym.constants.KP_RANGE`.
+    :param kd: PD damping (N m s / rad), in :data:`~honeybadger_gym.constants.KD_RANGE`.
+    :param torque_limit: motor torque limit (N m), above 0 and at most the motors' peak
+        (:data:`~honeybadger_gym.constants.TORQUE_LIMIT_RANGE`).
     :param action_filter: ``"one_euro"`` (the paper's), ``"low_pass"`` or ``"none"``.
     :param action_filter_kwargs: the filter's keywords (One-Euro: ``mincutoff``, ``beta``, ``dcutoff``;
         low-pass: ``cutoff``; both: ``start``, ``"first"`` or ``"zero"``, where the filter starts each episode,
@@ -200,16 +203,18 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
             raise ValueError(f"unknown velocity_source {velocity_source!r}; choose one of {list(VELOCITY_SOURCES)}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unknown render_mode {render_mode!r}; choose one of {self.metadata['render_modes']}")
-        if control_frequency <= 0 or physics_dt <= 0:
-            raise ValueError("control_frequency and physics_dt must be positive")
+        control_frequency = check_number("control_frequency", control_frequency, 0.0, low_open=True, unit="Hz")
+        physics_dt = check_number("physics_dt", physics_dt, 0.0, 0.1, low_open=True, unit="s")
         substeps = 1.0 / (control_frequency * physics_dt)
         if abs(substeps - round(substeps)) > 1e-6 or round(substeps) < 1:
             raise ValueError(f"1 / (control_frequency * physics_dt) must be a whole number of substeps, got "
                              f"{substeps:.4f} for {control_frequency} Hz and {physics_dt} s")
-        if kp < 0 or kd < 0 or torque_limit <= 0:
-            raise ValueError(f"need kp >= 0, kd >= 0 and torque_limit > 0, got {kp}, {kd}, {torque_limit}")
-        low_delay, high_delay = action_delay_range
-        if not 0 <= low_delay <= high_delay:
+        kp = check_number("kp", kp, *C.KP_RANGE, unit="N m/rad")
+        kd = check_number("kd", kd, *C.KD_RANGE, unit="N m s/rad")
+        torque_limit = check_number("torque_limit", torque_limit, *C.TORQUE_LIMIT_RANGE, low_open=True, unit="N m")
+        reset_noise_scale = check_number("reset_noise_scale", reset_noise_scale, 0.0, 0.5, unit="rad")
+        low_delay, high_delay = check_vector("action_delay_range", action_delay_range, 2, 0.0, 0.1, unit="s")
+        if not low_delay <= high_delay:
             raise ValueError(f"action_delay_range must be (min, max) with 0 <= min <= max, got {action_delay_range}")
 
         self.task_name, self.control = task, control
@@ -440,8 +445,9 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
                                 "action_rate": self.core.action_rate()}
         if not sound:
             self._needs_reset = True
-            info.update(physics_error=True, fell=False, fall_cause=None, safety_trigger=None, reward_terms={},
-                        velocity=np.zeros(3), position=self.data.qpos[:3].copy(), heading=0.0)
+            info.update(physics_error=True, observation_valid=False, fell=False, fall_cause=None,
+                        safety_trigger=None, reward_terms={}, velocity=np.zeros(3), position=self.data.qpos[:3].copy(),
+                        heading=0.0)
             return np.zeros(self.observation_space.shape), 0.0, True, False, info
         state = self._read_state()
         true_velocity = state.linear_velocity
