@@ -20,6 +20,7 @@ from sb3_crossq_loco.crossq.fused import (
     supports_fused_actor,
     supports_fused_critic,
 )
+from sb3_crossq_loco.crossq.guard import UpdateGuard, non_finite_tensors
 from sb3_crossq_loco.crossq.policies import NORMS, Actor, CrossQCritic, CrossQPolicy, MlpPolicy, MultiInputPolicy
 
 COMPILE_AUTO_MIN_UPDATES = 10_000
@@ -229,6 +230,7 @@ class CrossQ(OffPolicyAlgorithm):
             raise ValueError("symmetric_actor=True does not work with gSDE (use_sde=True): its noise is not mirrored")
         self.symmetric_actor = symmetric_actor
         self.mirror_arrays: tuple[np.ndarray, ...] | None = None  # (obs perm, obs sign, action perm, action sign)
+        self._skipped_updates = 0
         if isinstance(command_relabeling, bool) or not (
             isinstance(command_relabeling, (int, float)) and 0.0 <= command_relabeling <= 1.0
         ):
@@ -308,6 +310,48 @@ class CrossQ(OffPolicyAlgorithm):
             self.ent_coef_tensor = th.tensor(float(self.ent_coef), device=self.device)
         self._reset_stats()
         self._setup_compile()
+        self._setup_guard()
+
+    def _setup_guard(self) -> None:
+        """The update guard (:class:`~sb3_crossq_loco.crossq.guard.UpdateGuard`): every optimiser step of an update
+        needs a finite loss and finite gradients, and running statistics that are not finite after an update are put
+        back; refused steps are counted in :attr:`skipped_updates` (saved with the model).
+        """
+        self._guard = UpdateGuard({name: getattr(net, "norms", None) or () for name, net in (("actor", self.actor),
+                                                                                         ("critic", self.critic))})
+        self._skipped_updates = int(getattr(self, "_skipped_updates", 0))  # a loaded model keeps its count
+
+    @property
+    def skipped_updates(self) -> int:
+        """Optimiser steps refused so far because their loss or gradient was not finite (each of the critic's and
+        the actor's steps counts; the weights kept their last finite values). Logged as ``train/skipped_updates``.
+        """
+        return self._skipped_updates
+
+    def _step_if_finite(self, name: str, optimizer: th.optim.Optimizer, losses: tuple[Any, ...],
+                        net: th.nn.Module) -> bool:
+        """Take an optimiser step only if its losses and ``net``'s gradients are finite; else count it refused (and
+        the guard puts the network's running statistics back).
+
+        :return: whether the step was taken
+        """
+        if not self._guard.accept(name, losses, net):
+            self._skipped_updates += 1
+            return False
+        _optimizer_step(optimizer)
+        return True
+
+    def non_finite_parameters(self) -> list[str]:
+        """The model's tensors that hold a NaN or an infinity: the policy's parameters and running statistics, and
+        the entropy coefficient. A model with any must not be saved over a good one (an on-robot session refuses to
+        checkpoint it).
+
+        :return: their names (empty for a sound model)
+        """
+        found = non_finite_tensors(self.policy.state_dict())
+        if self.log_ent_coef is not None and not bool(th.isfinite(self.log_ent_coef).all()):
+            found.append("log_ent_coef")
+        return found
 
     def _setup_relabeling(self) -> None:
         """Read the env's ``command_relabeling`` (or the saved one) and have the replay buffer store what it needs."""
@@ -477,6 +521,7 @@ class CrossQ(OffPolicyAlgorithm):
             if self.ent_coef_optimizer is not None:
                 self.logger.record("train/ent_coef_loss", ent_coef_loss)
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/skipped_updates", self.skipped_updates)
         self._reset_stats()
 
     def dump_logs(self) -> None:
@@ -698,16 +743,17 @@ class CrossQ(OffPolicyAlgorithm):
             ent_coef = self.ent_coef_tensor
         # Noise drawn eagerly, in the same order as the reference: same random stream with or without compile
         noise = None if self.use_sde else th.randn(actions.shape, device=actions.device)
+        # Each part (the critic's, the actor's) steps only with a finite loss and finite gradients; a refused part's
+        # running statistics are put back (before the actor reads the critic's)
         critic_update = self._fused_critic_update if self._fused_critic else self._autograd_critic_update
         critic_loss = critic_update(obs, actions, next_obs, rewards, not_dones, discounts, ent_coef, noise)
-        _optimizer_step(critic.optimizer)
-        stats = th.stack([critic_loss.detach(), ent_coef.reshape(())])
-        self._critic_stats = stats if self._critic_stats is None else self._critic_stats + stats
-        self._n_critic_stats += 1
-
-        if not update_actor:
-            return
-        self._actor_update(obs, ent_coef, actions.shape)
+        if self._step_if_finite("critic", critic.optimizer, (critic_loss,), critic):
+            stats = th.stack([critic_loss.detach(), ent_coef.reshape(())])
+            self._critic_stats = stats if self._critic_stats is None else self._critic_stats + stats
+            self._n_critic_stats += 1
+        if update_actor:
+            self._actor_update(obs, ent_coef, actions.shape)
+        self._guard.update_done()
 
     def _fused_critic_update(
         self,
@@ -797,12 +843,20 @@ class CrossQ(OffPolicyAlgorithm):
                     # d/d log(alpha) of -mean(log(alpha) * (log pi + target entropy))
                     ent_coef_loss = -(self.log_ent_coef * (log_prob + self.target_entropy)).mean()
                     self.log_ent_coef.grad = -(log_prob + self.target_entropy).mean().reshape(1)
-                    _optimizer_step(self.ent_coef_optimizer)
                 else:
                     ent_coef_loss = th.zeros((), device=self.device)
         else:
             actor_loss, ent_coef_loss = self._autograd_actor_backward(obs, ent_coef, noise)
-        _optimizer_step(actor.optimizer)
+        # the actor and the temperature step together or not at all (the temperature's gradient is the actor's
+        # log-probabilities): a non-finite loss or gradient in either refuses both
+        losses = (actor_loss,)
+        if self.ent_coef_optimizer is not None:
+            assert self.log_ent_coef is not None
+            losses = (actor_loss, ent_coef_loss, self.log_ent_coef.grad)
+        if not self._step_if_finite("actor", actor.optimizer, losses, actor):
+            return
+        if self.ent_coef_optimizer is not None:
+            _optimizer_step(self.ent_coef_optimizer)
         stats = th.stack([actor_loss.detach(), ent_coef_loss.detach()])
         self._actor_stats = stats if self._actor_stats is None else self._actor_stats + stats
         self._n_actor_stats += 1
@@ -810,8 +864,8 @@ class CrossQ(OffPolicyAlgorithm):
     def _autograd_actor_backward(
         self, obs: Any, ent_coef: th.Tensor, noise: th.Tensor | None
     ) -> tuple[th.Tensor, th.Tensor]:
-        """The actor loss of :meth:`_actor_loss` (eager or compiled) and the entropy coefficient's loss, their
-        gradients, and the entropy coefficient's optimiser step.
+        """The actor loss of :meth:`_actor_loss` (eager or compiled) and the entropy coefficient's loss, and
+        their gradients (the optimisers step in :meth:`_actor_update`).
 
         :return: The actor loss and the entropy coefficient's loss
         """
@@ -833,7 +887,6 @@ class CrossQ(OffPolicyAlgorithm):
             self.ent_coef_optimizer.zero_grad(set_to_none=True)
             # Disjoint graphs (log_prob is detached in the entropy loss): one backward call for both
             (actor_loss + ent_coef_loss).backward()
-            _optimizer_step(self.ent_coef_optimizer)
         else:
             ent_coef_loss = th.zeros((), device=self.device)
             actor_loss.backward()
@@ -905,6 +958,7 @@ class CrossQ(OffPolicyAlgorithm):
             "_mirror",
             "_relabel_index",
             "_relabel_scale",
+            "_guard",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
