@@ -14,6 +14,9 @@ constructor keywords, the env's keywords and the training length::
 from __future__ import annotations
 
 import argparse
+import ast
+import difflib
+import inspect
 import json
 from pathlib import Path
 from typing import Any
@@ -22,8 +25,9 @@ import torch as th
 import yaml
 from stable_baselines3.common.callbacks import BaseCallback
 
-__all__ = ["ZOO_CONFIGS", "config_entry_id", "config_path", "entry_callbacks", "is_config_name", "json_keywords",
-           "load_callbacks", "load_entry", "load_hyperparams", "merge_env_kwargs", "read_config", "split_entry"]
+__all__ = ["ZOO_CONFIGS", "StoreKeywords", "algorithm_keywords", "check_keywords", "config_entry_id", "config_path",
+           "entry_callbacks", "env_keywords", "is_config_name", "json_keywords", "load_callbacks", "load_entry",
+           "load_hyperparams", "merge_env_kwargs", "parse_python_value", "read_config", "split_entry"]
 
 #: The project's rl_zoo3 hyperparameter files, shipped with the package (``zoo_configs/`` in the repo).
 ZOO_CONFIGS = Path(__file__).resolve().parent / "zoo_configs"
@@ -37,8 +41,95 @@ NOT_ALGORITHM_KEYS = ("n_timesteps", "policy", "env_kwargs", "monitor_kwargs", "
 #: Keys whose values are counts: YAML's ``1e6`` is a float, the algorithms want an int.
 _INTEGER_KEYS = ("buffer_size", "learning_starts", "batch_size", "train_freq", "gradient_steps", "policy_delay")
 
-#: What the ``policy_kwargs`` expression (rl_zoo3 writes it as Python) may name; nothing else, no builtins.
-_POLICY_KWARGS_NAMES = {"__builtins__": {}, "dict": dict, "nn": th.nn, "th": th}
+#: What a value written as Python (rl_zoo3's ``policy_kwargs`` strings, ``-params`` and ``--env-kwargs`` values) may
+#: call or name besides literals: ``dict(...)`` with keywords, and torch's modules by their dotted names (``nn.ReLU``).
+_PYTHON_VALUE_NAMES: dict[str, Any] = {"nn": th.nn, "th": th, "torch": th}
+
+
+def parse_python_value(text: str, what: str = "value") -> Any:
+    """A value written as Python, read without running it: literals (numbers, strings, True/False/None, lists,
+    tuples, dicts), negative numbers, ``dict(key=value, ...)``, and dotted names under ``nn`` / ``th`` / ``torch``
+    (``nn.ReLU``). What rl_zoo3's configs and command lines write, without ``eval``'s reach.
+
+    :param text: the text, e.g. ``"dict(net_arch=[64, 64], activation_fn=nn.ReLU)"`` or ``"0.005"``.
+    :param what: what it is, for the message (``"-params batch_size"``).
+    :return: the value.
+    :raises ValueError: naming ``what``, for text that is not such a value (a bare word, a call, an operator).
+    """
+    try:
+        tree = ast.parse(text.strip(), mode="eval")
+    except SyntaxError as error:
+        raise ValueError(f"{what}: {text!r} is not a Python value ({error.msg})") from None
+    try:
+        return _evaluate(tree.body)
+    except ValueError as error:
+        hint = (f" (a string needs quotes, e.g. '\"{text}\"')" if isinstance(tree.body, ast.Name) else "")
+        raise ValueError(f"{what}: {text!r} is not a Python literal: {error}{hint}") from None
+
+
+def _evaluate(node: ast.AST) -> Any:
+    if isinstance(node, ast.Constant):
+        return node.value
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
+        operand = _evaluate(node.operand)
+        if isinstance(operand, bool) or not isinstance(operand, (int, float)):
+            raise ValueError(f"a sign before {operand!r}")
+        return -operand if isinstance(node.op, ast.USub) else operand
+    if isinstance(node, (ast.List, ast.Tuple, ast.Set)):
+        items = [_evaluate(element) for element in node.elts]
+        return {ast.List: list, ast.Tuple: tuple, ast.Set: set}[type(node)](items)
+    if isinstance(node, ast.Dict):
+        if any(key is None for key in node.keys):
+            raise ValueError("a ** inside a dict")
+        return {_evaluate(key): _evaluate(value) for key, value in zip(node.keys, node.values)}  # type: ignore[arg-type]
+    if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "dict" and not node.args:
+        if any(keyword.arg is None for keyword in node.keywords):
+            raise ValueError("a ** inside dict(...)")
+        return {keyword.arg: _evaluate(keyword.value) for keyword in node.keywords}
+    if isinstance(node, ast.Attribute):
+        parts = []
+        inner: ast.AST = node
+        while isinstance(inner, ast.Attribute):
+            parts.append(inner.attr)
+            inner = inner.value
+        private = any(part.startswith("_") for part in parts)
+        if isinstance(inner, ast.Name) and inner.id in _PYTHON_VALUE_NAMES and not private:
+            value = _PYTHON_VALUE_NAMES[inner.id]
+            for part in reversed(parts):
+                if not hasattr(value, part):
+                    raise ValueError(f"{inner.id} has no {'.'.join(reversed(parts))}")
+                value = getattr(value, part)
+            return value
+    if isinstance(node, ast.Name):
+        raise ValueError(f"the bare name {node.id!r}")
+    raise ValueError(f"{type(node).__name__} is not allowed (only literals, dict(...) and nn.<name>)")
+
+
+class StoreKeywords(argparse.Action):
+    """An argparse action for ``KEY:VALUE`` tokens (rl_zoo3's ``-params`` and ``--env-kwargs`` syntax), each value
+    read by :func:`parse_python_value` (rl_zoo3's own ``StoreDict`` evaluates it with ``eval``): a bad value is a
+    usage error naming the option and the key.
+    """
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
+                 option_string: str | None = None) -> None:
+        """Parse the tokens into a dict on ``namespace``.
+
+        :param parser: the parser
+        :param namespace: the namespace
+        :param values: the tokens
+        :param option_string: the option as written
+        """
+        parsed: dict[str, Any] = {}
+        for token in values:
+            key, sep, text = token.partition(":")
+            if not sep or not key:
+                parser.error(f"{option_string}: {token!r} is not KEY:VALUE")
+            try:
+                parsed[key] = parse_python_value(text, f"{option_string} {key}")
+            except ValueError as error:
+                parser.error(str(error))
+        setattr(namespace, self.dest, parsed)
 
 
 def json_keywords(text: str) -> dict[str, Any]:
@@ -92,10 +183,18 @@ def read_config(config: str | Path = "crossq") -> dict[str, Any]:
 
     :param config: an algorithm's name or a YAML file (:func:`config_path`)
     :return: the entries (YAML anchors and merge keys resolved)
-    :raises ValueError: if the file does not hold a mapping of env ids
+    :raises ValueError: if the file is not YAML (naming the file, the line and the column) or does not hold a
+        mapping of env ids
     """
     path = config_path(config)
-    parsed = yaml.safe_load(path.read_text())
+    try:
+        with open(path, encoding="utf-8") as stream:
+            parsed = yaml.safe_load(stream)
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(error, "problem", None) or str(error)
+        raise ValueError(f"config file {path}: YAML error{where}: {problem}") from None
     if not isinstance(parsed, dict):
         raise ValueError(f"config file {path} holds no env entries (a YAML mapping from env ids to hyperparameters)")
     return parsed
@@ -129,12 +228,57 @@ def split_entry(entry: dict[str, Any], default_timesteps: int = 20_000) -> tuple
     env_kwargs = dict(entry.get("env_kwargs") or {})
     n_timesteps = int(float(entry.get("n_timesteps", default_timesteps)))
     kwargs = {key: value for key, value in entry.items() if key not in NOT_ALGORITHM_KEYS}
-    if isinstance(kwargs.get("policy_kwargs"), str):  # rl_zoo3 writes them as a Python expression
-        kwargs["policy_kwargs"] = eval(kwargs["policy_kwargs"], dict(_POLICY_KWARGS_NAMES))  # noqa: S307
+    for key in ("policy_kwargs", "replay_buffer_kwargs"):
+        if isinstance(kwargs.get(key), str):  # rl_zoo3 writes them as a Python expression
+            kwargs[key] = parse_python_value(kwargs[key], key)
     for key in _INTEGER_KEYS:
         if isinstance(kwargs.get(key), float):
             kwargs[key] = int(kwargs[key])
     return kwargs, env_kwargs, n_timesteps
+
+
+def check_keywords(kind: str, given: dict[str, Any], valid: list[str] | tuple[str, ...]) -> None:
+    """Refuse keywords a callee does not take, before anything is built.
+
+    :param kind: what they are, for the message (``"CrossQ hyperparameter"``)
+    :param given: the keywords
+    :param valid: the names taken
+    :raises ValueError: naming the unknown keywords, the closest valid name of each, and every valid name
+    """
+    unknown = sorted(set(given) - set(valid))
+    if not unknown:
+        return
+    hints = []
+    for name in unknown:
+        close = difflib.get_close_matches(name, valid, n=1)
+        hints.append(f"{name!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
+    raise ValueError(f"unknown {kind}(s) {', '.join(hints)}; valid: {', '.join(sorted(valid))}")
+
+
+def algorithm_keywords(algorithm: type) -> list[str]:
+    """:param algorithm: an SB3 algorithm class. :return: the keywords its constructor takes (``policy`` and
+    ``env`` aside).
+    """
+    return [name for name, p in inspect.signature(algorithm.__init__).parameters.items()
+            if name not in ("self", "policy", "env") and not name.startswith("_")
+            and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)]
+
+
+def env_keywords(env_id: str) -> list[str]:
+    """The keywords ``gym.make(env_id, ...)`` takes: the env class's own, and gym.make's.
+
+    :param env_id: a registered env id
+    :return: the names
+    """
+    import gymnasium as gym
+    from gymnasium.envs.registration import load_env_creator
+
+    spec = gym.spec(env_id)
+    creator = load_env_creator(spec.entry_point) if isinstance(spec.entry_point, str) else spec.entry_point
+    target = creator.__init__ if inspect.isclass(creator) else creator
+    names = [name for name, p in inspect.signature(target).parameters.items()
+             if name != "self" and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)]
+    return [*names, "max_episode_steps", "disable_env_checker", "autoreset"]
 
 
 def merge_env_kwargs(env_kwargs: dict[str, Any], overrides: dict[str, Any] | None) -> dict[str, Any]:

@@ -40,7 +40,7 @@ import optuna
 import yaml
 
 from sb3_crossq_loco.aqe import AQE
-from sb3_crossq_loco.configs import ZOO_CONFIGS, config_path, is_config_name, load_entry
+from sb3_crossq_loco.configs import ZOO_CONFIGS, config_path, is_config_name, load_entry, parse_python_value
 from sb3_crossq_loco.crossq import CrossQ
 from sb3_crossq_loco.droq import DroQ
 from sb3_crossq_loco.redq import REDQ
@@ -301,6 +301,25 @@ def _given_once(argv: list[str], flag: str, what: str, aliases: tuple[str, ...] 
     if uses > 1:
         raise SystemExit(f"give {flag} once, with all its {what} (rl_zoo3 would keep only the last)")
     return argv
+
+
+def _check_keyword_values(argv: list[str]) -> None:
+    """Refuse a ``KEY:VALUE`` of ``-params``, ``--env-kwargs`` or ``--eval-env-kwargs`` that is not a Python value
+    (:func:`~sb3_crossq_loco.configs.parse_python_value`), before rl_zoo3 evaluates it (where ``batch_size:abc`` is a
+    ``NameError`` traceback after the env was made).
+
+    :raises SystemExit: naming the option, the key and what is wrong
+    """
+    for flag in ("-params", "--hyperparams", "--env-kwargs", "--eval-env-kwargs"):
+        found = _option_values(argv, flag)
+        for token in [] if found is None else found[2]:
+            key, sep, text = token.partition(":")
+            if not sep or not key:
+                raise SystemExit(f"error: {flag}: {token!r} is not KEY:VALUE")
+            try:
+                parse_python_value(text, f"{flag} {key}")
+            except ValueError as error:
+                raise SystemExit(f"error: {error}") from None
 
 
 def _store_dict(tokens: list[str], flag: str = "--env-kwargs") -> dict[str, Any]:
@@ -606,6 +625,7 @@ def main(argv: list[str] | None = None) -> None:
         sys.argv = [sys.argv[0], script, *rest]
         cli.main()
         return
+    _check_keyword_values(rest)
     rest = with_defaults(script, rest)
     sys.argv = [f"sb3_crossq_loco.zoo {script}", *rest]
     run()

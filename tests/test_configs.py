@@ -8,6 +8,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch as th
 
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from honeybadger_gym import constants as C
@@ -82,8 +83,12 @@ def test_counts_become_ints_and_the_policy_expression_cannot_reach_builtins(tmp_
     kwargs, _, steps = split_entry({"n_timesteps": 3e4, "buffer_size": 1e6, "policy_kwargs": "dict(n_critics=3)"})
     assert (kwargs["buffer_size"], steps) == (1_000_000, 30_000)
     assert isinstance(kwargs["buffer_size"], int) and kwargs["policy_kwargs"] == {"n_critics": 3}
-    with pytest.raises(NameError):
+    with pytest.raises(ValueError, match=r"policy_kwargs: .* is not a Python literal: Call is not allowed"):
         split_entry({"policy_kwargs": "dict(x=__import__('os').getcwd())"})
+    with pytest.raises(ValueError, match="Attribute is not allowed"):  # no reaching through an object's attributes
+        split_entry({"policy_kwargs": "dict(x=().__class__.__base__)"})
+    kwargs, _, _ = split_entry({"policy_kwargs": "dict(net_arch=dict(pi=[64], qf=[64]), activation_fn=nn.ReLU)"})
+    assert kwargs["policy_kwargs"] == {"net_arch": {"pi": [64], "qf": [64]}, "activation_fn": th.nn.ReLU}
     listed = tmp_path / "list.yml"
     listed.write_text("- a\n- b\n")
     with pytest.raises(ValueError, match="holds no env entries"):

@@ -359,8 +359,8 @@ def sim_policy(tmp_path_factory):
 
 def test_init_from_starts_from_the_sim_policy(tmp_path, sim_policy):
     source = CrossQ.load(sim_policy, device="cpu")
-    tuned = session(tmp_path, "tuned", init_from=sim_policy, total_steps=0)
-    fresh = session(tmp_path, "fresh", total_steps=0)
+    tuned = session(tmp_path, "tuned", init_from=sim_policy, total_steps=1)
+    fresh = session(tmp_path, "fresh", total_steps=1)
     for name in ("actor", "critic"):
         ours, theirs, new = (getattr(m.policy, name).state_dict() for m in (tuned.model, source, fresh.model))
         assert_same_weights(ours, theirs)

@@ -125,7 +125,8 @@ def test_after_a_fall_every_owed_update_is_done_and_the_robot_is_not_moved(tmp_p
 
     session, summary, _, robot = _slow_learner_session(tmp_path, monkeypatch, "fall", wrap=TipOver,
                                                        catch_up_lag=1000)
-    assert summary["falls"] == 1 and summary["steps"] == 160
+    assert summary["falls"] == 1 and summary["steps"] == 160, summary["end_causes"]
+    assert summary["end_causes"] == {"fall:tilt": 1}
     assert summary["catch_ups"] == 2 and summary["utd"] == 1.0  # after the fall and at the end
     before_damping = _targets_before_damping(robot)
     assert len(before_damping) == 2  # the fall's own damping (no sit-down there), then the end's sit-down

@@ -57,8 +57,15 @@ class Checkpoint:
 
     @property
     def step(self) -> int:
-        """The env steps (transitions) it holds."""
+        """The env steps it was written at."""
         return int(self.state["step"])
+
+    @property
+    def transitions(self) -> int:
+        """The transitions stored in the replay buffer by then: the env steps, but for those a session refused to
+        learn from (a non-finite reading; checkpoints of older versions stored every step).
+        """
+        return int(self.state.get("transitions", self.state["step"]))
 
     @property
     def model_path(self) -> Path:
@@ -71,7 +78,7 @@ class Checkpoint:
         :return: the pieces (only transitions still in the ring: the last ``buffer_size`` ones)
         """
         root = self.path.parent
-        first_kept = self.step - int(self.state["buffer"]["buffer_size"])
+        first_kept = self.transitions - int(self.state["buffer"]["buffer_size"])
         pieces = []
         for chunk in self.state["buffer"]["chunks"]:
             start, stop = int(chunk["start"]), int(chunk["stop"])
@@ -133,6 +140,8 @@ class CheckpointManager:
         self._chunks: list[dict[str, Any]] = []
         self.last_write_seconds = 0.0
         self.last_size_bytes = 0
+        #: the newer checkpoints the last :meth:`latest` passed over: ``{"name", "step", "reason"}`` each
+        self.passed_over: list[dict[str, Any]] = []
 
     # ------------------------------------------------------------------------------------------ reading
     def complete(self) -> list[Path]:
@@ -169,16 +178,25 @@ class CheckpointManager:
                 raise CheckpointError(f"{path}: {file} is damaged (size or CRC-32 differs from state.json)")
         return Checkpoint(path, state)
 
-    def latest(self) -> Checkpoint | None:
-        """The newest checkpoint that verifies; newer ones that do not are renamed ``broken-<name>`` (kept for a
-        post-mortem, never picked again).
+    def latest(self, accept: Callable[[Checkpoint], str | None] | None = None) -> Checkpoint | None:
+        """The newest checkpoint that verifies (and that ``accept`` accepts); newer ones that do not are renamed
+        ``broken-<name>`` (kept for a post-mortem, never picked again) and listed in :attr:`passed_over`.
 
+        :param accept: a check of a verified checkpoint's contents: None to accept it, else why not (e.g. its weights
+            are not finite)
         :return: the checkpoint, or None if there is none
         """
+        self.passed_over = []
         for path in reversed(self.complete()):
             try:
-                return self.verify(path)
-            except CheckpointError:
+                checkpoint = self.verify(path)
+                refusal = accept(checkpoint) if accept is not None else None
+                if refusal is None:
+                    return checkpoint
+                raise CheckpointError(f"{path}: {refusal}")
+            except CheckpointError as error:
+                self.passed_over.append({"name": path.name, "step": int(path.name[len("step_"):].split("-u")[0]),
+                                         "reason": str(error)})
                 path.rename(path.with_name(f"broken-{path.name}-{int(time.time())}"))
         return None
 
@@ -210,27 +228,30 @@ class CheckpointManager:
         buffer_size: int,
         state: dict[str, Any],
         save_model: Callable[[Path], dict[str, Any]],
+        transitions: int | None = None,
     ) -> Checkpoint:
-        """Write a checkpoint of ``step`` transitions.
+        """Write a checkpoint at ``step`` env steps.
 
-        :param step: env steps (transitions) collected
-        :param rows: the replay rows of transitions ``buffered_until .. step``
+        :param step: env steps collected
+        :param rows: the replay rows of transitions ``buffered_until .. transitions``
         :param buffer_size: the replay buffer's capacity
         :param state: JSON-serialisable session state (counters ...), stored in ``state.json``
         :param save_model: writes the model zip to the given path; returns entries to add to ``state``
             (e.g. the update count read while the model was saved)
+        :param transitions: transitions stored in the buffer (None: ``step``, every step stored)
         :return: the new checkpoint
         """
         start_time = time.perf_counter()
+        stored = step if transitions is None else int(transitions)
         first = self.buffered_until
-        if len(rows) != step - first:
-            raise ValueError(f"expected the rows of transitions {first}..{step} ({step - first}), got {len(rows)}")
-        chunks = [c for c in self._chunks if int(c["stop"]) > step - buffer_size]
+        if len(rows) != stored - first:
+            raise ValueError(f"expected the rows of transitions {first}..{stored} ({stored - first}), got {len(rows)}")
+        chunks = [c for c in self._chunks if int(c["stop"]) > stored - buffer_size]
         if len(rows):
-            name = f"buffer/transitions_{first:09d}-{step:09d}.npy"
+            name = f"buffer/transitions_{first:09d}-{stored:09d}.npy"
             atomic_write(self.directory / name, lambda f: np.save(f, np.ascontiguousarray(rows, dtype=np.float32)))
             file = self.directory / name
-            chunks.append({"start": first, "stop": step, "file": name, "size": file.stat().st_size,
+            chunks.append({"start": first, "stop": stored, "file": name, "size": file.stat().st_size,
                            "crc32": _crc32(file)})
         tmp = self.directory / f"{_TMP}step_{step:09d}-{os.getpid()}"
         if tmp.exists():
@@ -243,6 +264,7 @@ class CheckpointManager:
             **state,
             **extra,
             "step": int(step),
+            "transitions": stored,
             "written": time.strftime("%Y-%m-%dT%H:%M:%S"),
             "model": {"file": "model.zip", "size": (tmp / "model.zip").stat().st_size,
                       "crc32": _crc32(tmp / "model.zip")},

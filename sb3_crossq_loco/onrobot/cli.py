@@ -7,22 +7,56 @@ r"""The command line of on-robot sessions (also the ``sb3-crossq-onrobot`` comma
 
 Hyperparameters come from ``zoo_configs/crossq.yml`` (a real-robot id uses the entry of its simulated env);
 ``-params key:value`` overrides them, ``--env-kwargs key:value`` adds env keywords (values are Python
-literals, as in rl_zoo3). Ctrl-C sends the robot to damping, writes a checkpoint and exits.
+literals, as in rl_zoo3, read without ``eval``). Every option, hyperparameter and env keyword is checked before
+the robot moves: a wrong one is a one-line error naming it. Ctrl-C sends the robot to damping, writes a checkpoint
+and exits.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 from typing import Any
 
-from rl_zoo3.utils import StoreDict
-
 from honeybadger_gym import constants as C
+from sb3_crossq_loco.configs import StoreKeywords
 from sb3_crossq_loco.onrobot.checkpoint import CheckpointError
 
 __all__ = ["main", "parser"]
+
+
+def _whole(minimum: int, maximum: int | None = None) -> Any:
+    """An argparse ``type=``: a whole number in [minimum, maximum]."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+        if value < minimum or (maximum is not None and value > maximum):
+            bound = f"at least {minimum}" if maximum is None else f"in {minimum}..{maximum}"
+            raise argparse.ArgumentTypeError(f"must be {bound}, got {value}")
+        return value
+
+    return parse
+
+
+def _number(positive: bool) -> Any:
+    """An argparse ``type=``: a finite number (seconds, a ratio), above 0 or at least 0."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not math.isfinite(value) or value < 0 or (positive and value == 0):
+            raise argparse.ArgumentTypeError(f"must be a finite number {'above' if positive else 'of at least'} 0, "
+                                             f"got {text}")
+        return value
+
+    return parse
 
 
 def parser() -> argparse.ArgumentParser:
@@ -32,7 +66,7 @@ def parser() -> argparse.ArgumentParser:
     commands = root.add_subparsers(dest="command", required=True)
     train = commands.add_parser("train", help="run (or resume) a training session")
     train.add_argument("--env", help="env id, e.g. HoneyBadger-Real-TrackX-CPG-v0 (a sim id for a rehearsal)")
-    train.add_argument("-n", "--steps", type=int, default=None,
+    train.add_argument("-n", "--steps", type=_whole(1), default=None,
                        help="session length in env steps (default: the config's n_timesteps)")
     train.add_argument("--realtime", action="store_true",
                        help="pace a sim env at the robot's 40 Hz wall-clock (a rehearsal of a session's timing)")
@@ -40,28 +74,30 @@ def parser() -> argparse.ArgumentParser:
     train.add_argument("--resume", nargs="?", const="", default=None, metavar="RUN_DIR",
                        help="continue a run from its newest complete checkpoint (default RUN_DIR: --log-dir, or "
                             "the newest logs/onrobot/<env>_<n>)")
-    train.add_argument("--checkpoint-every", type=int, default=None,
+    train.add_argument("--checkpoint-every", type=_whole(1), default=None,
                        help=f"env steps between checkpoints (default {C.ONROBOT_CHECKPOINT_EVERY})")
-    train.add_argument("--keep-checkpoints", type=int, default=None,
+    train.add_argument("--keep-checkpoints", type=_whole(1), default=None,
                        help=f"checkpoints kept (default {C.ONROBOT_KEEP_CHECKPOINTS})")
     train.add_argument("--init-from", default=None, metavar="ZIP",
                        help="start from a CrossQ zip trained in simulation (fine-tuning)")
-    train.add_argument("--utd", type=float, default=None, help="update-to-data ratio (default: the config's, 1)")
-    train.add_argument("--learning-starts", type=int, default=None,
+    train.add_argument("--utd", type=_number(positive=True), default=None,
+                       help="update-to-data ratio (default: the config's, 1)")
+    train.add_argument("--learning-starts", type=_whole(0), default=None,
                        help="env steps before learning (default: the config's)")
-    train.add_argument("--seed", type=int, default=None)
-    train.add_argument("--catch-up", type=float, default=None, metavar="SECONDS",
+    train.add_argument("--seed", type=_whole(0), default=None)
+    train.add_argument("--catch-up", type=_number(positive=False), default=None, metavar="SECONDS",
                        help="when the learner falls behind the loop, wait for it between episodes (the robot in "
                             f"damping) for at most this long (default {C.ONROBOT_CATCH_UP_LIMIT:g}; 0: never)")
     train.add_argument("-conf", "--conf-file", default=None,
                        help="rl_zoo3 config: a file, or a shipped one's name (crossq_mirror: with mirrored replay; "
                             "crossq_symmetric: with a mirror-equivariant actor) "
                             "(default: zoo_configs/crossq.yml)")
-    train.add_argument("-params", "--hyperparams", nargs="+", action=StoreDict, default=None, metavar="KEY:VALUE",
+    train.add_argument("-params", "--hyperparams", nargs="+", action=StoreKeywords, default=None,
+                       metavar="KEY:VALUE",
                        help="override hyperparameters, e.g. -params batch_size:128 learning_rate:0.005")
-    train.add_argument("--env-kwargs", nargs="+", action=StoreDict, default=None, metavar="KEY:VALUE",
+    train.add_argument("--env-kwargs", nargs="+", action=StoreKeywords, default=None, metavar="KEY:VALUE",
                        help="env keywords, e.g. --env-kwargs operator:'\"auto\"'")
-    train.add_argument("--domain-id", type=int, default=None,
+    train.add_argument("--domain-id", type=_whole(0, 232), default=None,
                        help="real robot: the ROS 2 domain (ROS_DOMAIN_ID) of the robot or the twin "
                             "(sets --env-kwargs transport_kwargs)")
     train.add_argument("--operator", choices=["console", "auto"], default=None,
@@ -69,7 +105,8 @@ def parser() -> argparse.ArgumentParser:
                             "(default) or the twin (auto)")
     train.add_argument("--console", choices=["auto", "rich", "plain", "none"], default="auto",
                        help="live panel (rich), status lines (plain) or nothing; auto: rich on a terminal")
-    train.add_argument("--status-every", type=float, default=1.0, help="seconds between plain status lines")
+    train.add_argument("--status-every", type=_number(positive=True), default=1.0,
+                       help="seconds between plain status lines")
     train.add_argument("--log-formats", default="stdout,csv",
                        help="SB3 logger formats, comma-separated (stdout, csv, tensorboard, json, log)")
     return root
@@ -123,10 +160,8 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             options["realtime"] = True
         if env_kwargs:  # --domain-id / --operator: the robot's network or operator may change between segments
             options["env_kwargs"] = env_kwargs
-        session = OnRobotSession.resume(run_dir, **options)
-        if args.env and args.env != session.env_id:
-            session.env.close()
-            raise SystemExit(f"error: {run_dir} is a session of {session.env_id}, not of {args.env}")
+        # a resume of another env is refused before anything is made or written
+        session = OnRobotSession.resume(run_dir, env_id=args.env, **options)
     else:
         if not args.env:
             raise SystemExit("error: train needs --env (or --resume)")

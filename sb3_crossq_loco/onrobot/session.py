@@ -9,7 +9,7 @@ import signal
 import sys
 import threading
 import time
-from collections import deque
+from collections import Counter, deque
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -23,8 +23,10 @@ from stable_baselines3.common.save_util import load_from_zip_file
 
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from honeybadger_gym import constants as C
-from sb3_crossq_loco.configs import merge_env_kwargs
+from honeybadger_gym.validation import check_number
+from sb3_crossq_loco.configs import algorithm_keywords, check_keywords, env_keywords, merge_env_kwargs
 from sb3_crossq_loco.crossq import CrossQ
+from sb3_crossq_loco.crossq.guard import non_finite_tensors
 from sb3_crossq_loco.onrobot.checkpoint import Checkpoint, CheckpointError, CheckpointManager, atomic_write
 from sb3_crossq_loco.onrobot.config import load_session_config
 from sb3_crossq_loco.onrobot.console import Console, make_console
@@ -34,7 +36,15 @@ from sb3_crossq_loco.onrobot.pacing import RealtimePacer
 __all__ = ["COUNTERS", "OnRobotSession", "make_session_env"]
 
 #: The session's counters: saved in every checkpoint, restored on resume, logged as ``onrobot/<name>``.
-COUNTERS = ("steps", "episodes", "falls", "safety_triggers", "interventions", "overruns", "timed_ticks")
+#: ``transitions`` are the steps stored in the replay buffer: every step but the ``rejected_transitions``, whose
+#: observation, next observation or reward was not finite or not valid (the env's ``info["observation_valid"]``).
+COUNTERS = ("steps", "episodes", "falls", "safety_triggers", "interventions", "overruns", "timed_ticks", "transitions",
+            "rejected_transitions")
+#: What a checkpoint written before a counter existed stands for: ``transitions`` were the steps then.
+_COUNTER_DEFAULTS = {"rejected_transitions": 0}
+
+#: rl_zoo3 keys of a config entry that a session reads itself rather than passing them to CrossQ.
+_SESSION_KEYS = ("train_freq", "gradient_steps")
 
 #: Seconds the switch interval of the GIL is lowered to during a session (Python's default is 5 ms): the loop,
 #: woken at its deadline, waits at most this long for the learner's Python code to hand the GIL over. Against
@@ -85,6 +95,41 @@ def _check_env_id(env_id: str) -> None:
         raise ValueError(f"unknown env id {env_id!r}; the HoneyBadger ids are: {', '.join(known)}")
 
 
+def _whole(name: str, value: object, minimum: int) -> int:
+    """A whole-number option, checked (``--steps -5`` must not stand the robot up for a session of 0 steps)."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"{name} must be a whole number >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def _finite_checkpoint(checkpoint: Checkpoint) -> str | None:
+    """Why a checkpoint must not be resumed from (its weights hold NaN or infinite values), or None."""
+    _, params, variables = load_from_zip_file(checkpoint.model_path, device="cpu")
+    bad = non_finite_tensors({**(params or {}), **(variables or {})})
+    if not bad:
+        return None
+    return f"its weights hold non-finite values ({', '.join(bad[:3])}{', ...' if len(bad) > 3 else ''})"
+
+
+def _finite_rows(rows: np.ndarray) -> tuple[np.ndarray, int]:
+    """Replay rows with every non-finite row replaced by a copy of the nearest finite one before it (after it, for
+    leading ones); they only come from checkpoints of versions that stored such rows.
+
+    :return: the rows and how many were replaced
+    :raises CheckpointError: if no row of the piece is finite
+    """
+    finite = np.isfinite(rows).all(axis=1)
+    bad = int((~finite).sum())
+    if not bad:
+        return rows, 0
+    if not finite.any():
+        raise CheckpointError(f"none of {len(rows)} stored transitions of a buffer chunk is finite")
+    good = np.flatnonzero(finite)
+    source = np.maximum.accumulate(np.where(finite, np.arange(len(rows)), -1))
+    source[source < 0] = good[0]
+    return rows[source], bad
+
+
 def _next_run_dir(root: Path, env_id: str) -> Path:
     numbers = [int(p.name.rsplit("_", 1)[1]) for p in root.glob(f"{env_id}_*") if p.name.rsplit("_", 1)[1].isdigit()]
     return root / f"{env_id}_{max(numbers, default=0) + 1}"
@@ -106,8 +151,15 @@ class OnRobotSession:
     the end of the session, or an error) send the robot to damping (``env.unwrapped.damp()``), stop the learner,
     write a last checkpoint and close the env.
 
+    Nothing non-finite is learned from: a transition whose observation, next observation or reward is not finite,
+    or that the env marks ``info["observation_valid"] = False`` (the real env's steps without a valid reading), is not
+    stored (``onrobot/rejected_transitions``) and ends the episode as a safety trigger; CrossQ refuses an update whose
+    loss or gradient is not finite (``train/skipped_updates``); a checkpoint is never written from non-finite weights,
+    and a resume passes over one that holds them.
+
     Logged through SB3's logger at each episode end (``progress.csv`` in the run directory, and stdout):
-    ``onrobot/steps``, ``onrobot/episodes``, ``onrobot/falls``, ``onrobot/safety_triggers``,
+    ``onrobot/steps``, ``onrobot/transitions`` (stored), ``onrobot/rejected_transitions``, ``onrobot/episodes``,
+    ``onrobot/falls``, ``onrobot/safety_triggers``,
     ``onrobot/interventions`` (resets where the operator put the robot back), ``onrobot/overruns`` (ticks that
     missed their deadline), ``onrobot/overrun_fraction``, ``onrobot/utd`` (achieved: updates /
     (steps - learning_starts)), ``onrobot/updates``, ``onrobot/catch_up_seconds`` (s spent waiting for the learner
@@ -175,53 +227,59 @@ class OnRobotSession:
         _resume_from: Checkpoint | None = None,
         _resumed_init_from: str | None = None,
     ) -> None:
-        if checkpoint_every < 1:
-            raise ValueError(f"checkpoint_every must be at least 1 step, got {checkpoint_every}")
+        # ---- every option, hyperparameter and env keyword is checked before the env is made or a file written
+        checkpoint_every = _whole("checkpoint_every", checkpoint_every, 1)
+        keep_checkpoints = _whole("keep_checkpoints", keep_checkpoints, 1)
         if console not in ("auto", "rich", "plain", "none"):
             raise ValueError(f"console must be 'auto', 'rich', 'plain' or 'none', got {console!r}")
         if env is None:
             _check_env_id(env_id)
         crossq_kwargs, config_env_kwargs, n_timesteps, schedules = load_session_config(env_id, config_file, hyperparams)
+        check_keywords("CrossQ hyperparameter", crossq_kwargs, [*algorithm_keywords(CrossQ), *_SESSION_KEYS])
         #: the config entry's target-entropy schedules, which the learner applies (the only callbacks a session runs)
         self.entropy_schedules = schedules
         self.env_id = env_id
         # a resumed session's env_kwargs are the complete ones it saved (resume() puts them there)
         self.env_kwargs = merge_env_kwargs({} if _resume_from is not None else config_env_kwargs, env_kwargs)
+        if env is None:
+            check_keywords(f"{env_id} keyword", self.env_kwargs, env_keywords(env_id))
         self.hyperparams = dict(hyperparams or {})
         self.config_file = None if config_file is None else str(config_file)
-        self.total_steps = int(total_steps if total_steps is not None else n_timesteps)
+        self.total_steps = _whole("total_steps", total_steps if total_steps is not None else n_timesteps, 1)
+        if _resume_from is not None and self.total_steps <= _resume_from.step:
+            raise ValueError(f"total_steps {self.total_steps} is not beyond the checkpoint's {_resume_from.step} "
+                             f"steps: a resumed session needs a longer total to run any step")
         train_freq = crossq_kwargs.pop("train_freq", 1)
         gradient_steps = crossq_kwargs.pop("gradient_steps", 1)
-        if not isinstance(train_freq, int) or gradient_steps < 1:
+        if isinstance(train_freq, bool) or not isinstance(train_freq, int) or train_freq < 1 or not isinstance(
+                gradient_steps, int) or gradient_steps < 1:
             raise ValueError(f"on-robot sessions need train_freq in steps and gradient_steps >= 1, got "
                              f"{train_freq!r} and {gradient_steps!r}")
-        self.utd = float(utd if utd is not None else gradient_steps / train_freq)
+        self.utd = check_number("utd", utd if utd is not None else gradient_steps / train_freq, 0.0, low_open=True)
         self.realtime = bool(realtime)
-        self.checkpoint_every = int(checkpoint_every)
+        self.checkpoint_every = checkpoint_every
         self.init_from = None if init_from is None else str(init_from)
         #: act with the policy from the first step (a fine-tuning session, also once resumed)
         self.warmup_random = init_from is None and _resumed_init_from is None
         self._init_from_record = self.init_from or _resumed_init_from
-        self.seed = seed
+        self.seed = None if seed is None else _whole("seed", seed, 0)
         self.console_mode = console if console != "auto" else ("rich" if sys.stdout.isatty() else "plain")
-        self.status_every = float(status_every)
-        if catch_up < 0 or catch_up_lag < 0:
-            raise ValueError(f"catch_up (s) and catch_up_lag (updates) must not be negative, got {catch_up} and "
-                             f"{catch_up_lag}")
-        self.catch_up = float(catch_up)
-        self.catch_up_lag = int(catch_up_lag)
+        self.status_every = check_number("status_every", status_every, 0.0, low_open=True, unit="s")
+        self.catch_up = check_number("catch_up", catch_up, 0.0, unit="s")
+        self.catch_up_lag = _whole("catch_up_lag", catch_up_lag, 0)
         self.resumed_from = _resume_from
-
         root = Path("logs") / "onrobot"
         self.log_dir = Path(log_dir) if log_dir is not None else _next_run_dir(root, env_id)
-        self.log_dir.mkdir(parents=True, exist_ok=True)
-        self.checkpoints = CheckpointManager(self.log_dir / "checkpoints", keep=keep_checkpoints)
-        self.checkpoints.clean_temporaries()
 
-        # ---- env and model (the model never sees the env: it is built on its spaces)
+        # ---- env and model (the model never sees the env: it is built on its spaces); the env checks its keywords'
+        # values before it connects, the model its hyperparameters', and nothing is written before both stand
         self.env = env if env is not None else make_session_env(env_id, self.env_kwargs, self.realtime)
         try:
-            self._build_model(crossq_kwargs, log_formats)
+            self._build_model(crossq_kwargs)
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+            self.checkpoints = CheckpointManager(self.log_dir / "checkpoints", keep=keep_checkpoints)
+            self.checkpoints.clean_temporaries()
+            self._make_logger(log_formats)
         except BaseException:
             self.env.close()
             raise
@@ -241,6 +299,7 @@ class OnRobotSession:
         self._writer: _CheckpointWriter | None = None
         self._console: Console = Console(self.status)
         self.learner: Learner | None = None
+        self.passed_over: list[dict[str, Any]] = []  # newer checkpoints a resume could not use (resume() sets it)
         self.last_checkpoint_step = _resume_from.step if _resume_from is not None else 0
         self.last_checkpoint_updates = int(self.model._n_updates)
         self._periods: list[float] = []
@@ -253,22 +312,31 @@ class OnRobotSession:
         self._status = "starting"
         self._start_time = time.monotonic()
         self.loop_reniced = False
+        #: why episodes ended early this segment (``"fall:tilt"``, ``"safety:nan"``, ...), with how often
+        self.end_causes: Counter[str] = Counter()
         self.catch_ups = 0  # waits for the learner between episodes (this segment)
         self.catch_up_seconds = 0.0
 
     # ------------------------------------------------------------------------------------------ set-up
     @classmethod
-    def resume(cls, run_dir: str | Path, **overrides: Any) -> OnRobotSession:
+    def resume(cls, run_dir: str | Path, env_id: str | None = None, **overrides: Any) -> OnRobotSession:
         """A session continuing a run from its newest complete checkpoint: the same replay buffer contents, model,
         optimisers and counters; the episode in progress at the checkpoint is not continued (a new one starts).
 
+        A checkpoint that does not verify (a damaged file) or whose weights are not finite is passed over for the one
+        before it: the session says so on stderr, with the steps lost, and records it in the summary
+        (``resumed_from["passed_over"]``, ``resumed_from["steps_lost"]``).
+
         :param run_dir: the run directory (``logs/onrobot/<env_id>_<n>``)
+        :param env_id: the env the caller means to resume (``--env``); another one in the run is refused before
+            anything is made or written
         :param overrides: constructor keywords replacing the run's (``total_steps``, ``console``, ``env``, ...);
             ``env_kwargs`` are merged into the run's saved ones key by key (e.g. a new ``transport_kwargs`` domain
             after a network change); the config's env keywords are not read again
         :return: the session, ready to :meth:`run`
         :raises FileNotFoundError: if the directory or its checkpoints are missing
         :raises CheckpointError: if no checkpoint there is complete and intact
+        :raises ValueError: if the run is of another env than ``env_id``
         """
         run_dir = Path(run_dir)
         session_file = run_dir / "session.json"
@@ -277,19 +345,31 @@ class OnRobotSession:
                                     f"directory?)")
         if not (run_dir / "checkpoints").is_dir():
             raise FileNotFoundError(f"cannot resume: {run_dir / 'checkpoints'} does not exist")
-        checkpoint = CheckpointManager(run_dir / "checkpoints").latest()
-        if checkpoint is None:
-            raise CheckpointError(f"cannot resume: no complete checkpoint in {run_dir / 'checkpoints'}")
         saved = json.loads(session_file.read_text())
+        if env_id is not None and env_id != saved["env_id"]:
+            raise ValueError(f"{run_dir} is a session of {saved['env_id']}, not of {env_id}")
+        manager = CheckpointManager(run_dir / "checkpoints")
+        checkpoint = manager.latest(accept=_finite_checkpoint)
+        if checkpoint is None:
+            raise CheckpointError(f"cannot resume: no complete checkpoint in {run_dir / 'checkpoints'}"
+                                  + "".join(f"; {p['name']}: {p['reason']}" for p in manager.passed_over))
+        if manager.passed_over:
+            newest = max(p["step"] for p in manager.passed_over)
+            print(f"warning: resuming from step {checkpoint.step}, not from the newer checkpoint(s) "
+                  + ", ".join(f"{p['name']} ({p['reason']})" for p in manager.passed_over)
+                  + f": {newest - checkpoint.step} steps lost", file=sys.stderr)
+        passed_over = list(manager.passed_over)
         kwargs: dict[str, Any] = {key: saved[key] for key in (
             "total_steps", "hyperparams", "env_kwargs", "config_file", "realtime", "utd", "checkpoint_every",
             "keep_checkpoints", "seed", "status_every", "catch_up", "catch_up_lag") if key in saved}
         env_kwargs = merge_env_kwargs(kwargs.get("env_kwargs") or {}, overrides.pop("env_kwargs", None))
         kwargs.update(overrides, env_kwargs=env_kwargs)
-        return cls(saved["env_id"], log_dir=run_dir, _resume_from=checkpoint,
-                   _resumed_init_from=saved.get("init_from"), **kwargs)
+        session = cls(saved["env_id"], log_dir=run_dir, _resume_from=checkpoint,
+                      _resumed_init_from=saved.get("init_from"), **kwargs)
+        session.passed_over = passed_over
+        return session
 
-    def _build_model(self, crossq_kwargs: dict[str, Any], log_formats: tuple[str, ...]) -> None:
+    def _build_model(self, crossq_kwargs: dict[str, Any]) -> None:
         env = self.env
         spaces_env = _SpacesEnv(env.observation_space, env.action_space, getattr(env.unwrapped, "mirror_maps", None),
                                 getattr(env.unwrapped, "command_relabeling", None))
@@ -307,11 +387,13 @@ class OnRobotSession:
         for schedule in self.entropy_schedules:  # a fixed entropy coefficient is refused before the robot moves
             schedule.check_model(model)
         th.set_num_threads(1)
-        suffix = "" if self.resumed_from is None else f"_resume{self._segment_number()}"
-        self.logger = Logger(str(self.log_dir), [make_output_format(f, str(self.log_dir), suffix) for f in log_formats])
-        model.set_logger(self.logger)
         self.acting = ActingActor(model.actor)
         self._rng = np.random.default_rng(self.seed)
+
+    def _make_logger(self, log_formats: tuple[str, ...]) -> None:
+        suffix = "" if self.resumed_from is None else f"_resume{self._segment_number()}"
+        self.logger = Logger(str(self.log_dir), [make_output_format(f, str(self.log_dir), suffix) for f in log_formats])
+        self.model.set_logger(self.logger)
 
     def _segment_number(self) -> int:
         return len(list(self.log_dir.glob("progress_resume*.csv"))) + 1
@@ -342,10 +424,18 @@ class OnRobotSession:
         if int(state["buffer"]["buffer_size"]) != buffer.buffer_size:
             raise CheckpointError(f"{checkpoint.path}: buffer size {state['buffer']['buffer_size']} differs from "
                                   f"the model's {buffer.buffer_size}")
+        replaced = 0
         for start, rows in checkpoint.buffer_rows():
+            rows, bad = _finite_rows(rows)
+            replaced += bad
             buffer.restore(start, rows)
-        buffer.set_size(checkpoint.step)
-        self.counters = {name: int(state["counters"][name]) for name in COUNTERS}
+        if replaced:  # written by a version that stored them: never learn from them again
+            print(f"warning: {replaced} stored transitions of {checkpoint.path} held non-finite values; each is "
+                  f"replaced by a copy of the nearest finite one", file=sys.stderr)
+        buffer.set_size(checkpoint.transitions)
+        saved_counters = state["counters"]
+        defaults = {**_COUNTER_DEFAULTS, "transitions": int(saved_counters["steps"])}
+        self.counters = {name: int(saved_counters.get(name, defaults.get(name, 0))) for name in COUNTERS}
         if self.counters["steps"] != checkpoint.step or int(self.model.num_timesteps) != checkpoint.step:
             raise CheckpointError(f"{checkpoint.path}: inconsistent step counts (state {checkpoint.step}, counters "
                                   f"{self.counters['steps']}, model {self.model.num_timesteps})")
@@ -515,12 +605,25 @@ class OnRobotSession:
             if last_return is not None:
                 self._work.append(called - last_return)
                 self._dump_work.append(called - last_return)
-            # the transition, as SB3's collect_rollouts stores it (time-limit truncations bootstrap)
-            done = terminated or truncated
-            stored_info = {"TimeLimit.truncated": truncated and not terminated}
-            if buffer.extra_info_key is not None:  # what command_relabeling recomputes the reward from
-                stored_info[buffer.extra_info_key] = info[buffer.extra_info_key]
-            buffer.add(obs[None], next_obs[None], scaled[None], np.array([reward]), np.array([done]), [stored_info])
+            # the transition, as SB3's collect_rollouts stores it (time-limit truncations bootstrap); one that is not
+            # finite, or that the env says holds no valid reading, is never learned from, and ends the episode
+            if info.get("observation_valid", True) and _finite_transition(obs, next_obs, reward):
+                done = terminated or truncated
+                stored_info = {"TimeLimit.truncated": truncated and not terminated}
+                if buffer.extra_info_key is not None:  # what command_relabeling recomputes the reward from
+                    stored_info[buffer.extra_info_key] = info[buffer.extra_info_key]
+                buffer.add(obs[None], next_obs[None], scaled[None], np.array([reward]), np.array([done]),
+                           [stored_info])
+                counters["transitions"] += 1
+            else:
+                counters["rejected_transitions"] += 1
+                if not (terminated or truncated):  # the env did not end it: end it as a safety trigger does
+                    abort = getattr(env.unwrapped, "abort_episode", None)
+                    if callable(abort):
+                        abort("non_finite")
+                    info = {**info, "safety_trigger": "non_finite"}
+                terminated = True
+                done = True
             steps += 1
             counters["steps"] = steps  # (model.num_timesteps is set when the model is saved, to its checkpoint's)
             learner.step_done(steps)
@@ -538,8 +641,10 @@ class OnRobotSession:
                 self._dump_periods.append(float(timing["period"]))
             if info.get("fell"):
                 counters["falls"] += 1
+                self.end_causes[f"fall:{info.get('fall_cause')}"] += 1
             elif info.get("safety_trigger") is not None:  # a fall that also tripped a limit counts once, as a fall
                 counters["safety_triggers"] += 1
+                self.end_causes[f"safety:{info['safety_trigger']}"] += 1
             velocity = info.get("velocity")
             if velocity is not None:
                 self._velocity.append(float(velocity[0]))
@@ -620,6 +725,10 @@ class OnRobotSession:
         """
         lock = self.learner.model_lock if self.learner is not None else threading.Lock()
         with lock:
+            bad = self.model.non_finite_parameters()
+            if bad:  # the newest good checkpoint must never be pushed out by a poisoned one
+                raise CheckpointError(f"refusing to checkpoint step {steps}: the model's weights hold non-finite "
+                                      f"values ({', '.join(bad[:3])})")
             self.model.num_timesteps = int(steps)
             self.model.save(path)
             return {"n_updates": int(self.model._n_updates)}
@@ -699,6 +808,7 @@ class OnRobotSession:
             print(f"warning: closing the env failed: {close_error}", file=sys.stderr)
         summary = self._summary(error, checkpoint_error, final_model)
         atomic_write(self.log_dir / "summary.json", lambda f: f.write(json.dumps(summary, indent=1).encode()))
+        self.logger.close()
         if error is None and checkpoint_error is not None:
             raise checkpoint_error
         return summary
@@ -728,9 +838,13 @@ class OnRobotSession:
             "checkpoint_bytes": self.checkpoints.last_size_bytes,
             "checkpoint_error": None if checkpoint_error is None else str(checkpoint_error),
             "final_model": None if final_model is None else str(final_model),
+            "skipped_updates": int(self.model.skipped_updates),
+            "end_causes": dict(self.end_causes),
             "resumed_from": None if self.resumed_from is None else {
                 "step": self.resumed_from.step, "path": str(self.resumed_from.path),
-                "counters": self.resumed_from.state["counters"]},
+                "counters": self.resumed_from.state["counters"], "passed_over": self.passed_over,
+                "steps_lost": (max(p["step"] for p in self.passed_over) - self.resumed_from.step
+                               if self.passed_over else 0)},
             "init_from": self._init_from_record,
             "loop_reniced": self.loop_reniced,
             "catch_ups": self.catch_ups,
@@ -816,11 +930,17 @@ class _CheckpointWriter(threading.Thread):
         session = self.session
         buffer: ThreadSafeReplayBuffer = session.model.replay_buffer  # type: ignore[assignment]
         first = session.checkpoints.buffered_until
-        rows = buffer.rows(first, step)
+        transitions = int(state["counters"]["transitions"])
+        rows = buffer.rows(first, transitions)
         checkpoint = session.checkpoints.write(step, rows, buffer.buffer_size, state,
-                                               lambda path: session.save_model(path, step))
+                                               lambda path: session.save_model(path, step), transitions=transitions)
         session.last_checkpoint_updates = int(checkpoint.state["n_updates"])
         session.last_checkpoint_step = step
+
+
+def _finite_transition(obs: np.ndarray, next_obs: np.ndarray, reward: float) -> bool:
+    """Whether a transition's observations and reward are all finite."""
+    return bool(np.isfinite(obs).all() and np.isfinite(next_obs).all() and math.isfinite(float(reward)))
 
 
 def _summary_text(summary: dict[str, Any]) -> str:
@@ -832,6 +952,9 @@ def _summary_text(summary: dict[str, Any]) -> str:
         f"updates {summary['updates']} (UTD {summary['utd'] or 0:.3f}, target {summary['utd_target']:g}); "
         f"overruns {summary['overruns']} of {summary['timed_ticks']} ticks",
     ]
+    if summary.get("rejected_transitions") or summary.get("skipped_updates"):
+        lines.append(f"not learned from: {summary['rejected_transitions']} transitions with non-finite or invalid "
+                     f"readings; {summary['skipped_updates']} updates refused (non-finite loss or gradient)")
     if summary.get("catch_ups"):
         lines.append(f"the learner fell behind: {summary['catch_ups']} waits for it between episodes, "
                      f"{summary['catch_up_seconds']:.1f} s in all ({summary['update_seconds_mean'] * 1e3:.1f} ms "
