@@ -5,6 +5,11 @@ from setuptools import find_packages, setup
 with open("README.md", encoding="utf-8") as f:
     long_description = f.read()
 
+#: ROS 2's client library and the standard messages as wheels from the package index (no ROS install needed): the
+#: "ros2" transport runs on them, on Fast DDS, ROS 2's default middleware. Tested with ROS 2 Kilted's (rclpy 9.1).
+ROS2 = ["ros-rclpy>=9", "ros-sensor-msgs>=5", "ros-std-msgs>=5", "ros-geometry-msgs>=5", "ros-nav-msgs>=5",
+        "ros-rmw-fastrtps-cpp>=9"]
+
 setup(
     name="sb3-crossq-loco",
     version="0.1.0",
@@ -47,6 +52,8 @@ setup(
         "cyclonedds>=11,<12",  # tested with 11.0.1
     ],
     extras_require={
-        "tests": ["pytest>=7", "ruff>=0.4"],
+        "ros2": ROS2,
+        # the tests drive the "ros2" transport (rclpy) and a plain rclpy robot, so they install ROS 2's wheels too
+        "tests": ["pytest>=7", "ruff>=0.4", *ROS2],
     },
 )

@@ -61,10 +61,11 @@ from honeybadger_gym import constants as C
 from honeybadger_gym.locomotion import rotate_to_body
 from honeybadger_gym.real import messages as M
 from honeybadger_gym.real.dds import (
-    check_domain_id,
     command_qos,
     delete_entities,
+    domain_participant,
     latched_qos,
+    resolve_domain_id,
     ros_topic_name,
     sensor_writer_qos,
 )
@@ -86,7 +87,7 @@ LOOPBACK_CONFIG = Path(__file__).resolve().parent / "assets" / "cyclonedds-loopb
 class Twin:
     """The simulated robot behind the ROS 2 topics (see the module docstring).
 
-    :param domain_id: the DDS domain (ROS_DOMAIN_ID).
+    :param domain_id: the DDS domain; None takes ``ROS_DOMAIN_ID``, else 0 (as every ROS 2 node).
     :param noise: ``"robot"`` (the robot's sensor noise on joints, gyro and accelerometer) or ``"none"``.
     :param seed: seeds the noise and the shuffled joint order.
     :param sensor_rate: publishing rate (Hz); DRIVE_RATE / sensor_rate must be whole.
@@ -101,7 +102,7 @@ class Twin:
 
     def __init__(
         self,
-        domain_id: int = 0,
+        domain_id: int | None = None,
         *,
         noise: str = "robot",
         seed: int = 0,
@@ -117,7 +118,7 @@ class Twin:
             raise ValueError(f"unknown pose {pose!r}; choose one of {list(C.RESET_POSES)}")
         if joint_order not in JOINT_ORDERS:
             raise ValueError(f"unknown joint_order {joint_order!r}; choose one of {list(JOINT_ORDERS)}")
-        check_domain_id(domain_id)
+        domain_id = resolve_domain_id(domain_id)
         steps = C.DRIVE_RATE / sensor_rate if sensor_rate > 0 else 0.0
         if steps < 1 or abs(steps - round(steps)) > 1e-9:
             raise ValueError(f"sensor_rate must divide the drive rate {C.DRIVE_RATE:g} Hz into whole steps, "
@@ -169,7 +170,6 @@ class Twin:
         self._stop = False
 
         # ---- DDS
-        from cyclonedds.domain import DomainParticipant
         from cyclonedds.pub import DataWriter
         from cyclonedds.sub import DataReader
         from cyclonedds.topic import Topic
@@ -182,7 +182,7 @@ class Twin:
             raise ValueError(f"unknown topic key(s) {sorted(unknown)}; valid: {sorted(names)}")
         names.update(topics or {})
         dds = {key: ros_topic_name(name) for key, name in names.items()}
-        self.participant = DomainParticipant(domain_id)
+        self.participant = domain_participant(domain_id)
         p = self.participant
         types = {"joint_states": M.JointState, "imu": M.Imu, "truth": M.Odometry,
                  "position_command": M.Float64MultiArray, "joint_command": M.JointCommand, "reset": M.String,
@@ -542,7 +542,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     """
     parser = argparse.ArgumentParser(prog="python -m honeybadger_gym.twin", description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    parser.add_argument("--domain-id", type=int, default=0, help="DDS domain (ROS_DOMAIN_ID)")
+    parser.add_argument("--domain-id", type=int, default=None,
+                        help="DDS domain (default: ROS_DOMAIN_ID, else 0, as every ROS 2 node)")
     parser.add_argument("--noise", choices=NOISE, default="robot", help="sensor noise")
     parser.add_argument("--seed", type=int, default=0, help="seed of the noise and the shuffled order")
     parser.add_argument("--sensor-rate", type=float, default=C.SENSOR_RATE, help="publishing rate (Hz)")
@@ -584,7 +585,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         threading.Thread(target=watch_stdin, name="twin-stdin-watch", daemon=True).start()
 
     def ready() -> None:
-        print(READY_LINE.format(domain_id=args.domain_id), flush=True)
+        print(READY_LINE.format(domain_id=twin.domain_id), flush=True)
 
     try:
         summary = twin.run(args.duration, on_ready=ready)

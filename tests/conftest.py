@@ -10,6 +10,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 # (The checkout's copy, so it is found without importing the package first.)
 os.environ["CYCLONEDDS_URI"] = (
     Path(__file__).resolve().parent.parent / "honeybadger_gym" / "assets" / "cyclonedds-loopback.xml").as_uri()
+# Fast DDS (the rclpy transport, and the stand-in ROS 2 robot of test_ros2.py) likewise: loopback only.
+os.environ["FASTDDS_DEFAULT_PROFILES_FILE"] = str(
+    Path(__file__).resolve().parent.parent / "honeybadger_gym" / "assets" / "fastdds-loopback.xml")
+os.environ.pop("ROS_DOMAIN_ID", None)  # each test names its domain; test_ros2.py sets this one itself
 
 import gymnasium as gym  # noqa: E402
 import numpy as np

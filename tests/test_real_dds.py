@@ -172,15 +172,19 @@ def test_bad_keywords(dds_domain):
     assert TRANSPORTS == ("dds", "ros2")
 
 
-def test_ros2_backend_says_to_source_ros():
-    pytest.importorskip("cyclonedds")
-    try:
-        import rclpy  # noqa: F401
-    except ImportError:
-        with pytest.raises(ImportError, match="source a ROS 2 install"):
-            make_transport("ros2", domain_id=0)
-    else:  # pragma: no cover - only where ROS 2 is sourced
-        pytest.skip("rclpy is installed here")
+def test_ros2_backend_says_how_to_get_rclpy_and_refuses_a_middleware_that_is_not_installed(monkeypatch):
+    import sys
+
+    # without rclpy: what to install (the [ros2] extra's wheels) or source
+    monkeypatch.setitem(sys.modules, "rclpy", None)
+    with pytest.raises(ImportError, match=r'pip install "sb3-crossq-loco\[ros2\]".*or source a ROS 2 install'):
+        make_transport("ros2", domain_id=0)
+    monkeypatch.delitem(sys.modules, "rclpy")
+    # an RMW_IMPLEMENTATION that is not installed would make rclpy exit the process (code 102): refused first
+    monkeypatch.delenv("AMENT_PREFIX_PATH", raising=False)
+    monkeypatch.setenv("RMW_IMPLEMENTATION", "rmw_cyclonedds_cpp")
+    with pytest.raises(ImportError, match="RMW_IMPLEMENTATION=rmw_cyclonedds_cpp is not installed"):
+        make_transport("ros2", domain_id=0)
 
 
 def test_make_transport_dds_and_close_twice(dds_domain):

@@ -20,19 +20,34 @@ reliable readers; a best-effort writer serves only best-effort readers):
 Readings are taken on one receive thread that blocks in a DDS wait-set (no polling, no GIL held
 while waiting) and put into the :class:`~honeybadger_gym.real.transport.Transport` queues.
 
-Cyclone DDS reads its configuration from ``CYCLONEDDS_URI`` when the first participant of the
-process is created: tests and the twin pin it to the loopback interface with the repository's
+Cyclone DDS reads its configuration from ``CYCLONEDDS_URI`` when the first participant of a domain
+is created: tests and the twin pin it to the loopback interface with the repository's
 ``assets/cyclonedds-loopback.xml`` (see :func:`honeybadger_gym.twin.loopback_config_uri`).
+
+A robot on ROS 2's default settings runs Fast DDS, not Cyclone DDS. Fast DDS 3 sends XTypes type
+objects that Cyclone DDS 11 rejects as invalid (the collections' element flags are 0), so the
+types never resolve and no JointState or Imu reader matches a Fast DDS writer (a String, which
+needs no type lookup, goes through). Every participant of the project
+(:func:`domain_participant`) therefore joins its domain with :data:`INTEROP_CONFIG` added to
+``CYCLONEDDS_URI``: Cyclone ignores the type information of Fast DDS participants (DDSI vendor
+1.15) and matches by type name, as ROS 2's own middlewares do. Nothing changes on the robot's side.
+
+The domain is ``domain_id`` when given, else ``ROS_DOMAIN_ID``, else 0, as for every ROS 2 node
+(:func:`resolve_domain_id`).
 """
 
 from __future__ import annotations
 
+import os
 import threading
 import time
+import warnings
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from cyclonedds.core import (
+    DDSException,
     Entity,
     GuardCondition,
     InstanceState,
@@ -43,7 +58,7 @@ from cyclonedds.core import (
     ViewState,
     WaitSet,
 )
-from cyclonedds.domain import DomainParticipant
+from cyclonedds.domain import Domain, DomainParticipant
 from cyclonedds.pub import DataWriter
 from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
@@ -64,13 +79,72 @@ SENSOR_WRITER_DEPTH = 10
 MAX_DOMAIN_ID = 232
 
 
-def check_domain_id(domain_id: object) -> int:
-    """:param domain_id: a DDS domain id. :return: it, checked.
+#: eProsima Fast DDS's DDSI vendor id (ROS 2's default middleware); Cyclone DDS's is 1.16.
+FAST_DDS_VENDOR_ID = "1.15"
+#: What the project's participants add to ``CYCLONEDDS_URI``: ignore Fast DDS's type information (see the module
+#: docstring). A configuration fragment, merged into whatever configuration the user's ``CYCLONEDDS_URI`` names.
+INTEROP_CONFIG = (f"<Compatibility><IgnoreTypeInformation>{FAST_DDS_VENDOR_ID}</IgnoreTypeInformation>"
+                  "</Compatibility>")
+#: Names of the DDSI vendor ids a participant's GUID starts with.
+DDS_VENDORS = {(1, 1): "RTI Connext DDS", (1, 3): "OpenDDS", (1, 15): "eProsima Fast DDS",
+               (1, 16): "Eclipse Cyclone DDS", (1, 17): "GurumNetworks GurumDDS"}
+
+
+def check_domain_id(domain_id: object, source: str = "domain_id") -> int:
+    """:param domain_id: a DDS domain id. :param source: where it came from, for the message.
+    :return: it, checked.
     :raises ValueError: unless it is a whole number in 0..MAX_DOMAIN_ID.
     """
     if isinstance(domain_id, bool) or not isinstance(domain_id, int) or not 0 <= domain_id <= MAX_DOMAIN_ID:
-        raise ValueError(f"domain_id must be a whole number in 0..{MAX_DOMAIN_ID}, got {domain_id!r}")
+        raise ValueError(f"{source} must be a whole number in 0..{MAX_DOMAIN_ID}, got {domain_id!r}")
     return domain_id
+
+
+def resolve_domain_id(domain_id: int | None = None) -> int:
+    """The domain a node joins, as for every ROS 2 node: ``domain_id`` if given, else ``ROS_DOMAIN_ID``, else 0.
+
+    :param domain_id: an explicit domain (``--domain-id``, ``transport_kwargs={"domain_id": ...}``), or None.
+    :return: the domain id.
+    :raises ValueError: for an explicit or an environment value that is not a domain id (naming which).
+    """
+    if domain_id is not None:
+        return check_domain_id(domain_id)
+    text = os.environ.get("ROS_DOMAIN_ID", "").strip()
+    if not text:
+        return 0
+    try:
+        value = int(text)
+    except ValueError:
+        raise ValueError(f"ROS_DOMAIN_ID must be a whole number in 0..{MAX_DOMAIN_ID}, got {text!r}") from None
+    return check_domain_id(value, "ROS_DOMAIN_ID")
+
+
+_DOMAINS: dict[int, Domain] = {}  # kept alive for the process: deleting one would end its participants' domain
+
+
+def domain_participant(domain_id: int) -> DomainParticipant:
+    """A participant in ``domain_id``, the domain configured from ``CYCLONEDDS_URI`` plus :data:`INTEROP_CONFIG`
+    (once per domain and process, before its first participant), so that it matches Fast DDS robots too.
+
+    :param domain_id: the domain.
+    :return: the participant.
+    """
+    if domain_id not in _DOMAINS:
+        config = ",".join(part for part in (os.environ.get("CYCLONEDDS_URI", "").strip(), INTEROP_CONFIG) if part)
+        try:
+            _DOMAINS[domain_id] = Domain(domain_id, config)
+        except DDSException as error:  # the domain exists already (a participant made elsewhere): use it as it is
+            warnings.warn(f"DDS domain {domain_id} was created before the project's first participant in it, without "
+                          f"its Fast DDS interoperability setting ({error}): Fast DDS robots may not be seen",
+                          RuntimeWarning, stacklevel=2)
+            _DOMAINS[domain_id] = None  # type: ignore[assignment]
+    return DomainParticipant(domain_id)
+
+
+def vendor_name(guid: Any) -> str:
+    """:param guid: a participant's GUID (``uuid.UUID``). :return: the middleware its vendor id names."""
+    b = guid.bytes
+    return DDS_VENDORS.get((b[0], b[1]), f"DDS vendor {b[0]}.{b[1]}")
 
 
 #: What the receive thread takes from a reader at once.
@@ -141,7 +215,7 @@ class DDSTransport(Transport):
     controller's convention), per-joint PD commands (honeybadger_msgs/JointCommand) and reset requests
     (std_msgs/String). See the module docstring for the QoS.
 
-    :param domain_id: the DDS domain (ROS 2's ``ROS_DOMAIN_ID``), 0 .. 232.
+    :param domain_id: the DDS domain, 0 .. 232; None (the default) takes ``ROS_DOMAIN_ID``, else 0.
     :param joint_states_topic: sensor_msgs/JointState, any joint order (matched by name).
     :param imu_topic: sensor_msgs/Imu, orientation (x, y, z, w) as ROS sends it.
     :param position_command_topic: std_msgs/Float64MultiArray position targets.
@@ -156,7 +230,7 @@ class DDSTransport(Transport):
 
     def __init__(
         self,
-        domain_id: int = 0,
+        domain_id: int | None = None,
         *,
         joint_states_topic: str = C.TOPIC_JOINT_STATES,
         imu_topic: str = C.TOPIC_IMU,
@@ -168,7 +242,7 @@ class DDSTransport(Transport):
         match_timeout: float = 1.0,
     ) -> None:
         super().__init__()
-        check_domain_id(domain_id)
+        domain_id = resolve_domain_id(domain_id)
         if match_timeout < 0:
             raise ValueError(f"match_timeout must be >= 0, got {match_timeout}")
         reader_qos = sensor_reader_qos(sensor_reliability)
@@ -179,7 +253,8 @@ class DDSTransport(Transport):
         self.topics = names
         self.match_timeout = float(match_timeout)
 
-        self.participant = DomainParticipant(domain_id)
+        self.sensor_reliability = sensor_reliability
+        self.participant = domain_participant(domain_id)
         p = self.participant
         self._topics = [Topic(p, names["joint_states"], M.JointState), Topic(p, names["imu"], M.Imu),
                         Topic(p, names["truth"], M.Odometry), Topic(p, names["position"], M.Float64MultiArray),
@@ -306,6 +381,55 @@ class DDSTransport(Transport):
             if time.monotonic() >= deadline:
                 return False
             time.sleep(0.005)
+
+    # ------------------------------------------------------------------ diagnosis
+    def diagnose(self, streams: Sequence[str] = ("joint_states", "imu")) -> str | None:
+        """What the DDS graph shows about sensor streams that deliver nothing: which middleware the other
+        participants run, and, for each publication of those topics that did not match our reader, its type and its
+        reliability, with what to do.
+
+        :param streams: the silent streams (``"joint_states"``, ``"imu"``).
+        :return: the diagnosis, or None if there is nothing to say.
+        """
+        from cyclonedds.builtin import BuiltinDataReader, BuiltinTopicDcpsParticipant, BuiltinTopicDcpsPublication
+
+        p = self.participant
+        participants = [s for s in BuiltinDataReader(p, BuiltinTopicDcpsParticipant).read(N=256) if s.key != p.guid]
+        if not participants:
+            return (f"no other DDS participant is on domain {self.domain_id}: is the robot (or the twin) on this "
+                    "domain (ROS_DOMAIN_ID), and CYCLONEDDS_URI set to the network interface that reaches it?")
+        vendors = sorted({vendor_name(s.key) for s in participants})
+        found = f"{len(participants)} other participant(s) on domain {self.domain_id} ({', '.join(vendors)})"
+        publications = BuiltinDataReader(p, BuiltinTopicDcpsPublication).read(N=1024)
+        readers = dict(zip(("joint_states", "imu"), self._readers))
+        ours = {"joint_states": M.JointState.__idl_typename__.replace(".", "::"),
+                "imu": M.Imu.__idl_typename__.replace(".", "::")}
+        notes = []
+        for stream in streams:
+            reader, topic = readers[stream], self.topics[stream]
+            matched = {reader.get_matched_publication_data(h).key for h in reader.get_matched_publications()}
+            writers = [s for s in publications if s.topic_name == topic]
+            if not writers:
+                notes.append(f"none of them publishes {topic[2:]!r} (is the robot's topic named otherwise? see the "
+                             f"{stream}_topic keyword)")
+                continue
+            for writer in writers:
+                if writer.key in matched:
+                    continue
+                reliable = isinstance(writer.qos[Policy.Reliability], Policy.Reliability.Reliable)
+                what = (f"{vendor_name(writer.participant_key)} publishes /{topic[3:]} as {writer.type_name} "
+                        f"({'reliable' if reliable else 'best effort'}), which our reader did not match")
+                if writer.type_name != ours[stream]:
+                    what += f": its type is not {ours[stream]}"
+                elif not reliable and self.sensor_reliability == "reliable":
+                    what += (": a best-effort writer serves only best-effort readers; use "
+                             "transport_kwargs={'sensor_reliability': 'best_effort'}")
+                elif vendor_name(writer.participant_key) == DDS_VENDORS[(1, 15)]:
+                    what += (": Cyclone DDS must ignore Fast DDS's type information; keep INTEROP_CONFIG in the "
+                             "domain's configuration (honeybadger_gym.real.dds.domain_participant adds it unless the "
+                             "domain was created before)")
+                notes.append(what)
+        return found + ("; " + "; ".join(notes) if notes else "")
 
     # ------------------------------------------------------------------ lifecycle
     def close(self) -> None:

@@ -228,6 +228,10 @@ class HoneyBadgerRealEnv(gym.Env):
 
         self.ticker = Ticker(self.control_dt)
         self.transport = make_transport(transport, **(transport_kwargs or {}))
+        if command_mode == "pd" and not self.transport.supports_joint_command:
+            self.transport.close()
+            raise ValueError("command_mode='pd' sends honeybadger_msgs/JointCommand, which this transport cannot (for "
+                             "rclpy, build honeybadger_gym/real/msg into a ROS 2 package); use command_mode='position'")
         self._kp_vector = np.full(C.NUM_JOINTS, self.kp)
         self._kd_vector = np.full(C.NUM_JOINTS, self.kd)
         self._zeros = np.zeros(C.NUM_JOINTS)
@@ -436,8 +440,13 @@ class HoneyBadgerRealEnv(gym.Env):
                     raise RuntimeError(f"the robot's readings stayed unusable ({fault}) for {self.state_timeout} s: "
                                        "check its encoders and its IMU")
                 streams = " and ".join("/" + name for name in stale)
-                raise RuntimeError(f"no fresh {streams} within {self.state_timeout} s: is the robot (or "
-                                   "the twin) running on this ROS 2 domain, and CYCLONEDDS_URI set to its network?")
+                try:
+                    found = self.transport.diagnose(stale)
+                except Exception as error:  # noqa: BLE001 - a diagnosis must not hide the error it explains
+                    found = f"(the transport's diagnosis failed: {error})"
+                raise RuntimeError(f"no fresh {streams} within {self.state_timeout} s: "
+                                   + (found or "is the robot (or the twin) running on this ROS 2 domain, and "
+                                      "CYCLONEDDS_URI set to its network?"))
             time.sleep(0.005)
 
     def _true_velocity(self) -> np.ndarray | None:

@@ -183,6 +183,15 @@ class Transport(abc.ABC):
             time.sleep(0.005)
         return False
 
+    def diagnose(self, streams: Sequence[str] = ("joint_states", "imu")) -> str | None:
+        """Why sensor streams may deliver nothing, as far as the transport can tell (which middleware the robot's
+        side runs, a publication that did not match and why); the env adds it to its "no fresh readings" error.
+
+        :param streams: the silent streams (``"joint_states"``, ``"imu"``).
+        :return: the diagnosis, or None (this base class knows nothing of the graph).
+        """
+        return None
+
     # ------------------------------------------------------------------ commands
     @abc.abstractmethod
     def send_positions(self, targets: np.ndarray) -> None:
@@ -216,12 +225,24 @@ class Transport(abc.ABC):
         if not (isinstance(kd, (int, float)) and np.isfinite(kd) and kd > 0):
             raise ValueError(f"refusing to send damping with kd {kd!r}: it must be a finite positive number")
         zeros = np.zeros(C.NUM_JOINTS)
+        self.send_joint_command(self.damping_position(), zeros, zeros, zeros, np.full(C.NUM_JOINTS, float(kd)))
+
+    def damping_position(self) -> np.ndarray:
+        """The angles damping is sent with: the newest measured ones, a joint whose newest reading is not finite
+        keeping its last finite angle (the nominal pose before any reading).
+
+        :return: 12 finite angles (rad), canonical order.
+        """
         latest = self.joints.latest()
         if latest is not None:
             measured = np.asarray(latest.position, dtype=float)
-            finite = np.isfinite(measured)
-            self._damping_position = np.where(finite, measured, self._damping_position)
-        self.send_joint_command(self._damping_position.copy(), zeros, zeros, zeros, np.full(C.NUM_JOINTS, float(kd)))
+            self._damping_position = np.where(np.isfinite(measured), measured, self._damping_position)
+        return self._damping_position.copy()
+
+    @property
+    def supports_joint_command(self) -> bool:
+        """Whether :meth:`send_joint_command` can send (``command_mode="pd"`` needs it)."""
+        return True
 
     @abc.abstractmethod
     def request_reset(self, pose: str = "crouch") -> None:

@@ -98,8 +98,8 @@ def parser() -> argparse.ArgumentParser:
     train.add_argument("--env-kwargs", nargs="+", action=StoreKeywords, default=None, metavar="KEY:VALUE",
                        help="env keywords, e.g. --env-kwargs operator:'\"auto\"'")
     train.add_argument("--domain-id", type=_whole(0, 232), default=None,
-                       help="real robot: the ROS 2 domain (ROS_DOMAIN_ID) of the robot or the twin "
-                            "(sets --env-kwargs transport_kwargs)")
+                       help="real robot: the ROS 2 domain of the robot or the twin (default: ROS_DOMAIN_ID, "
+                            "else 0; sets --env-kwargs transport_kwargs)")
     train.add_argument("--operator", choices=["console", "auto"], default=None,
                        help="real robot: who puts the robot back after a fall: a person at the console "
                             "(default) or the twin (auto)")
