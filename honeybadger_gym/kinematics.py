@@ -137,6 +137,29 @@ class HoneyBadgerKinematics:
             out[i] = jac[:3, 6:]
         return out
 
+    def leg_kinematics(self, q: np.ndarray) -> tuple[list[list[float]], list[list[list[float]]],
+                                                       list[list[list[float]]]]:
+        """Each foot's centre and its leg's translational and rotational Jacobian blocks, as plain floats (what the
+        velocity estimator's 200 Hz update reads: one Pinocchio pass, no 4 x 3 x 12 arrays).
+
+        :param q: the 12 joint angles in canonical order (rad).
+        :return: ``(p, jv, jw)``: per foot, its centre in the trunk frame (m); the 3 x 3 block of its leg's three
+            joints in the Jacobian of that centre (``jv[i] @ dq_leg`` is its velocity relative to the trunk); the
+            3 x 3 block of the calf's angular velocity (``jw[i] @ dq_leg``), both in the trunk frame.
+        """
+        self._set(q)
+        pin = self._pin
+        pin.computeJointJacobians(self.model, self.data, self._q)
+        pin.updateFramePlacements(self.model, self.data)
+        p, jv, jw = [], [], []
+        for i, frame in enumerate(self._foot_frames):
+            jac = pin.getFrameJacobian(self.model, self.data, frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+            cols = slice(6 + 3 * i, 9 + 3 * i)
+            p.append(self.data.oMf[frame].translation.tolist())
+            jv.append(jac[:3, cols].tolist())
+            jw.append(jac[3:, cols].tolist())
+        return p, jv, jw
+
     def inverse_kinematics(self, p: np.ndarray, clip: bool = False) -> np.ndarray:
         """Closed-form IK: joint angles that put the four feet at ``p``, on the nominal knee branch.
 

@@ -122,6 +122,10 @@ def evaluate_locomotion(
         - with ``commands``, ``per_command``: each command's ``tracking_error``, ``steady_tracking_error``,
           ``mean_velocity_error``, ``mean_velocity`` (the (v_x, v_y) it walked after the start-up; these three None
           if the episode ended within the start-up) and ``steps``;
+        - where the env estimates the velocity (``velocity_source="estimated"``: ``info["velocity_estimate"]``
+          beside the true ``info["velocity"]``), ``estimate``: ``mean_vx`` and ``tracking_error`` as the policy saw
+          them, and the estimate's ``bias`` and ``rms`` of (v_x, v_y) against the truth after the start-up (m/s);
+          None otherwise;
         - with ``trajectories``, ``trajectories``: per episode ``actions`` ``(steps, action_dim)``, ``velocity``
           ``(steps, 2)`` (m/s, body frame), and, if the env's ``info`` has them, ``heading`` ``(steps + 1,)`` (rad)
           and ``position`` ``(steps + 1, 2)`` (m, world frame; both from the reset on, else None).
@@ -136,6 +140,7 @@ def evaluate_locomotion(
     rates, lengths, per_command, drifts, laterals = [], [], [], [], []
     early_ends: list[dict[str, Any]] = []
     kept: list[dict[str, Any]] = []
+    estimated, estimate_errors, estimate_residuals = [], [], []  # (where the env estimates the velocity)
     falls = safety = 0
     tracks = "MaxX" not in env_id
     for i, options in enumerate(plan):
@@ -160,6 +165,13 @@ def evaluate_locomotion(
             rates.append(info["action_rate"])
             if tracks:
                 episode_errors.append(float(np.linalg.norm(velocity - info["command"])))
+            if "velocity_estimate" in info:
+                seen = np.asarray(info["velocity_estimate"][:2], dtype=float)
+                estimated.append(seen)
+                if tracks:
+                    estimate_errors.append(float(np.linalg.norm(seen - info["command"])))
+                if steps > startup_steps:
+                    estimate_residuals.append(seen - velocity)
         velocities.extend(episode_velocities)
         steady = np.array(episode_velocities[startup_steps:]).reshape(-1, 2)
         steady_vx.extend(steady[:, 0].tolist())
@@ -215,7 +227,16 @@ def evaluate_locomotion(
         "action_rate": float(np.mean(rates)),
         "mean_episode_steps": float(np.mean(lengths)),
         "early_ends": early_ends,
+        "estimate": None,
     }
+    if estimated:
+        residuals = np.array(estimate_residuals).reshape(-1, 2)
+        summary["estimate"] = {
+            "mean_vx": float(np.array(estimated)[:, 0].mean()),
+            "tracking_error": float(np.mean(estimate_errors)) if estimate_errors else None,
+            "bias": residuals.mean(axis=0).tolist() if len(residuals) else None,
+            "rms": np.sqrt((residuals ** 2).mean(axis=0)).tolist() if len(residuals) else None,
+        }
     if per_command:
         summary["per_command"] = per_command
     if trajectories:

@@ -409,7 +409,8 @@ class HoneyBadgerRealEnv(gym.Env):
             quat = unit_quaternion(imu.orientation)
             values = (imu.angular_velocity, imu.linear_acceleration, joint.position, joint.velocity)
             if quat is not None and all(np.isfinite(v).all() for v in values):
-                self.estimator.update(quat, *values, dt)
+                effort = joint.effort if len(joint.effort) and np.isfinite(joint.effort).all() else None
+                self.estimator.update(quat, *values, dt, effort=effort)  # no effort: the feet's heights decide
         if j < len(joints):
             self._last_joint = joints[-1]
         if not np.isfinite(self.estimator.v).all():

@@ -33,7 +33,7 @@ from honeybadger_gym.tasks import Task
 from honeybadger_gym.validation import check_number, check_vector
 
 OBSERVATION_NOISE = ("none", "robot")
-VELOCITY_SOURCES = ("true", "estimated")
+VELOCITY_SOURCES = ("true", "estimated", "shadow")
 
 
 def _sensor_block(addresses: dict[str, slice], names: list[str]) -> slice:
@@ -106,9 +106,11 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         standard deviations on joint angles, joint velocities, gyro and accelerometer).
     :param velocity_source: ``"true"`` (the simulator's trunk velocity) or ``"estimated"`` (the robot's
         estimate: :class:`~honeybadger_gym.estimation.VelocityEstimator` fed the (noisy) IMU and joint
-        readings at every physics substep). It is the velocity of the observation and of the reward, as
-        on the robot; ``info["velocity"]`` stays the true one and ``info["velocity_estimate"]`` has the
-        estimate.
+        readings, the drives' torques as the joint efforts, at every physics substep). It is the velocity of
+        the observation and of the reward, as on the robot; ``info["velocity"]`` stays the true one and
+        ``info["velocity_estimate"]`` has the estimate. ``"shadow"``: the observation and the reward read the true
+        velocity, and the estimator runs beside them into ``info["velocity_estimate"]`` (how well the robot would
+        estimate a policy's gait, without the estimate changing the gait).
     :param estimator_kwargs: keywords of :class:`~honeybadger_gym.estimation.VelocityEstimator`.
     :param observation_scales: per-block observation scales (see
         :data:`~honeybadger_gym.constants.OBSERVATION_SCALES`).
@@ -272,15 +274,16 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
             controller, self.control_dt, observation_scales, reward_scale, upright_coefficient,
             energy_coefficient, fall_tilt, fall_angular_speed, terminate_on_trunk_contact, joint_limit_margin,
             terminate_on_safety, yaw_rate_window=yaw_rate_window, action_gain=action_gain)
+        self.velocity_source = velocity_source
         self.estimator = None
-        if velocity_source == "estimated":
+        if velocity_source != "true":
             from honeybadger_gym.estimation import VelocityEstimator
             from honeybadger_gym.kinematics import HoneyBadgerKinematics
 
             kinematics = controller.kinematics if control == "cpg" else HoneyBadgerKinematics()
             self.estimator = VelocityEstimator(kinematics, **(estimator_kwargs or {}))
         elif estimator_kwargs:
-            raise ValueError("estimator_kwargs needs velocity_source='estimated'")
+            raise ValueError("estimator_kwargs needs velocity_source='estimated' or 'shadow'")
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(self.core.observation_size,), dtype=np.float64)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(C.NUM_JOINTS,), dtype=np.float32)
 
@@ -381,7 +384,8 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         mujoco.mj_forward(self.model, self.data)
         reading = self._noisy(self._read_state())
         self.estimator.update(reading.quat, reading.angular_velocity, reading.linear_acceleration,
-                              reading.joint_pos, reading.joint_vel, self.model.opt.timestep)
+                              reading.joint_pos, reading.joint_vel, self.model.opt.timestep,
+                              effort=reading.joint_torque)
 
     # ------------------------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
@@ -452,8 +456,9 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         state = self._read_state()
         true_velocity = state.linear_velocity
         if self.estimator is not None:
-            state.linear_velocity = self.estimator.v.copy()
-            info["velocity_estimate"] = state.linear_velocity
+            info["velocity_estimate"] = self.estimator.v
+            if self.velocity_source == "estimated":
+                state.linear_velocity = info["velocity_estimate"].copy()
         obs, reward, terminated, step_info = self.core.finish_step(state, self._noisy(state), true_velocity)
         self._needs_reset = terminated
         info.update(step_info, physics_error=False, foot_contact=state.foot_contact,
