@@ -165,7 +165,9 @@ class OnRobotSession:
     (steps - learning_starts)), ``onrobot/updates``, ``onrobot/catch_up_seconds`` (s spent waiting for the learner
     between episodes, see ``catch_up``), ``onrobot/tick_period_mean`` and ``onrobot/tick_period_max``
     (s, since the last dump), ``onrobot/loop_work_max`` (s, the loop's own work in a tick: acting, inserting,
-    counting), ``onrobot/forward_velocity`` (m/s, the episode's mean), ``onrobot/elapsed`` (s), ``rollout/...``
+    counting), ``onrobot/forward_velocity`` (m/s, the episode's mean: on the robot the estimate),
+    ``onrobot/true_forward_velocity`` (against the twin: the episode's mean of its truth), ``onrobot/elapsed`` (s),
+    ``rollout/...``
     and CrossQ's ``train/...``. ``summary.json`` holds the session's figures at the end.
 
     :param env_id: env id (``HoneyBadger-Real-TrackX-CPG-v0`` on the robot; a sim id for a rehearsal)
@@ -309,6 +311,7 @@ class OnRobotSession:
         self._dump_work: list[float] = []
         self._velocity: deque[float] = deque(maxlen=int(C.CONTROL_FREQUENCY))
         self._episode_velocity = 0.0
+        self._episode_true_velocity, self._episode_true_steps = 0.0, 0
         self._status = "starting"
         self._start_time = time.monotonic()
         self.loop_reniced = False
@@ -571,6 +574,7 @@ class OnRobotSession:
         if info.get("operator_intervention"):
             self.counters["interventions"] += 1
         self._episode_velocity = 0.0
+        self._episode_true_velocity, self._episode_true_steps = 0.0, 0
         self._status = "learning" if self.counters["steps"] >= self.model.learning_starts else "warm-up"
         return obs
 
@@ -649,6 +653,10 @@ class OnRobotSession:
             if velocity is not None:
                 self._velocity.append(float(velocity[0]))
                 self._episode_velocity += float(velocity[0])
+            truth = info.get("true_velocity")  # the twin's (a robot has none)
+            if truth is not None:
+                self._episode_true_velocity += float(truth[0])
+                self._episode_true_steps += 1
             episode_return += float(reward)
             episode_length += 1
             if steps % self.checkpoint_every == 0:
@@ -659,7 +667,10 @@ class OnRobotSession:
                 counters["episodes"] += 1
                 self._episode_returns.append(episode_return)
                 self._episode_lengths.append(episode_length)
-                self._writer.log(steps, self._log_record(self._episode_velocity / max(episode_length, 1)))
+                record = self._log_record(self._episode_velocity / max(episode_length, 1))
+                if self._episode_true_steps:
+                    record["onrobot/true_forward_velocity"] = self._episode_true_velocity / self._episode_true_steps
+                self._writer.log(steps, record)
                 episode_return, episode_length = 0.0, 0
                 if steps < self.total_steps and not self._stop_requested and lockstep is False:
                     # after a fall the robot lies in damping anyway: every owed update; a standing one only for a lag
