@@ -9,6 +9,8 @@ with open("README.md", encoding="utf-8") as f:
 #: "ros2" transport runs on them, on Fast DDS, ROS 2's default middleware. Tested with ROS 2 Kilted's (rclpy 9.1).
 ROS2 = ["ros-rclpy>=9", "ros-sensor-msgs>=5", "ros-std-msgs>=5", "ros-geometry-msgs>=5", "ros-nav-msgs>=5",
         "ros-rmw-fastrtps-cpp>=9"]
+#: Exporting a policy to ONNX and running it without torch (``python -m sb3_crossq_loco.export``, ``play``).
+ONNX = ["onnx>=1.15", "onnxruntime>=1.17"]
 
 setup(
     name="sb3-crossq-loco",
@@ -28,6 +30,7 @@ setup(
     entry_points={"console_scripts": [
         "sb3-crossq-zoo = sb3_crossq_loco.zoo:main",
         "sb3-crossq-onrobot = sb3_crossq_loco.onrobot.cli:main",
+        "sb3-crossq-export = sb3_crossq_loco.export:main",
     ]},
     python_requires=">=3.10",
     install_requires=[
@@ -53,7 +56,8 @@ setup(
     ],
     extras_require={
         "ros2": ROS2,
-        # the tests drive the "ros2" transport (rclpy) and a plain rclpy robot, so they install ROS 2's wheels too
-        "tests": ["pytest>=7", "ruff>=0.4", *ROS2],
+        "onnx": ONNX,
+        # the tests drive the "ros2" transport (rclpy) and a plain rclpy robot, and run exported ONNX policies
+        "tests": ["pytest>=7", "ruff>=0.4", *ROS2, *ONNX],
     },
 )

@@ -209,6 +209,9 @@ ACTION_DELAY_RANGE: Final = (0.0, 0.020)
 # --------------------------------------------------------------------------------------------
 #: v-bar: the TrackX target, and the normaliser of MaxX's reward (m/s).
 TARGET_VELOCITY: Final = 0.5
+#: The v-bar a TrackX policy may be given while it runs (``env.unwrapped.set_command``), m/s. Our choice: the task's
+#: reward pays v-bar to 2 v-bar; a policy trained at TARGET_VELOCITY has seen no other, so this is for trying it out.
+TRACK_X_COMMAND_RANGE: Final = (0.0, 1.0)
 #: TrackXY: v_x, v_y each from U(-0.5, 0.5).
 OMNI_VELOCITY_RANGE: Final = (-0.5, 0.5)
 #: Reward coefficients: r = max(r_task + r_yaw + r_upright + r_energy, 0) with
@@ -315,6 +318,11 @@ TOPIC_POSITION_COMMAND: Final = "/forward_position_controller/commands"
 #: Per-joint position, velocity, effort, kp, kd (honeybadger_msgs/msg/JointCommand, shipped as a
 #: .msg file); damping is sent on it as kp = 0, kd = DAMPING_KD.
 TOPIC_JOINT_COMMAND: Final = "/honeybadger/joint_command"
+#: Velocity commands for a running policy (geometry_msgs/msg/Twist: linear.x, linear.y, body frame), as ROS 2's
+#: teleop and navigation tools publish them.
+TOPIC_VELOCITY_COMMAND: Final = "/cmd_vel"
+#: A velocity-command topic silent for longer than this means a zero command (s).
+VELOCITY_COMMAND_TIMEOUT: Final = 0.5
 #: Reset requests to the twin (std_msgs/msg/String, one of RESET_POSES).
 TOPIC_RESET: Final = "/honeybadger/reset"
 #: The poses a reset request may ask for: "crouch" (trunk on the ground, legs folded, as an operator

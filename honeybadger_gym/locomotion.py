@@ -27,6 +27,8 @@ index  block                       size  meaning
 from __future__ import annotations
 
 import math
+import threading
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
@@ -458,6 +460,8 @@ class LocomotionCore:
         self.safe_lower = C.JOINT_LOWER + joint_limit_margin
         self.safe_upper = C.JOINT_UPPER - joint_limit_margin
         self.command = np.zeros(2)
+        self._command_clip_warned = False
+        self._command_lock = threading.Lock()
         self.prev_action = np.zeros(C.NUM_JOINTS)
         self.action = np.zeros(C.NUM_JOINTS)
         self._prev_gyro: np.ndarray | None = None
@@ -496,6 +500,32 @@ class LocomotionCore:
         self._yaw_rate.reset()
         self.controller.reset()
 
+    def set_command(self, command: object) -> np.ndarray:
+        """Change the velocity command while an episode runs: the observation's command block and the reward use it
+        from the next step on (thread-safe: a step's observation and reward read one command). TrackXY: (v_x, v_y);
+        TrackX: v-bar, the target (its v_y must be 0). A command outside the task's range
+        (:meth:`~honeybadger_gym.tasks.Task.command_bounds`) is clipped to it, with a warning the first time.
+
+        :param command: (v_x, v_y), m/s.
+        :return: the command as applied (clipped).
+        :raises ValueError: for MaxX (no command), or anything but two finite numbers.
+        """
+        (x_low, x_high), (y_low, y_high) = self.task.command_bounds()
+        value = np.asarray(command, dtype=float).reshape(-1)
+        if value.shape != (2,) or not np.isfinite(value).all():
+            raise ValueError(f"a command must be two finite numbers (v_x, v_y), got {command!r}")
+        clipped = np.array([min(max(value[0], x_low), x_high), min(max(value[1], y_low), y_high)])
+        if not np.array_equal(clipped, value) and not self._command_clip_warned:
+            self._command_clip_warned = True
+            warnings.warn(f"command ({value[0]:g}, {value[1]:g}) m/s is outside the {self.task.name} task's range "
+                          f"(v_x in [{x_low:g}, {x_high:g}], v_y in [{y_low:g}, {y_high:g}]): clipped to "
+                          f"({clipped[0]:g}, {clipped[1]:g})", RuntimeWarning, stacklevel=3)
+        with self._command_lock:
+            if self.task.name == "track_x":
+                self.task.target_velocity = float(clipped[0])
+            self.command = clipped
+        return clipped.copy()
+
     def start_episode(self, rng: np.random.Generator, command: object = None) -> np.ndarray:
         """End the previous episode (the curriculum learns from it), draw a command and :meth:`reset`.
 
@@ -533,9 +563,10 @@ class LocomotionCore:
             (:class:`CommandRelabeling`'s v_x, v_y and other terms); with the omnidirectional curriculum also
             ``curriculum_open_bins``, the number of open bins of the (left, right) half circles.
         """
-        obs = self.observe(observed)
-        yaw_rate = self._yaw_rate.push(float(state.angular_velocity[2])) if self.yaw_rate_window > 0 else None
-        reward, terms, fall, safety = self.evaluate(state, yaw_rate)
+        with self._command_lock:  # a command set from another thread (live commands) applies to a whole step
+            obs = self.observe(observed)
+            yaw_rate = self._yaw_rate.push(float(state.angular_velocity[2])) if self.yaw_rate_window > 0 else None
+            reward, terms, fall, safety = self.evaluate(state, yaw_rate)
         terminated = fall is not None or (safety is not None and self.terminate_on_safety)
         if self._track_velocity:
             self._track_speed_along(true_velocity)

@@ -151,6 +151,19 @@ class Task:
         self.yaw_coefficient = (C.REWARD_YAW[name] if yaw_coefficient is None
                                 else check_number("yaw_coefficient", yaw_coefficient, 0.0))
 
+    def command_bounds(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """The (low, high) of v_x and of v_y a command may take while the policy runs.
+
+        :return: TrackXY: the command range on both axes; TrackX: v-bar in
+            :data:`~honeybadger_gym.constants.TRACK_X_COMMAND_RANGE`, v_y 0.
+        :raises ValueError: for MaxX, which takes no command.
+        """
+        if self.name == "max_x":
+            raise ValueError("the max_x task takes no velocity command (it runs as fast as it can)")
+        if self.name == "track_x":
+            return (float(C.TRACK_X_COMMAND_RANGE[0]), float(C.TRACK_X_COMMAND_RANGE[1])), (0.0, 0.0)
+        return self.command_range, self.command_range
+
     def sample_command(self, rng: np.random.Generator, command: Any = None) -> np.ndarray:
         """The episode's command (v_x, v_y), body frame.
 

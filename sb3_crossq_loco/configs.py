@@ -19,11 +19,12 @@ import difflib
 import inspect
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import torch as th
 import yaml
-from stable_baselines3.common.callbacks import BaseCallback
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.callbacks import BaseCallback
 
 __all__ = ["ZOO_CONFIGS", "StoreKeywords", "algorithm_keywords", "check_keywords", "config_entry_id", "config_path",
            "entry_callbacks", "env_keywords", "is_config_name", "json_keywords", "load_callbacks", "load_entry",
@@ -42,8 +43,9 @@ NOT_ALGORITHM_KEYS = ("n_timesteps", "policy", "env_kwargs", "monitor_kwargs", "
 _INTEGER_KEYS = ("buffer_size", "learning_starts", "batch_size", "train_freq", "gradient_steps", "policy_delay")
 
 #: What a value written as Python (rl_zoo3's ``policy_kwargs`` strings, ``-params`` and ``--env-kwargs`` values) may
-#: call or name besides literals: ``dict(...)`` with keywords, and torch's modules by their dotted names (``nn.ReLU``).
-_PYTHON_VALUE_NAMES: dict[str, Any] = {"nn": th.nn, "th": th, "torch": th}
+#: call or name besides literals: ``dict(...)`` with keywords, and torch's modules by their dotted names (``nn.ReLU``;
+#: torch is imported only when such a name is read).
+_PYTHON_VALUE_NAMES = {"nn": "torch.nn", "th": "torch", "torch": "torch"}
 
 
 def parse_python_value(text: str, what: str = "value") -> Any:
@@ -94,7 +96,9 @@ def _evaluate(node: ast.AST) -> Any:
             inner = inner.value
         private = any(part.startswith("_") for part in parts)
         if isinstance(inner, ast.Name) and inner.id in _PYTHON_VALUE_NAMES and not private:
-            value = _PYTHON_VALUE_NAMES[inner.id]
+            import importlib
+
+            value = importlib.import_module(_PYTHON_VALUE_NAMES[inner.id])
             for part in reversed(parts):
                 if not hasattr(value, part):
                     raise ValueError(f"{inner.id} has no {'.'.join(reversed(parts))}")
@@ -339,6 +343,7 @@ def entry_callbacks(entry: dict[str, Any]) -> list[BaseCallback]:
     :raises ValueError: if a callback cannot be imported or built, naming it
     """
     from rl_zoo3.utils import get_callback_list  # rl_zoo3 is slow to import; only entries with callbacks need it
+    from stable_baselines3.common.callbacks import BaseCallback
 
     callback = entry.get("callback")
     try:

@@ -40,9 +40,10 @@ def test_quickstart_then_plot_gait_then_export(tmp_path):
     stdout = _run([str(EXAMPLES / "plot_gait.py"), "--model", str(model), "--seconds", "1", "--out",
                    str(tmp_path / "gait.png")], tmp_path)
     assert (tmp_path / "gait.png").read_bytes()[:4] == b"\x89PNG" and "duty factor per foot" in stdout
-    stdout = _run([str(EXAMPLES / "export_policy.py"), "--model", str(model), "--out", str(tmp_path / "p.pt")],
-                  tmp_path)
-    assert "largest action difference" in stdout and (tmp_path / "p.pt").stat().st_size > 1000
+    for out in ("p.pt", "p.onnx"):
+        stdout = _run([str(EXAMPLES / "export_policy.py"), "--model", str(model), "--env", "HoneyBadger-TrackX-CPG-v0",
+                       "--out", str(tmp_path / out)], tmp_path)
+        assert "largest action difference" in stdout and (tmp_path / out).stat().st_size > 1000
 
 
 def test_the_bare_trot_is_a_trot():

@@ -66,7 +66,7 @@ from cyclonedds.util import duration
 
 from honeybadger_gym import constants as C
 from honeybadger_gym.real import messages as M
-from honeybadger_gym.real.readings import JointStateDecoder, imu_reading, truth_reading
+from honeybadger_gym.real.readings import JointStateDecoder, imu_reading, truth_reading, velocity_command_reading
 from honeybadger_gym.real.transport import Transport
 
 #: Values of the ``sensor_reliability`` keyword.
@@ -222,6 +222,8 @@ class DDSTransport(Transport):
     :param joint_command_topic: honeybadger_msgs/JointCommand.
     :param reset_topic: std_msgs/String reset requests (``"crouch"`` or ``"stand"``).
     :param truth_topic: nav_msgs/Odometry ground truth (only the twin publishes it).
+    :param velocity_command_topic: geometry_msgs/Twist velocity commands for a running policy (read best effort, so
+        any writer matches), into :attr:`~honeybadger_gym.real.transport.Transport.velocity_commands`.
     :param sensor_reliability: ``"best_effort"`` (matches any writer) or ``"reliable"``.
     :param match_timeout: how long :meth:`request_reset` waits for a listener it has not yet
         discovered (s); a real robot has none, so it gives up after this.
@@ -238,6 +240,7 @@ class DDSTransport(Transport):
         joint_command_topic: str = C.TOPIC_JOINT_COMMAND,
         reset_topic: str = C.TOPIC_RESET,
         truth_topic: str = C.TOPIC_TRUTH,
+        velocity_command_topic: str = C.TOPIC_VELOCITY_COMMAND,
         sensor_reliability: str = "best_effort",
         match_timeout: float = 1.0,
     ) -> None:
@@ -248,7 +251,8 @@ class DDSTransport(Transport):
         reader_qos = sensor_reader_qos(sensor_reliability)
         names = {key: ros_topic_name(topic) for key, topic in (
             ("joint_states", joint_states_topic), ("imu", imu_topic), ("truth", truth_topic),
-            ("position", position_command_topic), ("joint_command", joint_command_topic), ("reset", reset_topic))}
+            ("position", position_command_topic), ("joint_command", joint_command_topic), ("reset", reset_topic),
+            ("velocity_command", velocity_command_topic))}
         self.domain_id = domain_id
         self.topics = names
         self.match_timeout = float(match_timeout)
@@ -258,16 +262,19 @@ class DDSTransport(Transport):
         p = self.participant
         self._topics = [Topic(p, names["joint_states"], M.JointState), Topic(p, names["imu"], M.Imu),
                         Topic(p, names["truth"], M.Odometry), Topic(p, names["position"], M.Float64MultiArray),
-                        Topic(p, names["joint_command"], M.JointCommand), Topic(p, names["reset"], M.String)]
-        joint_topic, imu_topic_, truth_topic_, position_topic, command_topic, reset_topic_ = self._topics
+                        Topic(p, names["joint_command"], M.JointCommand), Topic(p, names["reset"], M.String),
+                        Topic(p, names["velocity_command"], M.Twist)]
+        joint_topic, imu_topic_, truth_topic_, position_topic, command_topic, reset_topic_, twist_topic = self._topics
         self._readers = [DataReader(p, joint_topic, reader_qos), DataReader(p, imu_topic_, reader_qos),
-                         DataReader(p, truth_topic_, reader_qos)]
+                         DataReader(p, truth_topic_, reader_qos),
+                         DataReader(p, twist_topic, sensor_reader_qos("best_effort"))]
         qos = command_qos()
         self._position_writer = DataWriter(p, position_topic, qos)
         self._command_writer = DataWriter(p, command_topic, qos)
         self._reset_writer = DataWriter(p, reset_topic_, qos)
 
-        self._decoders = ((JointStateDecoder(), self.joints), (imu_reading, self.imu), (truth_reading, self.truth))
+        self._decoders = ((JointStateDecoder(), self.joints), (imu_reading, self.imu), (truth_reading, self.truth),
+                          (velocity_command_reading, self.velocity_commands))
         self._waitset = WaitSet(p)
         any_state = SampleState.Any | ViewState.Any | InstanceState.Any
         self._conditions = [ReadCondition(reader, any_state) for reader in self._readers]

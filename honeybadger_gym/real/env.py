@@ -273,6 +273,17 @@ class HoneyBadgerRealEnv(gym.Env):
         self.transport.send_damping(self.damping_kd)
         self.damped = True
 
+    def set_command(self, vx: float, vy: float = 0.0) -> np.ndarray:
+        """Change the velocity command between two steps, as the sim env's
+        :meth:`~honeybadger_gym.sim.HoneyBadgerSimEnv.set_command` (the same code): from the next step on.
+
+        :param vx: forward velocity (m/s, body frame).
+        :param vy: leftward velocity (m/s; TrackXY only).
+        :return: the command as applied (clipped to the task's range).
+        :raises ValueError: for MaxX (no command) or a non-finite value.
+        """
+        return self.core.set_command((vx, vy))
+
     def abort_episode(self, reason: str) -> None:
         """End the episode now, as a safety trigger does: the motors go to damping and the next :meth:`reset` hands
         the robot to the operator first. For a caller that refuses a step the env itself did not end on (an on-robot

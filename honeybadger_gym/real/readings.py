@@ -18,7 +18,13 @@ from typing import Any
 import numpy as np
 
 from honeybadger_gym import constants as C
-from honeybadger_gym.real.transport import ImuReading, JointReading, TruthReading, canonical_order
+from honeybadger_gym.real.transport import (
+    ImuReading,
+    JointReading,
+    TruthReading,
+    VelocityCommandReading,
+    canonical_order,
+)
 
 
 def stamp_seconds(stamp: Any) -> float:
@@ -91,6 +97,14 @@ def truth_reading(msg: Any, received: float) -> TruthReading:
                         orientation=quaternion_wxyz(msg.pose.pose.orientation),
                         linear_velocity=vector(msg.twist.twist.linear),
                         angular_velocity=vector(msg.twist.twist.angular))
+
+
+def velocity_command_reading(msg: Any, received: float) -> VelocityCommandReading:
+    """:param msg: a geometry_msgs/Twist.
+    :param received: when it arrived (``time.monotonic()``, s).
+    :return: the reading.
+    """
+    return VelocityCommandReading(received=received, linear=vector(msg.linear), angular=vector(msg.angular))
 
 
 def unit_quaternion(quat: np.ndarray, tolerance: float = C.QUATERNION_NORM_TOLERANCE) -> np.ndarray | None:

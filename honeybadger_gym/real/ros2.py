@@ -28,7 +28,7 @@ import numpy as np
 
 from honeybadger_gym import constants as C
 from honeybadger_gym.real.dds import SENSOR_DEPTH, SENSOR_RELIABILITY, resolve_domain_id
-from honeybadger_gym.real.readings import JointStateDecoder, imu_reading, truth_reading
+from honeybadger_gym.real.readings import JointStateDecoder, imu_reading, truth_reading, velocity_command_reading
 from honeybadger_gym.real.transport import Transport
 
 
@@ -67,6 +67,8 @@ class ROS2Transport(Transport):
     :param joint_command_topic: honeybadger_msgs/JointCommand (used only if honeybadger_msgs is importable).
     :param reset_topic: std_msgs/String reset requests.
     :param truth_topic: nav_msgs/Odometry (the twin's ground truth; read only if nav_msgs is importable).
+    :param velocity_command_topic: geometry_msgs/Twist velocity commands for a running policy (read best effort), into
+        :attr:`~honeybadger_gym.real.transport.Transport.velocity_commands`.
     :param sensor_reliability: ``"best_effort"`` or ``"reliable"``.
     :param node_name: the ROS 2 node's name.
     :param match_timeout: how long :meth:`request_reset` waits for a reset listener it has not discovered yet (s).
@@ -84,6 +86,7 @@ class ROS2Transport(Transport):
         joint_command_topic: str = C.TOPIC_JOINT_COMMAND,
         reset_topic: str = C.TOPIC_RESET,
         truth_topic: str = C.TOPIC_TRUTH,
+        velocity_command_topic: str = C.TOPIC_VELOCITY_COMMAND,
         sensor_reliability: str = "best_effort",
         node_name: str = "honeybadger_env",
         match_timeout: float = 1.0,
@@ -103,7 +106,8 @@ class ROS2Transport(Transport):
 
         self.domain_id, self.sensor_reliability, self.match_timeout = domain_id, sensor_reliability, match_timeout
         self.topics = {"joint_states": joint_states_topic, "imu": imu_topic, "truth": truth_topic,
-                       "position": position_command_topic, "joint_command": joint_command_topic, "reset": reset_topic}
+                       "position": position_command_topic, "joint_command": joint_command_topic, "reset": reset_topic,
+                       "velocity_command": velocity_command_topic}
         self._Float64MultiArray, self._String = Float64MultiArray, String
         try:
             from honeybadger_msgs.msg import JointCommand
@@ -125,6 +129,16 @@ class ROS2Transport(Transport):
                                           self._callback(decode_joints, self.joints), sensor_qos),
             self.node.create_subscription(Imu, imu_topic, self._callback(imu_reading, self.imu), sensor_qos),
         ]
+        try:
+            from geometry_msgs.msg import Twist
+        except ImportError:  # (a ROS install without geometry_msgs: no velocity commands)
+            pass
+        else:
+            best_effort = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=SENSOR_DEPTH,
+                                     reliability=ReliabilityPolicy.BEST_EFFORT)
+            self._subscriptions.append(self.node.create_subscription(
+                Twist, velocity_command_topic, self._callback(velocity_command_reading, self.velocity_commands),
+                best_effort))
         try:
             from nav_msgs.msg import Odometry
         except ImportError:  # the truth is the twin's; a robot has none

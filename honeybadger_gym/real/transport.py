@@ -81,6 +81,21 @@ class TruthReading:
     angular_velocity: np.ndarray
 
 
+@dataclass(frozen=True)
+class VelocityCommandReading:
+    """One ``geometry_msgs/Twist`` on the velocity-command topic (``/cmd_vel``: a joystick, a keyboard teleop, a
+    planner).
+
+    :param received: when it arrived (``time.monotonic()``, s).
+    :param linear: the commanded linear velocity, body frame (m/s).
+    :param angular: the commanded angular velocity, body frame (rad/s).
+    """
+
+    received: float
+    linear: np.ndarray
+    angular: np.ndarray
+
+
 def canonical_order(names: Sequence[str]) -> np.ndarray:
     """Where each canonical joint lies in a message's name list.
 
@@ -141,8 +156,8 @@ class ReadingQueue:
 class Transport(abc.ABC):
     """What the real env needs from the robot's ROS 2 graph.
 
-    Subclasses subscribe to the sensor topics and fill :attr:`joints`, :attr:`imu` and
-    :attr:`truth`; an error found on a receive thread (a ``/joint_states`` without our joints, say)
+    Subclasses subscribe to the sensor topics and fill :attr:`joints`, :attr:`imu`, :attr:`truth` and
+    :attr:`velocity_commands`; an error found on a receive thread (a ``/joint_states`` without our joints, say)
     is stored in :attr:`error` and raised by :meth:`check`.
     """
 
@@ -150,6 +165,8 @@ class Transport(abc.ABC):
         self.joints = ReadingQueue()
         self.imu = ReadingQueue()
         self.truth = ReadingQueue()
+        #: ``geometry_msgs/Twist`` commands on the velocity-command topic (``/cmd_vel``), for running a policy
+        self.velocity_commands = ReadingQueue(maxlen=8)
         self.error: str | None = None
         self.sent = 0
         self._damping_position = C.NOMINAL_JOINT_POS.copy()

@@ -293,7 +293,6 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         self._pending: deque[tuple[int, np.ndarray]] = deque()
         self._substep = 0
         self.action_delay_substeps = 0
-        self._command = np.zeros(2)
         self._needs_reset = True
         self._renderer: Any = None
 
@@ -306,6 +305,19 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
     def command_relabeling(self) -> CommandRelabeling | None:
         """How a step reads under another command (what ``CrossQ(command_relabeling=p)`` reads); None off TrackXY."""
         return self.core.relabeling
+
+    def set_command(self, vx: float, vy: float = 0.0) -> np.ndarray:
+        """Change the velocity command between two steps (live commands: a keyboard, ``/cmd_vel``, a file): the
+        observation's command block and the reward use it from the next step on, for the rest of the episode and the
+        episodes after (TrackX: ``vx`` is v-bar, its target). Clipped to the task's range with a warning the first time
+        (:meth:`~honeybadger_gym.locomotion.LocomotionCore.set_command`).
+
+        :param vx: forward velocity (m/s, body frame).
+        :param vy: leftward velocity (m/s; TrackXY only).
+        :return: the command as applied.
+        :raises ValueError: for MaxX (no command) or a non-finite value.
+        """
+        return self.core.set_command((vx, vy))
 
     def _check_model(self) -> None:
         m = self.model
@@ -401,7 +413,7 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         unknown = set(options) - {"command", "action_delay_substeps"}
         if unknown:
             raise ValueError(f"unknown reset option(s) {sorted(unknown)}; valid: ['action_delay_substeps', 'command']")
-        command = self.core.start_episode(self.np_random, options.get("command"))
+        self.core.start_episode(self.np_random, options.get("command"))
         delay = options.get("action_delay_substeps")
         if delay is None:
             low, high = self.delay_range_substeps
@@ -421,10 +433,9 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         self._needs_reset = False
         if self.estimator is not None:
             self.estimator.reset()
-        self._command = command.copy()
         state = self._read_state()
         obs = self.core.observe(self._noisy(state))
-        info = {"command": self._command.copy(), "action_delay_substeps": self.action_delay_substeps,
+        info = {"command": self.core.command.copy(), "action_delay_substeps": self.action_delay_substeps,
                 "position": d.qpos[:3].copy(), "heading": heading(*state.quat.tolist())}
         if self.render_mode == "human":
             self.render()
@@ -444,7 +455,7 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         targets = self.core.joint_targets(a)
         sound = self._simulate(targets)
         self.core.advance()
-        info: dict[str, Any] = {"command": self._command.copy(),
+        info: dict[str, Any] = {"command": self.core.command.copy(),
                                 "action_delay_substeps": self.action_delay_substeps,
                                 "action_rate": self.core.action_rate()}
         if not sound:

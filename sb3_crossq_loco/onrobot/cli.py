@@ -4,6 +4,12 @@ r"""The command line of on-robot sessions (also the ``sb3-crossq-onrobot`` comma
     python -m sb3_crossq_loco.onrobot train --env HoneyBadger-TrackX-CPG-v0 --realtime      # rehearsal in sim
     python -m sb3_crossq_loco.onrobot train --resume logs/onrobot/HoneyBadger-Real-TrackX-CPG-v0_1
     python -m sb3_crossq_loco.onrobot train --env HoneyBadger-Real-TrackX-CPG-v0 --init-from sim_policy.zip
+    python -m sb3_crossq_loco.onrobot play --model policy.onnx --env HoneyBadger-Real-TrackXY-CPG-v0 --commands cmd_vel
+    python -m sb3_crossq_loco.onrobot play --model model.zip --env HoneyBadger-TrackXY-CPG-v0 --commands keyboard
+
+``play`` runs a trained policy with no learning (:mod:`sb3_crossq_loco.onrobot.play`): on the robot, the twin or in
+simulation, with velocity commands from the keyboard, ``/cmd_vel``, a file of ``time vx vy`` lines or a fixed
+``VX,VY``; an ``.onnx`` policy runs without torch.
 
 Hyperparameters come from ``zoo_configs/crossq.yml`` (a real-robot id uses the entry of its simulated env);
 ``-params key:value`` overrides them, ``--env-kwargs key:value`` adds env keywords (values are Python
@@ -109,7 +115,105 @@ def parser() -> argparse.ArgumentParser:
                        help="seconds between plain status lines")
     train.add_argument("--log-formats", default="stdout,csv",
                        help="SB3 logger formats, comma-separated (stdout, csv, tensorboard, json, log)")
+    play = commands.add_parser("play", help="run a trained policy (no learning) with live velocity commands")
+    play.add_argument("--model", required=True, type=Path,
+                      help="an exported .onnx (no torch needed) or .pt, or an SB3 CrossQ .zip")
+    play.add_argument("--env", default=None,
+                      help="env id (default: the one the exported policy names); a HoneyBadger-Real-... id runs the "
+                           "robot or the twin, a sim id MuJoCo")
+    play.add_argument("--commands", default=None, metavar="SOURCE",
+                      help="velocity commands: keyboard, cmd_vel (geometry_msgs/Twist on /cmd_vel; silent 0.5 s: "
+                           "zero), VX,VY (fixed), or a file of 'time vx vy' lines (default: the task's own)")
+    play.add_argument("--step", type=_number(positive=True), default=0.1,
+                      help="the keyboard's step per key (m/s)")
+    play.add_argument("-n", "--steps", type=_whole(1), default=None, help="stop after this many steps")
+    play.add_argument("--seconds", type=_number(positive=True), default=None, help="stop after this long")
+    play.add_argument("--seed", type=_whole(0), default=0)
+    play.add_argument("--record", type=Path, default=None,
+                      help="the run's CSV (default: logs/play/<env>_<n>.csv); --no-record for none")
+    play.add_argument("--no-record", action="store_true")
+    play.add_argument("--video", type=Path, default=None, help="render a sim env offscreen to a .gif or .mp4")
+    play.add_argument("--viewer", action="store_true", help="show a sim env in MuJoCo's viewer (paced at 40 Hz)")
+    play.add_argument("--realtime", action="store_true", help="pace a headless sim env at 40 Hz")
+    play.add_argument("-conf", "--conf-file", default="crossq",
+                      help="for a .zip: the config whose entry's env keywords the policy was trained with")
+    play.add_argument("--env-kwargs", nargs="+", action=StoreKeywords, default=None, metavar="KEY:VALUE",
+                      help="env keywords over the policy's")
+    play.add_argument("--transport", choices=["dds", "ros2"], default=None,
+                      help="real robot: the ROS 2 transport (default: the env's, dds)")
+    play.add_argument("--domain-id", type=_whole(0, 232), default=None,
+                      help="real robot: the ROS 2 domain (default: ROS_DOMAIN_ID, else 0)")
+    play.add_argument("--operator", choices=["console", "auto"], default=None,
+                      help="real robot: who puts the robot back after a fall (default: console)")
     return root
+
+
+def play(args: argparse.Namespace) -> dict[str, Any]:
+    """Run the ``play`` command (no torch unless the model is a .zip or .pt).
+
+    :param args: the parsed arguments
+    :return: the run's summary
+    """
+    import os
+
+    if args.video is not None:  # offscreen: MuJoCo reads it when first imported (below)
+        os.environ.setdefault("MUJOCO_GL", "egl")
+    import honeybadger_gym
+    from sb3_crossq_loco.onrobot.commands import make_commands
+    from sb3_crossq_loco.onrobot.play import PolicyPlayer, load_policy, make_play_env
+
+    predict, file_env_id, file_env_kwargs = load_policy(args.model)
+    env_id = args.env or file_env_id
+    if env_id is None:
+        raise ValueError(f"which env does {args.model.name} run in? Give --env")
+    env_kwargs = dict(file_env_kwargs) if file_env_kwargs is not None else None
+    if env_kwargs is None:  # a .zip: the config entry's keywords, as it trained
+        from sb3_crossq_loco.configs import load_hyperparams
+
+        env_kwargs = load_hyperparams(env_id, args.conf_file)[1]
+    env_kwargs.pop("curriculum", None)  # the commands come from the user (or the task, uniformly)
+    env_kwargs.update(args.env_kwargs or {})
+    real = env_id in honeybadger_gym.REAL_ENV_IDS
+    if real:
+        transport_kwargs = dict(env_kwargs.get("transport_kwargs", {}))
+        if args.domain_id is not None:
+            transport_kwargs["domain_id"] = args.domain_id
+        env_kwargs["transport_kwargs"] = transport_kwargs
+        if args.transport is not None:
+            env_kwargs["transport"] = args.transport
+        if args.operator is not None:
+            env_kwargs["operator"] = args.operator
+    env = make_play_env(env_id, env_kwargs, video=args.video is not None, viewer=args.viewer)
+    listener = None
+    try:
+        transport = getattr(env.unwrapped, "transport", None)
+        if args.commands == "cmd_vel" and transport is None:  # a sim env: a transport only to read /cmd_vel
+            from honeybadger_gym.real import make_transport
+
+            listener = transport = make_transport(args.transport or "dds", domain_id=args.domain_id)
+        commands = make_commands(args.commands, transport, args.step)
+    except BaseException:
+        env.close()
+        raise
+    record = None
+    if not args.no_record:
+        record = args.record
+        if record is None:
+            root = Path("logs") / "play"
+            numbers = [int(p.stem.rsplit("_", 1)[1]) for p in root.glob(f"{env_id}_*.csv")
+                       if p.stem.rsplit("_", 1)[1].isdigit()]
+            record = root / f"{env_id}_{max(numbers, default=0) + 1}.csv"
+    player = PolicyPlayer(env, predict, commands=commands, record=record, steps=args.steps, seconds=args.seconds,
+                          seed=args.seed, video=args.video, realtime=args.viewer or args.realtime)
+    try:
+        summary = player.run()
+    finally:
+        if listener is not None:
+            listener.close()
+    print(f"play {summary['stopped']}: {summary['steps']} steps, {summary['episodes']} episodes ended, "
+          f"{summary['falls']} falls, {summary['safety_triggers']} safety triggers in {summary['seconds']:.1f} s"
+          + (f"; record {summary['record']}" if summary["record"] else ""))
+    return summary
 
 
 def _resume_dir(args: argparse.Namespace) -> Path:
@@ -178,7 +282,10 @@ def main(argv: list[str] | None = None) -> None:
     """
     args = parser().parse_args(sys.argv[1:] if argv is None else argv)
     try:
-        train(args)
+        if args.command == "play":
+            play(args)
+        else:
+            train(args)
     except (ValueError, FileNotFoundError, CheckpointError, KeyError) as error:
         message = error.args[0] if isinstance(error, KeyError) and error.args else error
         raise SystemExit(f"error: {message}") from error
