@@ -1,7 +1,7 @@
 """A stand-in robot that misbehaves on request: every fault a real robot (or its network) can send, as a test fixture.
 
 :class:`FaultyRobot` is a :class:`~honeybadger_gym.real.transport.Transport` that follows position commands exactly
-(as ``test_real_env.FakeRobot`` does) and publishes ``sensor_msgs/JointState`` and ``sensor_msgs/Imu``-shaped
+(a ``test_real_env.FakeRobot``) and publishes ``sensor_msgs/JointState`` and ``sensor_msgs/Imu``-shaped
 messages at ``rate`` Hz, decoded on its own thread by the transports' own decoders
 (:mod:`honeybadger_gym.real.readings`), so a malformed message meets the same code it meets over DDS or rclpy. Faults
 are scheduled on it while an env or a session runs:
@@ -19,10 +19,10 @@ import time
 from types import SimpleNamespace
 
 import numpy as np
+from test_real_env import FakeRobot
 
 from honeybadger_gym import constants as C
 from honeybadger_gym.real.readings import JointStateDecoder, imu_reading
-from honeybadger_gym.real.transport import Transport
 
 #: The malformed JointState messages :meth:`FaultyRobot.send_bad_joint_states` can send.
 BAD_JOINT_STATES = ("duplicate_name", "missing_joint", "short_position")
@@ -36,30 +36,22 @@ def _vector(v: np.ndarray) -> SimpleNamespace:
     return SimpleNamespace(x=float(v[0]), y=float(v[1]), z=float(v[2]))
 
 
-class FaultyRobot(Transport):
-    """A robot that is wherever its last position command put it, read at ``rate`` Hz, with faults on request.
+class FaultyRobot(FakeRobot):
+    """A robot that is wherever its last position command put it, read at ``rate`` Hz (settable while it runs), with
+    faults on request; its messages go through the transports' decoders (``test_real_env.FakeRobot`` puts readings in
+    directly).
 
     :param rate: the sensor streams' rate (Hz)
     """
 
     def __init__(self, rate: float = C.SENSOR_RATE) -> None:
-        super().__init__()
         self.rate = float(rate)
-        self.q = C.NOMINAL_JOINT_POS.copy()
-        self.quat = np.array([1.0, 0.0, 0.0, 0.0])
-        self.gyro = np.zeros(3)
-        self.acc = np.array([0.0, 0.0, 9.81])
-        self.commands: list[tuple[str, object]] = []
-        self.publishing = threading.Event()
-        self.publishing.set()
         self.published = 0
         self._lock = threading.Lock()
         self._faults: dict[str, tuple[float, object]] = {}  # fault -> (until, value)
         self._bad_messages: list[str] = []
         self._decode_joints = JointStateDecoder()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
+        super().__init__(rate)  # starts the publishing thread (this class's _run)
 
     # ------------------------------------------------------------------ faults
     def _schedule(self, fault: str, duration: float, value: object = None) -> None:
@@ -126,7 +118,7 @@ class FaultyRobot(Transport):
             if self.error is None:
                 self.error = str(error)
 
-    def _run(self) -> None:
+    def _run(self, period: float) -> None:
         deadline = time.monotonic()
         while not self._stop.is_set():
             deadline += 1.0 / self.rate
@@ -140,32 +132,10 @@ class FaultyRobot(Transport):
             self._receive(imu_reading, self.imu, self._imu(now), now)
             self.published += 1
 
-    # ------------------------------------------------------------------ commands
-    def send_positions(self, targets: np.ndarray) -> None:
-        self.sent += 1
-        self.commands.append(("position", np.array(targets)))
-        self.q = np.array(targets, dtype=float)
-
-    def send_joint_command(self, position: np.ndarray, velocity: np.ndarray, effort: np.ndarray,
-                           kp: np.ndarray, kd: np.ndarray) -> None:
-        self.sent += 1
-        self.commands.append(("pd", {"position": np.array(position), "kp": np.array(kp), "kd": np.array(kd)}))
-        if np.any(kp > 0):
-            self.q = np.array(position, dtype=float)
-
     def request_reset(self, pose: str = "crouch") -> None:
         self.commands.append(("reset", pose))
 
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join()
-
     # ------------------------------------------------------------------ what was sent
-    def last_is_damping(self) -> bool:
-        """Whether the last command was damping (kp = 0)."""
-        kind, payload = self.commands[-1]
-        return kind == "pd" and not payload["kp"].any()
-
     def damping_commands(self) -> list[dict]:
         """Every damping command sent so far."""
         return [payload for kind, payload in self.commands if kind == "pd" and not payload["kp"].any()]

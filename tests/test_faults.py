@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import torch as th
 from faulty_robot import FaultyRobot
+from test_real_env import make_env as make_fake_env
 
 import honeybadger_gym  # noqa: F401
 from honeybadger_gym import constants as C
@@ -29,12 +30,7 @@ pytestmark = pytest.mark.realtime  # wall-clock loops: a failure says how loaded
 
 
 def make_env(robot: FaultyRobot | None = None, **kwargs: object) -> tuple[HoneyBadgerRealEnv, FaultyRobot, list]:
-    robot = robot or FaultyRobot()
-    calls: list[str] = []
-    kwargs.setdefault("stand_up_duration", 0.1)
-    kwargs.setdefault("settle_duration", 0.0)
-    env = HoneyBadgerRealEnv(transport=robot, operator=lambda env, reason: calls.append(reason), **kwargs)
-    return env, robot, calls
+    return make_fake_env(robot or FaultyRobot(), **kwargs)
 
 
 def roll_quaternion(degrees: float) -> np.ndarray:
