@@ -425,6 +425,20 @@ def write_report(results: dict[str, list[dict[str, Any]]], out: Path) -> Path:
             values, met = [criterion.value(r) for r in checked], sum(bool(criterion.met(r)) for r in checked)
             figures = ", ".join(f"{v:g}" if isinstance(v, int) else f"{v:.2f}" for v in values)
             lines.append(f"| `{env_id}` | {criterion.label} | {met} of {len(values)} | {figures} |")
+    estimated = {env_id: [r for r in runs if r.get("estimate")] for env_id, runs in results.items()}
+    if any(estimated.values()):  # runs with velocity_source "estimated" (or "shadow"): the truth beside the estimate
+        lines += ["", "The velocity estimate in the evaluation (runs whose env estimated the velocity: the true "
+                      "figures above, the ones the policy saw here; bias of (v_x, v_y) after the first second):", "",
+                  "| env | seed | true v_x | estimated v_x | true tracking error | estimated tracking error | "
+                  "estimate bias (v_x, v_y) |", "| --- | --- | --- | --- | --- | --- | --- |"]
+        for env_id, runs in estimated.items():
+            for r in runs:
+                e = r["estimate"]
+                true_error = "-" if r.get("tracking_error") is None else f"{r['tracking_error']:.3f}"
+                seen_error = "-" if e.get("tracking_error") is None else f"{e['tracking_error']:.3f}"
+                bias = "-" if e.get("bias") is None else f"({e['bias'][0]:+.3f}, {e['bias'][1]:+.3f})"
+                lines.append(f"| `{env_id}` | {r['seed']} | {r['mean_vx']:.3f} | {e['mean_vx']:.3f} | {true_error} | "
+                             f"{seen_error} | {bias} |")
     plot_summary(results, out / "sim_summary.png")
     for env_id, runs in results.items():
         for r in runs:

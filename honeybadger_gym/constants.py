@@ -210,8 +210,9 @@ ACTION_DELAY_RANGE: Final = (0.0, 0.020)
 #: v-bar: the TrackX target, and the normaliser of MaxX's reward (m/s).
 TARGET_VELOCITY: Final = 0.5
 #: The v-bar a TrackX policy may be given while it runs (``env.unwrapped.set_command``), m/s. Our choice: the task's
-#: reward pays v-bar to 2 v-bar; a policy trained at TARGET_VELOCITY has seen no other, so this is for trying it out.
-TRACK_X_COMMAND_RANGE: Final = (0.0, 1.0)
+#: reward pays v-bar to 2 v-bar and needs v-bar > 0 (TrackX cannot stand still: a stop command is TrackXY's); a policy
+#: trained at TARGET_VELOCITY has seen no other, so this is for trying it out.
+TRACK_X_COMMAND_RANGE: Final = (0.1, 1.0)
 #: TrackXY: v_x, v_y each from U(-0.5, 0.5).
 OMNI_VELOCITY_RANGE: Final = (-0.5, 0.5)
 #: Reward coefficients: r = max(r_task + r_yaw + r_upright + r_energy, 0) with

@@ -503,7 +503,7 @@ class LocomotionCore:
     def set_command(self, command: object) -> np.ndarray:
         """Change the velocity command while an episode runs: the observation's command block and the reward use it
         from the next step on (thread-safe: a step's observation and reward read one command). TrackXY: (v_x, v_y);
-        TrackX: v-bar, the target (its v_y must be 0). A command outside the task's range
+        TrackX: v-bar, the target (its v_y is clipped to 0). A command outside the task's range
         (:meth:`~honeybadger_gym.tasks.Task.command_bounds`) is clipped to it, with a warning the first time.
 
         :param command: (v_x, v_y), m/s.
@@ -559,11 +559,13 @@ class LocomotionCore:
         :param true_velocity: the best known body-frame velocity (true in simulation), for the
             curriculum and ``info["velocity"]``.
         :return: observation, reward, terminated, and the info keys ``fell``, ``fall_cause``,
-            ``safety_trigger``, ``reward_terms``, ``velocity``; for TrackXY also ``command_relabel``
+            ``safety_trigger``, ``reward_terms``, ``velocity``, ``command`` (the one this step's observation and reward
+            read); for TrackXY also ``command_relabel``
             (:class:`CommandRelabeling`'s v_x, v_y and other terms); with the omnidirectional curriculum also
             ``curriculum_open_bins``, the number of open bins of the (left, right) half circles.
         """
         with self._command_lock:  # a command set from another thread (live commands) applies to a whole step
+            command = self.command.copy()
             obs = self.observe(observed)
             yaw_rate = self._yaw_rate.push(float(state.angular_velocity[2])) if self.yaw_rate_window > 0 else None
             reward, terms, fall, safety = self.evaluate(state, yaw_rate)
@@ -572,7 +574,7 @@ class LocomotionCore:
             self._track_speed_along(true_velocity)
         self.episode_steps += 1
         info = {"fell": fall is not None, "fall_cause": fall, "safety_trigger": safety, "reward_terms": terms,
-                "velocity": true_velocity}
+                "velocity": true_velocity, "command": command}
         if self.relabeling is not None:
             velocity = state.linear_velocity
             others = sum(value for name, value in terms.items() if name != "task")  # none of them reads the command

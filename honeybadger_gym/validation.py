@@ -11,6 +11,8 @@ import math
 from collections.abc import Sequence
 from numbers import Real
 
+import numpy as np
+
 __all__ = ["check_number", "check_vector"]
 
 
@@ -45,7 +47,7 @@ def check_vector(name: str, value: object, size: int, low: float = -math.inf, hi
     """A keyword's sequence of numbers, each checked as :func:`check_number` does.
 
     :param name: the keyword, for the message.
-    :param value: what was given.
+    :param value: what was given (a sequence, or a 1-D numpy array).
     :param size: how many numbers it must hold.
     :param low: the smallest value allowed for each.
     :param high: the largest value allowed for each.
@@ -54,6 +56,8 @@ def check_vector(name: str, value: object, size: int, low: float = -math.inf, hi
     :return: the numbers as a tuple of floats.
     :raises ValueError: naming the keyword, for anything but ``size`` numbers in range.
     """
+    if isinstance(value, np.ndarray) and value.ndim == 1:
+        value = value.tolist()
     if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or len(value) != size:
         shown = f"{value!r} ({type(value).__name__})" if not isinstance(value, Sequence) else repr(value)
         raise ValueError(f"{name} must be {size} numbers, got {shown}")

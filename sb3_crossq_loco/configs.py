@@ -64,6 +64,8 @@ def parse_python_value(text: str, what: str = "value") -> Any:
         raise ValueError(f"{what}: {text!r} is not a Python value ({error.msg})") from None
     try:
         return _evaluate(tree.body)
+    except TypeError as error:  # a list as a dict key or set member
+        raise ValueError(f"{what}: {text!r} is not a Python value ({error})") from None
     except ValueError as error:
         hint = (f" (a string needs quotes, e.g. '\"{text}\"')" if isinstance(tree.body, ast.Name) else "")
         raise ValueError(f"{what}: {text!r} is not a Python literal: {error}{hint}") from None

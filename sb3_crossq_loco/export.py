@@ -7,10 +7,11 @@ r"""Export a trained policy for the robot computer: ONNX (run with onnxruntime, 
 
 The exported graph is the deterministic policy, ``model.predict(obs, deterministic=True)``: the actor in evaluation
 mode (its normalisation layers' running statistics), the tanh squashing, the action scaled to the env's bounds and
-clipped. The file carries the env id, the env keywords of the config entry the policy was trained with (or
-``--env-kwargs``), the observation's layout (each block's slice and scale) and the action bounds
-(:data:`~sb3_crossq_loco.onnx_policy.METADATA_KEYS`); ``python -m sb3_crossq_loco.onrobot play --model policy.onnx``
-reads them. The env id is taken from the zip's name when it holds one (an on-robot session's final model does).
+clipped. The file carries the env id, the env keywords the policy was trained with (an on-robot session's, from the
+``session.json`` beside its zip; else the config entry's; or ``--env-kwargs``), the observation's layout (each block's
+slice and scale) and the action bounds (:data:`~sb3_crossq_loco.onnx_policy.METADATA_KEYS`);
+``python -m sb3_crossq_loco.onrobot play --model policy.onnx`` reads them. The env id is taken from the zip's name
+when it holds one (an on-robot session's final model does).
 """
 
 from __future__ import annotations
@@ -137,7 +138,8 @@ def parser() -> argparse.ArgumentParser:
     root.add_argument("--format", choices=FORMATS, default="onnx")
     root.add_argument("--env", default=None, help="the env id it was trained for (default: from the zip's name)")
     root.add_argument("-conf", "--conf-file", default="crossq",
-                      help="the config whose entry's env keywords the policy was trained with (default: crossq)")
+                      help="the config whose entry's env keywords the policy was trained with, unless the zip is an "
+                           "on-robot session's (its session.json has them) (default: crossq)")
     root.add_argument("--env-kwargs", type=json.loads, default=None,
                       help="the env keywords as JSON, instead of the config entry's")
     root.add_argument("--out", type=Path, default=None, help="default: the zip's path with .onnx or .pt")
@@ -160,6 +162,11 @@ def main(argv: list[str] | None = None) -> None:
         if env_id not in gym.registry:
             raise ValueError(f"unknown env id {env_id!r}")
         env_kwargs = args.env_kwargs
+        session_file = args.model.parent / "session.json"
+        if env_kwargs is None and session_file.is_file():  # an on-robot session's model: the keywords it ran with
+            saved = json.loads(session_file.read_text()).get("env_kwargs")
+            if isinstance(saved, dict):
+                env_kwargs = {k: v for k, v in saved.items() if k not in ("transport", "transport_kwargs", "operator")}
         if env_kwargs is None:
             from sb3_crossq_loco.configs import load_hyperparams
 

@@ -87,6 +87,8 @@ def test_counts_become_ints_and_the_policy_expression_cannot_reach_builtins(tmp_
         split_entry({"policy_kwargs": "dict(x=__import__('os').getcwd())"})
     with pytest.raises(ValueError, match="Attribute is not allowed"):  # no reaching through an object's attributes
         split_entry({"policy_kwargs": "dict(x=().__class__.__base__)"})
+    with pytest.raises(ValueError, match="is not a Python value .*unhashable"):  # a usage error, not a TypeError
+        split_entry({"policy_kwargs": "{[1]: 2}"})
     kwargs, _, _ = split_entry({"policy_kwargs": "dict(net_arch=dict(pi=[64], qf=[64]), activation_fn=nn.ReLU)"})
     assert kwargs["policy_kwargs"] == {"net_arch": {"pi": [64], "qf": [64]}, "activation_fn": th.nn.ReLU}
     listed = tmp_path / "list.yml"

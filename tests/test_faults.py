@@ -279,7 +279,11 @@ def test_a_fault_mid_session_is_not_learned_from_and_the_session_goes_on_and_res
     assert summary["skipped_updates"] == 0
     _assert_nothing_poisoned(session, summary)
     log = (tmp_path / fault / "progress.csv").read_text().splitlines()
-    assert "onrobot/rejected_transitions" in log[0].split(",")
+    header = log[0].split(",")
+    assert "onrobot/rejected_transitions" in header
+    returns = [float(line.split(",")[header.index("rollout/ep_rew_mean")]) for line in log[1:]
+               if line.split(",")[header.index("rollout/ep_rew_mean")]]
+    assert returns and all(math.isfinite(r) for r in returns)  # a rejected step's reward is not in the returns
     robot.close()
 
     robot = FaultyRobot()
@@ -402,3 +406,64 @@ def test_a_refused_resume_changes_nothing_on_disk(tmp_path, capsys):
     assert _tree(tmp_path / "run") == before
     saved = json.loads((tmp_path / "run" / "session.json").read_text())
     assert saved["env_id"] == "HoneyBadger-Real-TrackX-CPG-v0"
+
+
+def test_a_reading_that_goes_bad_right_after_the_stand_up_is_a_failed_attempt_not_a_nan_observation():
+    env, robot, calls = make_env()
+    stand_up, attempts = env._stand_up, []
+
+    def stand_up_then_fault():
+        reason = stand_up()
+        attempts.append(reason)
+        if len(attempts) == 1:
+            robot.gyro = np.full(3, np.nan)  # the IMU fails just as the episode would start
+            time.sleep(0.02)
+        return reason
+
+    def operator(env_, reason):
+        calls.append(reason)
+        robot.gyro = np.zeros(3)
+
+    env._stand_up, env.operator = stand_up_then_fault, operator
+    obs, info = env.reset(seed=0)
+    assert np.isfinite(obs).all() and info["stand_up_attempts"] == 2
+    assert calls == ["start", "safety:nan"]
+    env.close()
+    robot.close()
+
+
+def test_empty_efforts_are_a_robot_without_torque_sensing_not_a_fault():
+    from types import SimpleNamespace
+
+    from honeybadger_gym.real.readings import JointStateDecoder
+
+    stamp = SimpleNamespace(sec=1, nanosec=0)
+    msg = SimpleNamespace(header=SimpleNamespace(stamp=stamp), name=list(C.JOINT_NAMES),
+                          position=list(C.NOMINAL_JOINT_POS), velocity=[0.0] * 12, effort=[])
+    reading = JointStateDecoder()(msg, 0.0)
+    assert not reading.has_effort and np.array_equal(reading.effort, np.zeros(12))
+    msg.effort = [1.0] * 5
+    with pytest.raises(ValueError, match="5 effort values for 12 joint names"):
+        JointStateDecoder()(msg, 0.0)
+
+
+def test_a_loaded_model_keeps_its_own_running_statistics_when_an_update_is_refused(tmp_path):
+    model = CrossQ("MlpPolicy", gym.make("Pendulum-v1"), learning_starts=0, batch_size=16,
+                   policy_kwargs={"net_arch": [16]}, seed=0)
+    model.learn(80)
+    model.save(tmp_path / "m.zip")
+    loaded = CrossQ.load(tmp_path / "m.zip")
+    trained = {k: v.clone() for k, v in loaded.policy.state_dict().items() if "ra_" in k}
+    assert any(v.abs().sum() > 0 for k, v in trained.items() if "ra_mean" in k)
+    for name in ("actor", "critic"):
+        loaded._guard.restore(name)  # what a refused update does
+    for key, value in loaded.policy.state_dict().items():
+        if key in trained:
+            assert th.equal(value, trained[key]), key  # the loaded statistics, not the initial zeros and ones
+
+
+def test_numpy_arrays_are_accepted_where_numbers_are_expected():
+    env = gym.make("HoneyBadger-TrackX-JTP-v0", jtp_action_scale=np.array([0.2, 0.4, 0.4]),
+                   action_delay_range=np.array([0.0, 0.01]))
+    assert env.unwrapped.core.controller.scale.shape == (12,)
+    env.close()

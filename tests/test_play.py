@@ -92,6 +92,8 @@ def test_track_x_takes_a_new_target_and_max_x_none():
         env.set_command(0.5, 0.2)  # TrackX has no sideways command
     with pytest.raises(ValueError, match="max_x task takes no velocity command"):
         gym.make("HoneyBadger-MaxX-JTP-v0").unwrapped.set_command(1.0)
+    assert env.set_command(0.0).tolist() == [0.1, 0.0]  # TrackX cannot stand still (warned once, above)
+    env.step(np.zeros(12))  # (a zero v-bar would make the reward undefined)
 
 
 # ------------------------------------------------------------------------------------------------ sources
@@ -124,6 +126,11 @@ def test_keys_step_the_command_and_q_asks_to_stop():
                           "command: v_x +0.20 m/s, v_y +0.10 m/s", "command: v_x +0.20 m/s, v_y +0.00 m/s"]
     assert "command: v_x +0.00 m/s, v_y +0.00 m/s" in values  # space stops
     assert keys.command(0.0) == (0.2, 0.0) and keys.quit_requested  # w then up after the stop; q
+    keys.begin((0.5, 0.0))  # a TrackX policy's v-bar: the keys step from there
+    keys.press("s")
+    assert keys.command(0.0) == (0.4, 0.0)
+    with pytest.raises(ValueError, match="two finite numbers"):
+        make_commands("nan,0")
 
 
 def test_a_silent_cmd_vel_means_zero():

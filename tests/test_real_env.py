@@ -209,16 +209,23 @@ def test_track_xy_reward_reaches_the_real_envs_reward():
     robot.close()
 
 
-def test_nan_action_is_never_sent(env_robot):
-    env, robot, _ = env_robot
-    env.reset(seed=0)
-    sent = len(robot.commands)
+def test_nan_action_is_never_sent_and_the_robot_is_damped(env_robot):
+    """A broken action sends nothing of itself: the motors go to damping (the robot is not left holding its last
+    target) and the episode ends; the next reset starts a new one."""
+    env, robot, calls = env_robot
     for bad in (np.full(12, np.nan), np.r_[np.zeros(11), np.inf], np.zeros(5)):
+        env.reset(seed=0)
+        sent = len(robot.commands)
         with pytest.raises(ValueError):
             env.step(bad)
-    assert len(robot.commands) == sent
+        assert len(robot.commands) == sent + 1 and robot.last_is_damping()
+        with pytest.raises(RuntimeError, match="call reset"):
+            env.step(np.zeros(12))
+    assert calls[-1] == "safety:invalid_action"
+    env.reset(seed=0)
+    sent = len(robot.commands)
     env.step(np.zeros(12))
-    assert len(robot.commands) == sent + 1
+    assert len(robot.commands) == sent + 1 and robot.commands[-1][0] == "position"
 
 
 def test_targets_are_the_controllers_clipped_to_the_joint_ranges(env_robot):

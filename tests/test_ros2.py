@@ -169,3 +169,29 @@ def test_every_node_takes_its_domain_from_ros_domain_id(monkeypatch, dds_domain,
     monkeypatch.setenv("ROS_DOMAIN_ID", "robot")
     with pytest.raises(ValueError, match="ROS_DOMAIN_ID must be a whole number in 0..232, got 'robot'"):
         DDSTransport()
+
+
+def test_position_mode_damping_follows_a_fresh_reading_and_sends_nothing_without_one(dds_domain):
+    """Without honeybadger_msgs the rclpy transport damps with position targets at the measured angles; with no
+    fresh, finite reading of every joint it sends nothing (the drives' own time-out damps), never an old pose."""
+    from honeybadger_gym import constants as C
+    from honeybadger_gym.real.ros2 import ROS2Transport
+    from honeybadger_gym.real.transport import JointReading
+
+    transport = ROS2Transport(domain_id=dds_domain)
+    sent = []
+    transport.send_positions = sent.append
+    with pytest.warns(RuntimeWarning, match="sends nothing|and nothing when it has no fresh"):
+        transport.send_damping()
+    assert sent == []  # no reading yet: not the nominal pose
+    now = time.monotonic()
+    pose = C.NOMINAL_JOINT_POS + 0.1
+    transport.joints.put(JointReading(now, now, pose, np.zeros(12), np.zeros(12)))
+    transport.send_damping()
+    np.testing.assert_array_equal(sent[-1], pose)
+    faulty = pose.copy()
+    faulty[3] = np.nan
+    transport.joints.put(JointReading(time.monotonic(), now, faulty, np.zeros(12), np.zeros(12)))
+    transport.send_damping()
+    assert len(sent) == 1  # a NaN angle: nothing, rather than a stiff target at its old angle
+    transport.close()

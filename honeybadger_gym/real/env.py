@@ -420,7 +420,7 @@ class HoneyBadgerRealEnv(gym.Env):
             quat = unit_quaternion(imu.orientation)
             values = (imu.angular_velocity, imu.linear_acceleration, joint.position, joint.velocity)
             if quat is not None and all(np.isfinite(v).all() for v in values):
-                effort = joint.effort if len(joint.effort) and np.isfinite(joint.effort).all() else None
+                effort = joint.effort if joint.has_effort and np.isfinite(joint.effort).all() else None
                 self.estimator.update(quat, *values, dt, effort=effort)  # no effort: the feet's heights decide
         if j < len(joints):
             self._last_joint = joints[-1]
@@ -435,7 +435,7 @@ class HoneyBadgerRealEnv(gym.Env):
             return "nan"
         return "quaternion_norm" if unit_quaternion(imu.orientation) is None else None
 
-    def _wait_for_fresh_state(self) -> None:
+    def _wait_for_fresh_state(self) -> None:  # (no command is sent while it waits: the drives' time-out damps)
         """Wait up to ``state_timeout`` for both sensor streams to be fresh (newer than ``stale_timeout``) and their
         newest readings usable (finite, a unit quaternion): a robot whose readings were bad for a moment is stood up
         once they are good again, not given up on at once.
@@ -509,8 +509,10 @@ class HoneyBadgerRealEnv(gym.Env):
             self._last_imu_stamp = None
             self.ticker.start()
             state, fault = self._read()
-            if state is not None:
+            if state is not None and state.is_finite():
                 break
+            fault = fault or "nan"
+            state = None
             self.damp()
             if fault.startswith("stale_state"):
                 raise RuntimeError(f"the robot's state went stale after standing up ({fault})")
@@ -589,14 +591,18 @@ class HoneyBadgerRealEnv(gym.Env):
         """Send one action, wait for the next tick, and read the robot.
 
         :param action: 12 values in [-1, 1] (clipped); NaN, infinite or wrongly shaped raises
-            ValueError and nothing is sent.
+            ValueError: nothing of it is sent, the motors go to damping and the episode ends.
         :return: observation, reward, terminated, truncated (always False: TimeLimit truncates), info.
         :raises RuntimeError: for a transport error (a message that cannot be decoded), after damping.
         """
         entered = time.monotonic()
-        a = self.core.validate_action(action)
         if self._needs_reset:
             raise RuntimeError("the episode has ended; call reset() before step()")
+        try:
+            a = self.core.validate_action(action)
+        except ValueError:  # nothing of it is sent; the robot is not left holding the last target either
+            self.abort_episode("invalid_action")
+            raise
         targets = self.core.joint_targets(a)
         self._send(targets)
         self.core.advance()

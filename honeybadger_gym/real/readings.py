@@ -59,7 +59,9 @@ class JointStateDecoder:
         """:param msg: the JointState.
         :param received: when it arrived (``time.monotonic()``, s).
         :return: the reading.
-        :raises ValueError: naming the missing joints, or a field whose length is not the names'.
+        :raises ValueError: naming the missing joints, or a field whose length is not the names' (but an empty
+            ``effort``: a robot that does not measure its torques; the reading's efforts are then zero, with
+            ``has_effort`` False).
         """
         names = tuple(msg.name)
         if names != self._names:
@@ -68,13 +70,15 @@ class JointStateDecoder:
         n = len(names)
         for field in ("position", "velocity", "effort"):
             size = len(getattr(msg, field))
-            if size != n:
+            if size != n and not (field == "effort" and size == 0):  # ROS: a robot without torque sensing sends none
                 raise ValueError(f"joint_states has {size} {field} values for {n} joint names")
         order = self._order
+        has_effort = len(msg.effort) > 0
         return JointReading(received=received, stamp=stamp_seconds(msg.header.stamp),
                             position=np.asarray(msg.position, dtype=float)[order],
                             velocity=np.asarray(msg.velocity, dtype=float)[order],
-                            effort=np.asarray(msg.effort, dtype=float)[order])
+                            effort=np.asarray(msg.effort, dtype=float)[order] if has_effort else np.zeros(len(order)),
+                            has_effort=has_effort)
 
 
 def imu_reading(msg: Any, received: float) -> ImuReading:

@@ -11,7 +11,9 @@ project's own ``honeybadger_msgs/JointCommand`` (built from ``honeybadger_gym/re
 needed for ``command_mode="pd"`` and for true damping. Without it, damping is sent as position targets that follow
 the measured angles (each one the newest measured pose, refreshed with every damping command, 20 Hz while the env
 waits): the drives then resist motion through their own PD law instead of holding a pose, the nearest a robot that
-takes only position targets comes to damping. The transport warns once when it does this.
+takes only position targets comes to damping. With no fresh, finite reading of every joint it sends nothing: the
+robot's drives must then fall back to damping on their own command time-out (as the HoneyBadger's and the twin's
+do), never hold a stale pose stiffly. The transport warns once when it damps this way.
 """
 
 from __future__ import annotations
@@ -168,6 +170,9 @@ class ROS2Transport(Transport):
             except ValueError as exc:
                 if self.error is None:
                     self.error = str(exc)
+            except Exception as exc:  # noqa: BLE001 - the executor's thread must not die on one message
+                if self.error is None:
+                    self.error = f"{type(exc).__name__} decoding a {type(msg).__name__}: {exc}"
 
         return receive
 
@@ -230,8 +235,14 @@ class ROS2Transport(Transport):
             self._warned_damping = True
             warnings.warn("honeybadger_msgs is not importable, so the ros2 transport cannot send damping (kp = 0): it "
                           "sends position targets at the measured angles instead, which the robot's drives follow "
-                          "compliantly (see honeybadger_gym.real.ros2)", RuntimeWarning, stacklevel=2)
-        self.send_positions(self.damping_position())
+                          "compliantly, and nothing when it has no fresh finite reading of every joint (then the "
+                          "drives' own command time-out must damp; see honeybadger_gym.real.ros2)", RuntimeWarning,
+                          stacklevel=2)
+        latest = self.joints.latest()
+        if latest is None or time.monotonic() - latest.received > C.STALE_STATE_TIMEOUT or not np.isfinite(
+                latest.position).all():
+            return  # a stale or a faulty reading is no pose to hold: never a stiff target at an old angle
+        self.send_positions(np.asarray(latest.position, dtype=float))
 
     def request_reset(self, pose: str = "crouch") -> None:
         """Ask the twin for a reset (std_msgs/String); waits up to ``match_timeout`` for a listener first.

@@ -33,7 +33,9 @@ class JointReading:
     :param stamp: its header stamp (s, the robot's clock).
     :param position: joint angles (rad).
     :param velocity: joint velocities (rad/s).
-    :param effort: joint torques (N m).
+    :param effort: joint torques (N m); zero when the robot sends none.
+    :param has_effort: whether the robot sent its torques (the velocity estimator then tells the standing feet by
+        them; without, by the feet's heights; the energy penalty and the torque trigger read zero).
     """
 
     received: float
@@ -41,6 +43,7 @@ class JointReading:
     position: np.ndarray
     velocity: np.ndarray
     effort: np.ndarray
+    has_effort: bool = True
 
 
 @dataclass(frozen=True)

@@ -308,9 +308,9 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
 
     def set_command(self, vx: float, vy: float = 0.0) -> np.ndarray:
         """Change the velocity command between two steps (live commands: a keyboard, ``/cmd_vel``, a file): the
-        observation's command block and the reward use it from the next step on, for the rest of the episode and the
-        episodes after (TrackX: ``vx`` is v-bar, its target). Clipped to the task's range with a warning the first time
-        (:meth:`~honeybadger_gym.locomotion.LocomotionCore.set_command`).
+        observation's command block and the reward use it from the next step on, until the next reset draws TrackXY's
+        command anew (TrackX: ``vx`` is v-bar, its target, kept across resets). Clipped to the task's range with a
+        warning the first time (:meth:`~honeybadger_gym.locomotion.LocomotionCore.set_command`).
 
         :param vx: forward velocity (m/s, body frame).
         :param vy: leftward velocity (m/s; TrackXY only).

@@ -321,6 +321,21 @@ class CrossQ(OffPolicyAlgorithm):
                                                                                          ("critic", self.critic))})
         self._skipped_updates = int(getattr(self, "_skipped_updates", 0))  # a loaded model keeps its count
 
+    def set_parameters(
+        self, load_path_or_dict: Any, exact_match: bool = True, device: th.device | str = "auto"
+    ) -> None:
+        """SB3's ``set_parameters`` (what ``load`` and fine-tuning call), then the update guard's snapshot of the
+        running statistics is taken anew: a refused update must put back the loaded ones, not the initial ones.
+
+        :param load_path_or_dict: a saved model's path, or the parameters (``get_parameters()``)
+        :param exact_match: every parameter of the model must be given
+        :param device: where to load them
+        """
+        super().set_parameters(load_path_or_dict, exact_match=exact_match, device=device)
+        guard = self.__dict__.get("_guard")
+        if guard is not None:
+            guard.snapshot()
+
     @property
     def skipped_updates(self) -> int:
         """Optimiser steps refused so far because their loss or gradient was not finite (each of the critic's and

@@ -9,8 +9,9 @@ The normalisation layers' running statistics change in the training-mode forward
 A pass whose batch statistics are not finite has a non-finite loss, so a refused step puts its network's running
 statistics back to the last snapshot known to be finite; the snapshots are taken, and checked, every
 :data:`SNAPSHOT_EVERY` updates (a running statistic moves by about 1 % per update, so the snapshot is a few percent
-behind at most), which keeps the per-update cost to the gradient check. A refused step changes nothing else; CrossQ
-counts it (``CrossQ.skipped_updates``).
+behind at most), which keeps the per-update cost to the gradient check. A refused step changes no weight, no
+optimiser moment and no running statistic (the update counters still advance); CrossQ counts it
+(``CrossQ.skipped_updates``).
 """
 
 from __future__ import annotations

@@ -32,6 +32,13 @@ class CommandSource:
     #: observation; a scheduled one (a file, a fixed command) is read once per step, at the step's time
     live = False
 
+    def begin(self, command: tuple[float, float]) -> None:
+        """The run starts under ``command`` (the env's own); a source that steps from the current command (the
+        keyboard) starts there.
+
+        :param command: (v_x, v_y), m/s.
+        """
+
     def command(self, now: float) -> tuple[float, float] | None:
         """The command at a moment.
 
@@ -53,6 +60,8 @@ class FixedCommand(CommandSource):
 
     def __init__(self, vx: float, vy: float = 0.0) -> None:
         self.value = (float(vx), float(vy))
+        if not all(math.isfinite(v) for v in self.value):
+            raise ValueError(f"a command must be two finite numbers, got {self.value}")
 
     def command(self, now: float) -> tuple[float, float]:
         """:param now: seconds since the run started. :return: the fixed command."""
@@ -168,6 +177,14 @@ class KeyboardCommands(CommandSource):
         self._thread = threading.Thread(target=self._read, name="keyboard-commands", daemon=True)
         self._thread.start()
 
+    def begin(self, command: tuple[float, float]) -> None:
+        """Start stepping from the env's own command (a TrackX policy's v-bar, say).
+
+        :param command: (v_x, v_y), m/s.
+        """
+        with self._lock:
+            self.value = (round(float(command[0]), 6), round(float(command[1]), 6))
+
     def press(self, key: str) -> None:
         """Act on one key (what the reading thread does with each; also for scripts and tests).
 
@@ -240,9 +257,11 @@ def make_commands(spec: str | None, transport: Any = None, step: float = 0.1) ->
     parts = spec.split(",")
     if len(parts) == 2:
         try:
-            return FixedCommand(float(parts[0]), float(parts[1]))
+            values = float(parts[0]), float(parts[1])
         except ValueError:
-            pass
+            values = None
+        if values is not None:
+            return FixedCommand(*values)  # (refuses a non-finite one)
     path = Path(spec)
     if path.is_file():
         return FileCommands(path)

@@ -117,6 +117,8 @@ class PolicyPlayer:
         self.realtime = bool(realtime)
         self.show = show if show is not None else (lambda text: print(text, file=sys.stderr, flush=True))
         self._stop = threading.Event()
+        self._in_reset = False
+        self._shutting_down = False
         self.stop_reason = ""
         self.frames: list[np.ndarray] = []
 
@@ -130,9 +132,12 @@ class PolicyPlayer:
         self._stop.set()
 
     def _on_signal(self, signum: int, frame: FrameType | None) -> None:
+        if self._shutting_down:  # damping and closing must not be cut short
+            self.show("stopping: the robot is being damped and the env closed")
+            return
         first = not self._stop.is_set()
         self.request_stop(f"signal {signal.Signals(signum).name}")
-        if not first:  # a second Ctrl-C: now (the robot is damped on the way out)
+        if self._in_reset or not first:  # a stand-up or the operator can take long; a second Ctrl-C means now
             raise KeyboardInterrupt
 
     def run(self) -> dict[str, Any]:
@@ -161,7 +166,11 @@ class PolicyPlayer:
                 file = open(self.record, "w", newline="")  # noqa: SIM115 - closed in finally
                 writer = csv.writer(file)
                 writer.writerow(RECORD_COLUMNS)
+            self._in_reset = True
             obs, _ = self.env.reset(seed=self.seed)
+            self._in_reset = False
+            if self.commands is not None and takes_commands:
+                self.commands.begin(tuple(float(c) for c in inner.core.command))
             start = time.monotonic()
             next_tick = start
             episode_step = 0
@@ -207,14 +216,17 @@ class PolicyPlayer:
                     counts["episodes"] += 1
                     if end:
                         self.show(f"episode {counts['episodes']} ended: {end}")
+                    self._in_reset = True
                     obs, _ = self.env.reset()
+                    self._in_reset = False
                     episode_step = 0
                 elif self.realtime:
                     next_tick += 1.0 / C.CONTROL_FREQUENCY
                     time.sleep(max(0.0, next_tick - time.monotonic()))
         except KeyboardInterrupt:
-            self.request_stop("KeyboardInterrupt")
+            self.request_stop(self.stop_reason or "KeyboardInterrupt")
         finally:
+            self._shutting_down = True
             self._stop.set()  # (the poller's end)
             damp = getattr(inner, "damp", None)
             if callable(damp):

@@ -588,7 +588,7 @@ class OnRobotSession:
         warmup_random = self.warmup_random
         lockstep: bool | None = None if not self.realtime else False
         episode_return, episode_length = 0.0, 0
-        terminated = False
+        terminated, standing = False, True
         obs = self._reset()
         last_return = None
         while counters["steps"] < self.total_steps and not self._stop_requested:
@@ -611,7 +611,9 @@ class OnRobotSession:
                 self._dump_work.append(called - last_return)
             # the transition, as SB3's collect_rollouts stores it (time-limit truncations bootstrap); one that is not
             # finite, or that the env says holds no valid reading, is never learned from, and ends the episode
-            if info.get("observation_valid", True) and _finite_transition(obs, next_obs, reward):
+            standing = not terminated  # (the env's own end: a rejected step at the time limit ends standing)
+            stored = info.get("observation_valid", True) and _finite_transition(obs, next_obs, reward)
+            if stored:
                 done = terminated or truncated
                 stored_info = {"TimeLimit.truncated": truncated and not terminated}
                 if buffer.extra_info_key is not None:  # what command_relabeling recomputes the reward from
@@ -657,7 +659,7 @@ class OnRobotSession:
             if truth is not None:
                 self._episode_true_velocity += float(truth[0])
                 self._episode_true_steps += 1
-            episode_return += float(reward)
+            episode_return += float(reward) if stored else 0.0  # a rejected reward may be NaN
             episode_length += 1
             if steps % self.checkpoint_every == 0:
                 self._writer.request(steps, self._checkpoint_state())
@@ -674,7 +676,7 @@ class OnRobotSession:
                 episode_return, episode_length = 0.0, 0
                 if steps < self.total_steps and not self._stop_requested and lockstep is False:
                     # after a fall the robot lies in damping anyway: every owed update; a standing one only for a lag
-                    self._catch_up(standing=not terminated, lag=0 if terminated else self.catch_up_lag)
+                    self._catch_up(standing=standing, lag=0 if not standing else self.catch_up_lag)
                 if steps < self.total_steps and not self._stop_requested and learner.error is None:
                     obs = self._reset()
                 last_return = None
@@ -684,7 +686,7 @@ class OnRobotSession:
         if lockstep and not self._stop_requested:
             learner.wait_caught_up()
         elif lockstep is False and not self._stop_requested and counters["steps"] >= self.total_steps:
-            self._catch_up(standing=not terminated, lag=0)  # the session is over: every owed update
+            self._catch_up(standing=standing, lag=0)  # the session is over: every owed update
 
     def _catch_up(self, standing: bool, lag: int) -> None:
         """Between two episodes (and at the session's end), let a learner that fell behind do the updates it owes,
