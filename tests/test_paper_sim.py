@@ -218,6 +218,18 @@ def test_evaluation_names_why_an_episode_ended_early(tmp_path, load_benchmark):
     assert ("`HoneyBadger-MaxX-JTP-v0` seed 6, eval v_x after the first second from standing: 1.51 m/s (over the "
             "whole episodes 1.48).") in maxx_report
     assert "| `HoneyBadger-TrackXY-CPG-v0` | 1 | 400 |" in report and " | 0 | 2 | 0 | 0 | " in report
+    assert "The velocity estimate in the evaluation" not in report  # no run estimated its velocity
+    # a run trained on the estimate: its true figures beside the ones the policy saw
+    on_estimate = evaluate_locomotion(_ConstantPolicy([1, -1, 1] * 4), "HoneyBadger-TrackX-CPG-v0", episodes=1,
+                                      env_kwargs={"velocity_source": "estimated", "observation_noise": "robot"})
+    estimate = on_estimate["estimate"]
+    assert abs(estimate["bias"][0]) < 0.05 and estimate["tracking_error"] == pytest.approx(
+        on_estimate["tracking_error"], abs=0.05)
+    (tmp_path / "est").mkdir()
+    est_report = paper_sim.write_report({"HoneyBadger-TrackX-CPG-v0": [run("HoneyBadger-TrackX-CPG-v0", on_estimate,
+                                                                            9)]}, tmp_path / "est").read_text()
+    assert (f"| `HoneyBadger-TrackX-CPG-v0` | 9 | {on_estimate['mean_vx']:.3f} | {estimate['mean_vx']:.3f} | "
+            f"{on_estimate['tracking_error']:.3f} | {estimate['tracking_error']:.3f} |") in est_report
 
 
 def test_checkpoint_evaluations_leave_training_as_it_was(tmp_path, load_benchmark):
