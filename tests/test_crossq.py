@@ -66,9 +66,9 @@ class StopWhenTwiceAbove(BaseCallback):
         return self.streak < 2
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_pendulum_reaches_minus_250_within_6000_steps(seed):
-    """Defaults except learning_rate=1e-3 (sb3_contrib's CrossQ reached -118 at that setting)."""
+def test_pendulum_reaches_minus_250_within_6000_steps(seed=0):
+    """Defaults except learning_rate=1e-3 (sb3_contrib's CrossQ reached -118 at that setting). One seed: the suite
+    keeps its budget; the several-seed figures live in the benchmarks."""
     model = CrossQ("MlpPolicy", "Pendulum-v1", learning_rate=1e-3, seed=seed)
     eval_env = make_vec_env("Pendulum-v1", n_envs=1, seed=100 + seed)
     stop = StopWhenTwiceAbove(-250)

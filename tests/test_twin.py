@@ -311,22 +311,32 @@ def test_killing_the_twin_mid_episode_is_a_clear_error_within_half_a_second(dds_
 
 @pytest.mark.parametrize("command_mode, mode", [("position", "position"), ("pd", "joint_command")])
 def test_a_nan_action_never_reaches_the_twin(dds_domain, command_mode, mode):
+    """A NaN or an infinite action sends nothing of itself: the twin gets damping (not its last target held), the
+    episode ends, and the next reset stands the robot up again."""
     with running_twin(dds_domain, pose="stand") as _:
         client = Client(dds_domain)
-        env = make_real(dds_domain, "HoneyBadger-Real-TrackX-JTP-v0", command_mode=command_mode)
+        env = make_real(dds_domain, "HoneyBadger-Real-TrackX-JTP-v0", command_mode=command_mode,
+                        stand_up_duration=0.5, settle_duration=0.1)
         try:
-            env.reset(seed=0)
-            for i in range(40):
-                action = np.zeros(C.NUM_JOINTS)
-                if i % 4 == 1:
-                    action[i % C.NUM_JOINTS] = np.nan if i % 8 == 1 else np.inf
-                    with pytest.raises(ValueError, match="NaN or infinite"):
-                        env.step(action)
-                else:
-                    _, _, terminated, _, info = env.step(action)
+            for bad in (np.nan, np.inf):
+                env.reset(seed=0)
+                for _ in range(10):
+                    _, _, terminated, _, info = env.step(np.zeros(C.NUM_JOINTS))
                     assert not terminated, info
+                assert client.status()["mode"] == mode
+                action = np.zeros(C.NUM_JOINTS)
+                action[3] = bad
+                with pytest.raises(ValueError, match="NaN or infinite"):
+                    env.step(action)
+                deadline = time.monotonic() + 0.5
+                while client.mode() != "joint_command" and time.monotonic() < deadline:
+                    time.sleep(0.01)
+                assert client.mode() == "joint_command"  # the damping command (kp 0), not the last target held
+            env.reset(seed=1)
+            for _ in range(20):
+                env.step(np.zeros(C.NUM_JOINTS))
             status = client.status()
-            assert status["rejected_commands"] == 0, status
+            assert status["rejected_commands"] == 0, status  # nothing non-finite ever reached it
             assert status["mode"] == mode
             assert client.height() == pytest.approx(STANDING_HEIGHT, abs=0.015)
         finally:
