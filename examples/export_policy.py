@@ -14,27 +14,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import gymnasium as gym
-import numpy as np
-
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from sb3_crossq_loco import CrossQ
-from sb3_crossq_loco.export import export_policy
-from sb3_crossq_loco.onrobot.play import load_policy
-
-
-def observations(model: CrossQ, env_id: str, n: int = 256, seed: int = 0) -> np.ndarray:
-    """Observations of the env under the model's own deterministic policy (what the robot will show it)."""
-    env = gym.make(env_id)
-    obs, _ = env.reset(seed=seed)
-    seen = []
-    for _ in range(n):
-        seen.append(obs)
-        obs, _, terminated, truncated, _ = env.step(model.predict(obs, deterministic=True)[0])
-        if terminated or truncated:
-            obs, _ = env.reset()
-    env.close()
-    return np.array(seen, dtype=np.float32)
+from sb3_crossq_loco.export import check_export, export_policy
 
 
 def main() -> None:
@@ -47,11 +29,7 @@ def main() -> None:
     model = CrossQ.load(args.model, device="cpu")
     export_policy(model, args.out, args.env.replace("-Real-", "-"), fmt="onnx" if args.out.suffix == ".onnx"
                   else "torchscript", source=args.model)
-    predict, _, _ = load_policy(args.out)
-    obs = observations(model, args.env.replace("-Real-", "-"))
-    exported = np.stack([predict(o) for o in obs])
-    reference = model.predict(obs, deterministic=True)[0]
-    error = float(np.abs(exported - reference).max())
+    error = check_export(model, args.out, args.env)
     print(f"exported {args.out}; largest action difference to model.predict: {error:.2e}")
     if error > 1e-5:
         raise SystemExit(f"the exported policy differs from the PyTorch one by {error:.2e}")

@@ -10,8 +10,9 @@ mode (its normalisation layers' running statistics), the tanh squashing, the act
 clipped. The file carries the env id, the env keywords the policy was trained with (an on-robot session's, from the
 ``session.json`` beside its zip; else the config entry's; or ``--env-kwargs``), the observation's layout (each block's
 slice and scale) and the action bounds (:data:`~sb3_crossq_loco.onnx_policy.METADATA_KEYS`);
-``python -m sb3_crossq_loco.onrobot play --model policy.onnx`` reads them. The env id is taken from the zip's name
-when it holds one (an on-robot session's final model does).
+``python -m sb3_crossq_loco.onrobot play --model policy.onnx`` reads them. The export is checked on 256 observations
+of the env under the model's own policy (:func:`check_export`): it fails if an action differs from ``model.predict``
+by more than 1e-5. The env id is taken from the zip's name when it holds one (an on-robot session's final model does).
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ import torch as th
 import honeybadger_gym
 from sb3_crossq_loco.onnx_policy import METADATA_KEYS
 
-__all__ = ["FORMATS", "export_policy", "main", "observation_layout"]
+__all__ = ["FORMATS", "check_export", "export_policy", "main", "observation_layout", "observations_of"]
 
 #: The formats :func:`export_policy` writes.
 FORMATS = ("onnx", "torchscript")
@@ -124,6 +125,44 @@ def export_policy(model: Any, path: str | Path, env_id: str, env_kwargs: dict[st
     return path
 
 
+def observations_of(model: Any, env_id: str, n: int = 256, seed: int = 0) -> np.ndarray:
+    """Observations of an env under a model's own deterministic policy: what the robot will show the policy.
+
+    :param model: the trained model.
+    :param env_id: the env (a real-robot id: its simulated twin).
+    :param n: how many.
+    :param seed: the first reset's seed.
+    :return: float32 array ``(n, obs_dim)``.
+    """
+    env = gym.make(env_id.replace("-Real-", "-"))
+    obs, _ = env.reset(seed=seed)
+    seen = []
+    for _ in range(n):
+        seen.append(obs)
+        obs, _, terminated, truncated, _ = env.step(model.predict(obs, deterministic=True)[0])
+        if terminated or truncated:
+            obs, _ = env.reset()
+    env.close()
+    return np.array(seen, dtype=np.float32)
+
+
+def check_export(model: Any, path: str | Path, env_id: str, n: int = 256) -> float:
+    """How far an exported policy's actions are from ``model.predict(obs, deterministic=True)``.
+
+    :param model: the model it was exported from.
+    :param path: the ``.onnx`` or ``.pt`` file.
+    :param env_id: the env whose observations it is checked on (:func:`observations_of`).
+    :param n: how many observations.
+    :return: the largest absolute difference of an action's component.
+    """
+    from sb3_crossq_loco.onrobot.play import load_policy
+
+    predict, _, _ = load_policy(path)
+    obs = observations_of(model, env_id, n)
+    exported = np.stack([predict(o) for o in obs])
+    return float(np.abs(exported - model.predict(obs, deterministic=True)[0]).max())
+
+
 def _version() -> str:
     from sb3_crossq_loco import __version__
 
@@ -176,9 +215,13 @@ def main(argv: list[str] | None = None) -> None:
         model = CrossQ.load(args.model, device="cpu")
         out = args.out or args.model.with_suffix(".onnx" if args.format == "onnx" else ".pt")
         export_policy(model, out, env_id, env_kwargs, args.format, source=str(args.model))
+        difference = check_export(model, out, env_id)
     except (ValueError, FileNotFoundError, KeyError) as error:
         raise SystemExit(f"error: {error}") from error
-    print(f"wrote {out} ({args.format}, {env_id})")
+    print(f"wrote {out} ({args.format}, {env_id}); largest action difference to model.predict over 256 "
+          f"observations: {difference:.1e}")
+    if difference > 1e-5:
+        raise SystemExit(f"error: the exported policy differs from the model by {difference:.1e}")
 
 
 if __name__ == "__main__":

@@ -26,7 +26,7 @@ import honeybadger_gym  # noqa: F401
 from honeybadger_gym import constants as C
 from honeybadger_gym import rewards
 from sb3_crossq_loco import CrossQ
-from sb3_crossq_loco.export import export_policy
+from sb3_crossq_loco.export import check_export, export_policy, observations_of
 from sb3_crossq_loco.onnx_policy import OnnxPolicy
 from sb3_crossq_loco.onrobot.commands import CmdVelCommands, FileCommands, KeyboardCommands, make_commands
 from sb3_crossq_loco.onrobot.play import RECORD_COLUMNS, PolicyPlayer
@@ -47,19 +47,6 @@ def trained(tmp_path_factory):
         onnx_path = export_policy(model, out / f"{env_id}.onnx", env_id, {"reward_scale": 10.0}, source="test")
         models[env_id] = (model, onnx_path)
     return models
-
-
-def recorded_observations(model, env_id, n=200):
-    env = gym.make(env_id)
-    obs, _ = env.reset(seed=5)
-    seen = []
-    for _ in range(n):
-        seen.append(obs)
-        obs, _, terminated, truncated, _ = env.step(model.predict(obs, deterministic=True)[0])
-        if terminated or truncated:
-            obs, _ = env.reset()
-    env.close()
-    return np.array(seen, dtype=np.float32)
 
 
 # ------------------------------------------------------------------------------------------------ set_command
@@ -152,7 +139,7 @@ def test_a_silent_cmd_vel_means_zero():
 @pytest.mark.parametrize("env_id", ["HoneyBadger-TrackXY-CPG-v0", "HoneyBadger-TrackX-JTP-v0"])
 def test_the_onnx_policy_acts_as_model_predict(trained, env_id):
     model, path = trained[env_id]
-    obs = recorded_observations(model, env_id)
+    obs = observations_of(model, env_id, 200, seed=5)
     policy = OnnxPolicy(path)
     reference = model.predict(obs, deterministic=True)[0]
     np.testing.assert_allclose(policy.predict(obs), reference, atol=1e-5)  # a batch
@@ -178,7 +165,7 @@ def test_torchscript_export_acts_the_same(trained, tmp_path):
     path = export_policy(model, tmp_path / "p.pt", "HoneyBadger-TrackX-JTP-v0", fmt="torchscript")
     extra = {"metadata.json": ""}
     module = torch.jit.load(str(path), _extra_files=extra)
-    obs = recorded_observations(model, "HoneyBadger-TrackX-JTP-v0", 50)
+    obs = observations_of(model, "HoneyBadger-TrackX-JTP-v0", 50)
     with torch.no_grad():
         np.testing.assert_allclose(module(torch.as_tensor(obs)).numpy(), model.predict(obs, deterministic=True)[0],
                                    atol=1e-5)
@@ -193,6 +180,7 @@ def test_the_export_command_line(tmp_path, trained):
     model.save(zip_path)
     main([str(zip_path), "--format", "onnx"])
     policy = OnnxPolicy(zip_path.with_suffix(".onnx"))
+    assert check_export(model, zip_path.with_suffix(".onnx"), "HoneyBadger-TrackX-JTP-v0", 20) < 1e-5
     assert policy.env_id == "HoneyBadger-Real-TrackX-JTP-v0" and policy.env_kwargs["reward_scale"] == 10
     anonymous = tmp_path / "policy.zip"
     model.save(anonymous)
