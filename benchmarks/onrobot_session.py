@@ -12,7 +12,8 @@ and 50,000 of TrackXY-CPG (``crossq_relabel.yml``). Then the learned policy is m
 
 Each run is written to ``<out>/<env>_s<seed>.json``, and ``<out>/onrobot_results.md`` reports them all against the
 goals: TrackX's true velocity in its band (0.45 to 1.0 m/s), |truth - estimate| of the mean forward velocity at most
-0.05 m/s, TrackXY-CPG's true tracking error at most 0.15 m/s. ``--report-only`` rewrites the report from the runs.
+0.05 m/s, TrackXY-CPG's true tracking error at most 0.15 m/s; ``<out>/onrobot_results.png`` draws each session's
+training episodes (true and estimated forward velocity). ``--report-only`` rewrites both from the runs.
 
 Without ``--paper`` (the timing): one session of ``--steps`` (1,000) with ``--learning-starts`` (200) against the twin
 (``--target twin``) or the simulator paced at 40 Hz (``--target sim``), its figures printed as JSON.
@@ -199,6 +200,42 @@ def report(out: Path) -> str:
     return text
 
 
+def plot(out: Path) -> Path | None:
+    """Each session's training episodes, true and estimated forward velocity, drawn to ``out/onrobot_results.png``.
+
+    :param out: the folder of the run files.
+    :return: the figure's path, or None without run files.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = [json.loads(p.read_text()) for p in sorted(out.glob("HoneyBadger-Real-*_s*.json"))]
+    if not runs:
+        return None
+    names = [name for name in SESSIONS if any(run["session"] == name for run in runs)]
+    fig, axes = plt.subplots(1, len(names), figsize=(5 * len(names), 3.6), squeeze=False)
+    for ax, name in zip(axes[0], names):
+        for run in (r for r in runs if r["session"] == name):
+            velocities = np.asarray(run["training_velocity_by_episode"], dtype=float).reshape(-1, 2)
+            episodes = np.arange(1, len(velocities) + 1)
+            line, = ax.plot(episodes, velocities[:, 1], lw=1.4, label=f"seed {run['seed']}: true")
+            ax.plot(episodes, velocities[:, 0], lw=1.0, ls="--", color=line.get_color(), label="estimate")
+        if name.startswith("TrackX-"):
+            ax.axhspan(*TRACK_X_BAND, color="tab:green", alpha=0.1, label="TrackX band")
+        ax.set_title(f"{name} against the twin")
+        ax.set_xlabel("training episode")
+        ax.set_ylabel("mean forward velocity (m/s)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    path = out / "onrobot_results.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def timing(args: argparse.Namespace) -> None:
     """One session's timing figures, printed as JSON."""
     from sb3_crossq_loco.onrobot import OnRobotSession
@@ -240,6 +277,7 @@ def main() -> None:
     os.environ.setdefault("CYCLONEDDS_URI", (C.ASSETS_DIR / "cyclonedds-loopback.xml").as_uri())  # before any DDS
     if args.report_only:
         print(report(args.out))
+        plot(args.out)
         return
     if not args.paper:
         timing(args)
@@ -252,6 +290,7 @@ def main() -> None:
                   f"UTD {run['utd']:.3f}, {run['falls']} falls; twin true v_x {twin['true_mean_velocity'][0]:.3f} "
                   f"(estimate {twin['estimated_mean_velocity'][0]:.3f}); goals {run['goals']}", flush=True)
     print(report(args.out))
+    plot(args.out)
 
 
 if __name__ == "__main__":
