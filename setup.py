@@ -57,7 +57,8 @@ setup(
     extras_require={
         "ros2": ROS2,
         "onnx": ONNX,
-        # the tests drive the "ros2" transport (rclpy) and a plain rclpy robot, and run exported ONNX policies
-        "tests": ["pytest>=7", "ruff>=0.4", *ROS2, *ONNX],
+        # the tests drive the "ros2" transport (rclpy) and a plain rclpy robot, and run exported ONNX policies;
+        # pytest-xdist runs the tests that hold no wall-clock loop on two workers
+        "tests": ["pytest>=7", "pytest-xdist>=3", "ruff>=0.4", *ROS2, *ONNX],
     },
 )

@@ -14,6 +14,9 @@ os.environ["CYCLONEDDS_URI"] = (
 os.environ["FASTDDS_DEFAULT_PROFILES_FILE"] = str(
     Path(__file__).resolve().parent.parent / "honeybadger_gym" / "assets" / "fastdds-loopback.xml")
 os.environ.pop("ROS_DOMAIN_ID", None)  # each test names its domain; test_ros2.py sets this one itself
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # `pytest -n 2` on a 2-core machine: one torch / OpenMP thread per worker (and its subprocesses), not two each
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import gymnasium as gym  # noqa: E402
 import numpy as np
@@ -46,14 +49,17 @@ def load_benchmark():
     return _load
 
 
-# A fresh DDS domain per test, from a random start per session, so parallel sessions rarely meet.
-_DOMAIN_IDS = itertools.count(random.SystemRandom().randrange(100, 200))
+# A fresh DDS domain per test, from a random start per session, so parallel sessions rarely meet. Under
+# pytest-xdist each worker draws from a slice of its own, so two workers never share a domain.
+_WORKER = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw") or 0)
+_DOMAIN_SLICE = 131 // max(1, int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")))
+_DOMAIN_IDS = itertools.count(random.SystemRandom().randrange(_DOMAIN_SLICE))
 
 
 @pytest.fixture
 def dds_domain():
-    """A DDS domain id no other test of this session uses (100 .. 230)."""
-    return 100 + (next(_DOMAIN_IDS) - 100) % 131
+    """A DDS domain id no other test of this session (or of another xdist worker) uses (100 .. 230)."""
+    return 100 + _WORKER * _DOMAIN_SLICE + next(_DOMAIN_IDS) % _DOMAIN_SLICE
 
 
 @pytest.fixture
