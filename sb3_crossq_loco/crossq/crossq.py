@@ -524,8 +524,11 @@ class CrossQ(OffPolicyAlgorithm):
         self._n_critic_stats = 0
         self._n_actor_stats = 0
 
-    def _record_train_stats(self) -> None:
-        """Write the means of the losses accumulated since the last call to the logger (one device sync)."""
+    def _record_train_stats(self, reset: bool = True) -> None:
+        """Write the means of the losses accumulated since the last dump to the logger (one device sync).
+
+        :param reset: Start new sums afterwards (at a dump); ``False`` after a ``train()`` call
+        """
         if self._critic_stats is not None:
             critic_loss, ent_coef = (self._critic_stats / self._n_critic_stats).tolist()
             self.logger.record("train/ent_coef", ent_coef)
@@ -537,7 +540,8 @@ class CrossQ(OffPolicyAlgorithm):
                 self.logger.record("train/ent_coef_loss", ent_coef_loss)
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/skipped_updates", self.skipped_updates)
-        self._reset_stats()
+        if reset:
+            self._reset_stats()
 
     def dump_logs(self) -> None:
         """Write the training statistics (means since the last dump), then SB3's rollout statistics."""
@@ -601,6 +605,8 @@ class CrossQ(OffPolicyAlgorithm):
         :param gradient_steps: Number of updates
         :param batch_size: Minibatch size
         """
+        if self._critic_stats is not None and "train/critic_loss" not in self.logger.name_to_value:
+            self._reset_stats()  # someone else dumped the logger (an EvalCallback, a user): new means from here
         optimizers = [self.actor.optimizer, self.critic.optimizer]
         if self.ent_coef_optimizer is not None:
             optimizers.append(self.ent_coef_optimizer)
@@ -609,6 +615,11 @@ class CrossQ(OffPolicyAlgorithm):
             self._n_updates += 1
             batch = self._sample_batch(batch_size)
             self._update(*batch, update_actor=self._n_updates % self.policy_delay == 0)
+        # SB3's logging contract: after each train() the logger holds the current losses, so every dump writes them,
+        # whoever calls it. The means since the last dump cost one sync, which is free on the CPU; on an
+        # accelerator the sync waits for the queued updates, so there they are written only at CrossQ's own dump.
+        if self.device.type == "cpu":
+            self._record_train_stats(reset=False)
 
     def _critic_loss(
         self,
