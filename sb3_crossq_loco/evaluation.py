@@ -110,10 +110,10 @@ def evaluate_locomotion(
 
         - ``mean_vx``, ``mean_vy``, ``max_vx`` (m/s) over every step, ``steady_vx`` (m/s, after the start-up; None
           if no episode lasted longer);
-        - ``tracking_error``: the mean per-step |v_xy - command| (m/s; None for MaxX), ``steady_tracking_error``:
-          the same after the start-up, ``mean_velocity_error``: the mean over episodes of |mean v_xy after the
-          start-up - command| (both None for MaxX, or if no episode outlasted the start-up);
-        - ``yaw_drift_deg``: the mean |total heading change| of an episode, unwrapped (:func:`turned`); None if the
+        - ``tracking_error``: the mean per-step ``|v_xy - command|`` (m/s; None for MaxX), ``steady_tracking_error``:
+          the same after the start-up, ``mean_velocity_error``: the mean over episodes of ``|mean v_xy after the
+          start-up - command|`` (both None for MaxX, or if no episode outlasted the start-up);
+        - ``yaw_drift_deg``: the mean ``|total heading change|`` of an episode, unwrapped (:func:`turned`); None if the
           env's ``info`` has no ``heading``, as the real robot's;
         - ``lateral_drift``: without ``commands``, the mean sideways displacement per metre walked along the start
           heading (episodes that walked more than 0.1 m; None without ``info["position"]`` and ``heading``);

@@ -107,8 +107,8 @@ class HoneyBadgerRealEnv(gym.Env):
     :param track_xy_reward: TrackXY's task term: ``"paper"`` (r_track-xy, the default) or ``"release"`` (the
         released experiments' 1 - ||v - command|| / 0.5, clipped to [0, 1]:
         :func:`~honeybadger_gym.rewards.track_xy_error`).
-    :param yaw_rate_window: 0 (the paper's): r_yaw charges each step's |omega_z|; above 0 (s, not the
-        paper's): the |mean omega_z| of the episode's last ``yaw_rate_window`` seconds, as in the sim env.
+    :param yaw_rate_window: 0 (the paper's): r_yaw charges each step's ``|omega_z|``; above 0 (s, not the
+        paper's): the ``|mean omega_z|`` of the episode's last ``yaw_rate_window`` seconds, as in the sim env.
     :param action_gain: the action is multiplied by this and clipped to [-1, 1] before the controller
         sees it (1, the default: the released experiments'; see
         :class:`~honeybadger_gym.locomotion.LocomotionCore`).
@@ -343,8 +343,10 @@ class HoneyBadgerRealEnv(gym.Env):
         return imus, joints
 
     def sensor_rates(self) -> dict[str, float | None]:
-        """:return: each sensor stream's readings per second over the last
-        :data:`~honeybadger_gym.constants.SENSOR_RATE_WINDOW` (None until it has been watched that long).
+        """Each sensor stream's readings per second.
+
+        :return: the rates over the last :data:`~honeybadger_gym.constants.SENSOR_RATE_WINDOW`, by stream (None
+            until it has been watched that long)
         """
         now = time.monotonic()
         return {name: rate.rate(now) for name, rate in self._rates.items()}

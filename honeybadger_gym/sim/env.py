@@ -119,8 +119,8 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
     :param track_xy_reward: TrackXY's task term: ``"paper"`` (r_track-xy, the default) or ``"release"`` (the
         released experiments' 1 - ||v - command|| / 0.5, clipped to [0, 1]:
         :func:`~honeybadger_gym.rewards.track_xy_error`).
-    :param yaw_rate_window: 0 (the paper's): r_yaw charges each step's |omega_z|; above 0 (s, not the
-        paper's): the |mean omega_z| of the episode's last ``yaw_rate_window`` seconds (see
+    :param yaw_rate_window: 0 (the paper's): r_yaw charges each step's ``|omega_z|``; above 0 (s, not the
+        paper's): the ``|mean omega_z|`` of the episode's last ``yaw_rate_window`` seconds (see
         :class:`~honeybadger_gym.locomotion.LocomotionCore`).
     :param action_gain: the action is multiplied by this and clipped to [-1, 1] before the controller
         sees it (1, the default: the released experiments'; see
