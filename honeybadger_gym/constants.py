@@ -188,9 +188,8 @@ CPG_FOOT_HEIGHT: Final = 0.15
 #: +-(0.05, 0.045, 0.03) m at the feet, smaller still.
 CPG_OFFSET_BOUND: Final = (0.12, 0.03, 0.02)
 #: CPG: the offset box of the omnidirectional task (TrackXY), m. Our choice: walking sideways needs a
-#: stride across, so y is twice the forward tasks'. Until 2026-12-16 it was 0.10 (y near x); over 4
-#: seeds 0.06 halved the falls in training (median 65 against 122, fewer in every seed) at the same
-#: tracking error (median 0.30 against 0.34; results/sim_results.md): sideways offsets topple the trot.
+#: stride across, so y is twice the forward tasks'; a wider y box toppled the trot more often at the
+#: same tracking error (the docs' research log).
 CPG_OFFSET_BOUND_OMNI: Final = (0.12, 0.06, 0.02)
 #: CPG with ``cpg_offset_space="joint"``: the released experiments' joint-space offset bound per leg (j0, j1, j2),
 #: rad, added after the IK (every task).
@@ -233,8 +232,8 @@ STARTUP_STEPS: Final = int(round(1.0 * CONTROL_FREQUENCY))
 #: Omnidirectional curriculum (appendix): bins per half circle, and the fraction of the target
 #: velocity an episode must reach to open the next bin. "Reaches" is read as: the velocity along the
 #: command, averaged over a sliding window of CURRICULUM_WINDOW_S (1 s, four to five gait cycles, so
-#: that the trot's own speed ripple does not count), gets to the fraction at some point of the episode.
-#: (Until 2026-12-16 the whole episode's mean had to, start-up included: the bins hardly opened.)
+#: that the trot's own speed ripple does not count), gets to the fraction at some point of the episode
+#: (the whole episode's mean, start-up included, hardly ever opens a bin).
 CURRICULUM_BINS_PER_HALF: Final = 4
 CURRICULUM_SUCCESS_FRACTION: Final = 0.95
 CURRICULUM_WINDOW_S: Final = 1.0

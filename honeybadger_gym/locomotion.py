@@ -405,7 +405,7 @@ class LocomotionCore:
         it (the controller, the previous action of the observation, the action rate). 1 (the default, the released
         experiments'): the controller's box (JTP's +-phi) is reached at |a| = 1. Above 1 (ours; "offsets ...
         clipped to a maximum deviation phi" in the paper's words): it is reached at |a| = 1 / gain, where a
-        tanh-squashed policy's mean can get to (results/sim_results.md, "Found on 2026-12-18, afternoon").
+        tanh-squashed policy's mean can get to (the docs' research log, MaxX-JTP).
 
     The attribute ``mirror`` holds the observation's and the action's left-right mirror (:class:`MirrorMaps`);
     ``relabeling`` how a TrackXY step reads under another command (:class:`CommandRelabeling`; None for the

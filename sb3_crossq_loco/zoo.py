@@ -373,7 +373,7 @@ def _env_kwargs_over_config(argv: list[str]) -> list[str]:
     ``--eval-env-kwargs`` is given, the evaluation env gets the same keywords without the curriculum
     (``curriculum:False``: commands from the task's whole range); rl_zoo3 alone gives it none of the config's. That
     env is the one of ``--eval-freq`` and also the one ``-optimize`` scores its trials on, so those scores are in the
-    training's reward scale (studies from before 2026-12-18 scored at the envs' default scale: start a new one).
+    training's reward scale.
     ``-params env_kwargs:"dict(...)"`` (rl_zoo3's hyperparameter override) replaces the entry's keywords for training
     as in plain rl_zoo3; the evaluation env then gets those.
 

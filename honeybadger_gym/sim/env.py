@@ -99,7 +99,7 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         ``"joint"`` (the released experiments' variant: they are added to the IK's joint targets).
     :param cpg_phase_observation: how the CPG's clock is observed: ``"phase"`` (both pairs' normalised phases
         in [0, 1), each jumping from 1 to 0 once a cycle) or ``"sin_cos"`` (sin and cos of pair A's phase
-        angle, smooth over the cycle; tried on 2026-12-16, not adopted: results/sim_results.md).
+        angle, smooth over the cycle; tried, not adopted).
     :param action_delay_range: (min, max) action delay (s); each episode draws a whole number of
         substeps uniformly in it.
     :param observation_noise: ``"none"`` or ``"robot"`` (Gaussian noise with the robot's sensor

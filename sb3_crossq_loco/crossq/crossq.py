@@ -33,59 +33,43 @@ __all__ = ["CrossQ"]
 
 class CrossQ(OffPolicyAlgorithm):
     """CrossQ: Batch Normalization in Deep Reinforcement Learning for Greater Sample Efficiency and Simplicity
-    (Bhatt et al., ICLR 2024), https://openreview.net/forum?id=PczQtTsTIX (arXiv:1902.05605).
+    (Bhatt et al., ICLR 2024), https://openreview.net/forum?id=PczQtTsTIX.
 
-    SAC-style maximum-entropy actor-critic WITHOUT target networks: the critics carry batch (re)normalisation
-    layers whose statistics are taken over ONE joint forward pass of the concatenated batch of current
-    ``(o, a)`` and next ``(o', a' ~ pi(o'))`` pairs; the TD target uses the (detached) second half of that pass.
-    Adam with beta1 = 0.5, automatic entropy tuning, delayed actor updates. The running statistics are used for
-    acting and for the actor loss (critic in evaluation mode there); the batch statistics for the critic update.
+    SAC-style maximum-entropy actor-critic without target networks: the critics carry batch (re)normalisation
+    layers whose statistics are taken over one joint forward pass of the current ``(o, a)`` and next
+    ``(o', a' ~ pi(o'))`` pairs; the TD target uses the (detached) second half of that pass. Adam with
+    beta1 = 0.5, automatic entropy tuning, the actor and the temperature updated every ``policy_delay`` critic
+    updates. Acting and the actor loss use the running statistics; the critic update the batch's.
 
-    A drop-in replacement of ``sb3_contrib.CrossQ``: every constructor argument and policy keyword of it is
-    accepted with the same meaning; only some *defaults* differ (they are the on-robot settings of "Gait in Eight",
-    Bohlinger et al.): ``learning_rate=5e-3``, ``batch_size=128``, ``learning_starts=1000``, 256x256 actor AND
-    critic (sb3_contrib: 1024x1024 critic). ``policy_delay=3`` as sb3_contrib (the paper's release used 1; with 3
-    the actor is updated every third step, which is cheaper). Configured with the same network structure and given
-    the same weights and batch, one update equals sb3_contrib's to float32 round-off (``tests/test_crossq_parity.py``).
-
-    Why it is faster (same arithmetic): the critic ensemble is one batched network (``baddbmm`` over stacked
-    weights); the critic and the actor updates are written out by hand (:mod:`sb3_crossq_loco.crossq.fused`:
-    normalisation folded into the linear layers, fewer passes over memory, no autograd graph in the actor update,
-    only the action's gradient through the critics); parameters live in one flat buffer per network stepped by one
-    fused Adam kernel; replay samples are gathered with one ``index_select`` from a preallocated tensor; no
-    ``.item()`` device syncs per step (losses are averaged lazily and logged at dump time); acting calls the actor
-    directly under ``torch.inference_mode``.
-    Measured (``benchmarks/crossq_speed.py``: ``HoneyBadger-TrackX-JTP-v0``, 256x256, batch 128, lr 5e-3,
-    policy_delay 3, UTD 1; learning phase only; against sb3_contrib in the same process), 2026-12-16 on a 2-core
-    AMD EPYC, with the updates compiled (``use_compile``): 4.7 ms per env step with 2 torch threads (3.34x
-    sb3_contrib's env steps per second) and 6.3 ms with 1 thread (2.59x), within the 25 ms per step a 40 Hz loop
-    allows on one core; eagerly 6.4 ms (2.47x) and 7.7 ms (2.12x). Details: ``benchmarks/CROSSQ_RESULTS.md``.
-
-    Logged values: ``train/critic_loss``, ``train/ent_coef`` (means over the updates since the last log dump),
-    ``train/actor_loss``, ``train/ent_coef_loss`` (means over the actor updates since the last dump),
-    ``train/n_updates``, ``train/learning_rate``.
+    A drop-in replacement of ``sb3_contrib.CrossQ``: every argument and policy keyword means the same, and one
+    update equals sb3-contrib's to float32 round-off for the same networks, weights and batch. The defaults are the
+    on-robot settings of "Gait in Eight" (Bohlinger et al.): ``learning_rate=5e-3``, ``batch_size=128``,
+    ``learning_starts=1000``, 256 x 256 actor and critics. The updates are written out by hand
+    (:mod:`sb3_crossq_loco.crossq.fused`) and compiled for long runs, which makes them several times faster than
+    sb3-contrib's on a CPU (the docs' speed page). After each :meth:`train` the logger holds ``train/critic_loss``,
+    ``train/ent_coef``, ``train/actor_loss`` and ``train/ent_coef_loss`` (means since the last dump, whoever
+    dumped), ``train/n_updates`` and ``train/learning_rate``; on an accelerator the losses are written at
+    :meth:`dump_logs` only, sparing a device sync per update.
 
     :param policy: The policy model to use (``"MlpPolicy"``, ``"MultiInputPolicy"`` or a :class:`CrossQPolicy`
         subclass)
     :param env: The environment to learn from (if registered in Gym, can be str)
-    :param learning_rate: Adam learning rate of actor, critic and entropy coefficient (default ``5e-3``); can be a
-        function of the remaining progress (from 1 to 0)
+    :param learning_rate: Adam learning rate of actor, critic and entropy coefficient; can be a function of the
+        remaining progress (from 1 to 0)
     :param buffer_size: Size of the replay buffer, in transitions
     :param learning_starts: Number of env steps with uniformly random actions before learning starts
-        (default ``1000``)
-    :param batch_size: Minibatch size of each gradient update (default ``128``; >= 2 with normalisation layers)
+    :param batch_size: Minibatch size of each gradient update (at least 2 with normalisation layers)
     :param gamma: Discount factor
     :param train_freq: Update the model every ``train_freq`` steps, or a tuple like ``(5, "step")`` or
-        ``(2, "episode")``; with ``gradient_steps=1`` the update-to-data ratio is ``1 / train_freq``
+        ``(2, "episode")``
     :param gradient_steps: Gradient steps after each rollout (``-1``: as many as env steps in the rollout)
-    :param action_noise: Additional action noise (None by default)
+    :param action_noise: Additional action noise
     :param replay_buffer_class: Replay buffer class; ``None`` selects :class:`TensorReplayBuffer` for flat ``Box``
-        observations (fast path), SB3's buffers otherwise
+        observations, SB3's buffers otherwise
     :param replay_buffer_kwargs: Keyword arguments of the replay buffer
-    :param optimize_memory_usage: SB3's memory-efficient replay buffer variant (disables the fast sampling path)
-    :param n_steps: n-step returns (uses SB3's ``NStepReplayBuffer`` when > 1)
-    :param ent_coef: Entropy coefficient; ``"auto"`` learns it (initial value 1.0), ``"auto_0.1"`` learns it from
-        0.1, a float fixes it
+    :param optimize_memory_usage: SB3's memory-efficient replay buffer variant
+    :param n_steps: n-step returns (SB3's ``NStepReplayBuffer`` when above 1)
+    :param ent_coef: Entropy coefficient; ``"auto"`` learns it from 1.0, ``"auto_0.1"`` from 0.1, a float fixes it
     :param target_entropy: Target entropy of the automatic tuning, ``"auto"`` = ``-dim(A)``
     :param policy_delay: Update the actor (and entropy coefficient) every ``policy_delay`` critic updates
     :param use_sde: Use generalized State Dependent Exploration
@@ -93,66 +77,29 @@ class CrossQ(OffPolicyAlgorithm):
     :param use_sde_at_warmup: Use gSDE instead of uniform sampling before learning starts
     :param stats_window_size: Window size (episodes) of the rollout statistics
     :param tensorboard_log: Log location for tensorboard (if None, no logging)
-    :param policy_kwargs: Keywords of the policy, see :class:`CrossQPolicy`: ``net_arch`` (default ``[256, 256]``
-        for actor and critic), ``activation_fn``, ``n_critics`` (2), ``batch_norm`` (True),
-        ``batch_norm_momentum`` (0.01), ``batch_norm_eps`` (1e-3), ``renorm_warmup_steps`` (100_000, in updates),
-        ``norm`` (``"batch_renorm"`` or ``"batch_norm"``), ``actor_batch_norm`` (None: as ``batch_norm``),
-        ``renorm_rmax`` (3), ``renorm_dmax`` (5), ``optimizer_class``, ``optimizer_kwargs`` (None: Adam
-        ``betas=(0.5, 0.999)``, fused), ``features_extractor_class``, ``share_features_extractor`` ...
+    :param policy_kwargs: Keywords of the policy (:class:`CrossQPolicy`): ``net_arch``, ``activation_fn``,
+        ``n_critics``, ``batch_norm``, ``batch_norm_momentum``, ``batch_norm_eps``, ``renorm_warmup_steps``,
+        ``norm`` (``"batch_renorm"`` or ``"batch_norm"``), ``optimizer_class``, ``optimizer_kwargs``, ...
     :param verbose: Verbosity level: 0 none, 1 info, 2 debug
     :param seed: Seed for the pseudo random generators
     :param device: Device (cpu, cuda, ...); ``"auto"`` uses the GPU if available
     :param _init_setup_model: Whether or not to build the network at the creation of the instance
-    :param n_threads: If given, ``torch.set_num_threads(n_threads)`` at construction (a process-wide setting);
-        ``None`` leaves the torch default
-    :param use_compile: Run the updates through ``torch.compile`` (inductor): the hand-written critic and actor
-        updates where they apply (see ``use_fused_critic``, ``use_fused_actor``: about a quarter less time per update
-        on a 2-core CPU, benchmarks/CROSSQ_RESULTS.md), else the autograd losses with their backward. ``"auto"``
-        (default) compiles at the first :meth:`learn` call that will do at least ``COMPILE_AUTO_MIN_UPDATES``
-        (10,000) updates, where the compilation (20 to 25 s on a 2-core CPU the first time, 4 to 7 s once torch's
-        on-disk cache holds it) pays; until then, shorter runs and direct :meth:`train` calls stay eager (once
-        compiled, a model stays compiled). ``True`` compiles from the first update, ``False`` never. If compilation
-        fails (no C++ compiler), the model warns and goes on eagerly (a saved and loaded model tries again). Models
-        share dynamo's compiled graphs of the hand-written updates up to its ``recompile_limit`` of shapes; a model
-        that meets it compiles copies of the update functions of its own (the autograd losses always do: dynamo
-        compiles those per model anyway). The random draws are made eagerly either way, so compiled and eager runs
-        differ only by float round-off. Not used with gSDE.
-    :param use_fused_critic: Update the critic with the hand-written forward and backward of
-        :mod:`sb3_crossq_loco.crossq.fused` (normalisation folded into the linear layers, about a quarter fewer
-        passes over memory) when the critic allows it (normalisation layers, ReLU, vector observations) and no
-        subclass's own ``_critic_loss`` is in use; same arithmetic as the autograd path to float round-off; what
-        ``use_compile`` compiles when it applies. ``False`` always uses autograd.
-    :param use_fused_actor: Update the actor with the hand-written forward and backward of
-        :mod:`sb3_crossq_loco.crossq.fused` (no autograd graph; the critics' running statistics folded into their
-        linear layers) when the actor and the critic allow it (normalisation layers, ReLU, vector observations, no
-        gSDE) and no subclass's own ``_actor_loss`` is in use (what ``use_compile`` then compiles); same arithmetic
-        as the autograd path to float round-off (at the lower log-std clamp, closer to the exact gradient than float32
-        autograd: :mod:`sb3_crossq_loco.crossq.fused`). ``False`` always uses autograd.
+    :param n_threads: If given, ``torch.set_num_threads(n_threads)`` at construction (process-wide)
+    :param use_compile: Compile the updates with ``torch.compile``: ``"auto"`` at the first :meth:`learn` call of at
+        least ``COMPILE_AUTO_MIN_UPDATES`` updates, where the compilation pays; ``True`` from the first update;
+        ``False`` never. Without a C++ compiler the model warns and goes on eagerly.
+    :param use_fused_critic: Update the critic with the hand-written forward and backward where the critic allows
+        it (normalisation layers, ReLU, vector observations); ``False`` always uses autograd
+    :param use_fused_actor: The same for the actor (no gSDE either)
     :param mirror_augmentation: Mirror each transition of a replay batch with probability 1/2 (observation, action
-        and next observation; the reward and the episode end stay): symmetric data augmentation for an env whose
-        dynamics and reward are mirror-symmetric, so that what the robot learns turning left it knows turning
-        right. The env must have a ``mirror_maps`` attribute (read through ``VecEnv.get_attr``; the HoneyBadger
-        envs have one, :class:`honeybadger_gym.locomotion.MirrorMaps`) with ``observation_perm``,
-        ``observation_sign``, ``action_perm`` and ``action_sign``: the mirror of ``x`` is ``sign * x[perm]``.
-        The maps are saved with the model. Needs flat ``Box`` observations and no ``VecNormalize`` (its running
-        mean is not mirror-symmetric). Default ``False`` (the paper's CrossQ).
-    :param symmetric_actor: Make the actor mirror-equivariant, ``pi(M o) = M pi(o)`` exactly
-        (:meth:`sb3_crossq_loco.crossq.policies.Actor.set_mirror`: the average of the network's answer for ``o`` and
-        the mirror of its answer for ``M o``), with the env's ``mirror_maps`` as for ``mirror_augmentation``, which it
-        may be combined with. The policy then has no side to prefer: a turn one way is as likely as the same turn the
-        other way. About twice the actor's cost per update, and the hand-written actor update does not apply (the
-        autograd one does). Not with gSDE. Default ``False`` (the paper's CrossQ).
-    :param command_relabeling: Fraction in [0, 1] of each replay batch's transitions that get a new velocity command
-        (hindsight relabelling): the command drawn from the task's own range, written into the observation and the
-        next observation, and the reward recomputed for it; exact for a command-conditioned task whose motion does
-        not depend on the command. The env must have a ``command_relabeling`` attribute that is not None (the
-        HoneyBadger TrackXY envs: :class:`honeybadger_gym.locomotion.CommandRelabeling`) with ``INFO_KEY`` (the step
-        info's key of the ``STORED_SIZE`` figures the reward is recomputed from, stored with each transition),
-        ``command_index``,
-        ``command_obs_scale``, ``commands(uniform)`` and ``rewards(stored, commands)``; it is saved with the model.
-        Applied before ``mirror_augmentation``. Needs flat ``Box`` observations, no ``VecNormalize``, ``n_steps=1``
-        and the default replay buffer. With the omnidirectional curriculum the new commands still come from the whole
-        task range, not the curriculum's open bins. Default 0 (the paper's CrossQ).
+        and next observation), by the env's ``mirror_maps`` (signed permutations, saved with the model); for envs
+        whose dynamics and reward are mirror-symmetric. Not with ``VecNormalize``. Off in the paper's CrossQ.
+    :param symmetric_actor: Make the actor mirror-equivariant, ``pi(M o) = M pi(o)`` exactly, with the same maps
+        (which must be involutions). Off in the paper's CrossQ.
+    :param command_relabeling: Share in [0, 1] of each replay batch that gets a new velocity command drawn from the
+        task's range, written into both observations, with the reward recomputed for it (the env's
+        ``command_relabeling`` attribute says how). Needs flat ``Box`` observations, no ``VecNormalize``,
+        ``n_steps=1`` and the default buffer. 0 in the paper's CrossQ.
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
