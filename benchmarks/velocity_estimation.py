@@ -5,7 +5,7 @@ bias there is a bias of the task: TrackX tracks the wrong speed, MaxX is paid fo
 measures the estimate, in the sim envs with ``velocity_source="shadow"`` (the estimator runs beside the true
 velocity, on readings with the robot's noise; the gait is not changed by it), on:
 
-- open-loop gaits (the families of ``benchmarks/open_loop_gait.py``): JTP trots at about 0, 0.25, 0.5, 0.75, 1.0 and
+- open-loop gaits (the families of :mod:`honeybadger_gym.gaits`): JTP trots at about 0, 0.25, 0.5, 0.75, 1.0 and
   1.5 m/s and standing; CPG trots from 0 to 0.9 m/s (the CPG's top speed); a sideways and a diagonal gait of each;
 - trained policies (``--models DIR``: ``<env id>_s<seed>.zip`` files, e.g. from ``paper_sim.py --models DIR``), each
   in its env: TrackX and MaxX one episode each, TrackXY in the 8 compass directions at 0.5 m/s.
@@ -22,7 +22,6 @@ The goal: |bias| <= 0.05 m/s and RMS <= 0.10 m/s up to 1.0 m/s, |bias| <= 0.10 m
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import math
 import time
@@ -34,17 +33,14 @@ import numpy as np
 
 import honeybadger_gym  # noqa: F401
 from honeybadger_gym import constants as C
+from honeybadger_gym import gaits
 from sb3_crossq_loco.evaluation import compass
-
-_spec = importlib.util.spec_from_file_location("open_loop_gait", Path(__file__).resolve().parent / "open_loop_gait.py")
-open_loop_gait = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(open_loop_gait)
 
 #: The estimators compared: keywords of VelocityEstimator.
 ESTIMATORS = {"default": {}, "former": {"contact": "height", "rolling": False, "gate": None, "acceleration_noise": 2.0}}
 
 #: The JTP 5 Hz trot (1.7 m/s), from which the forward JTP gaits are scaled, and the sideways and diagonal gaits,
-#: from the reward- and speed-scored searches of open_loop_gait.py (its parameter names).
+#: from the reward- and speed-scored searches of ``studies/open_loop_gait.py`` (its parameter names).
 _JTP_FAST = {"f": 5.0, "a1": 1.427, "a2": 2.5, "phi": 0.433, "b1": 0.048, "b2": -0.022, "a0": 0.024, "p0": 0.1}
 _JTP_SIDE = {"f": 4.011, "a1": 0.0, "a2": 0.76, "phi": -1.455, "b1": 0.311, "b2": -0.086, "a0": 1.758, "p0": -1.858}
 _JTP_DIAG = {"f": 4.693, "a1": 0.474, "a2": 1.065, "phi": 1.439, "b1": -0.129, "b2": -0.068, "a0": 1.338, "p0": 0.867}
@@ -133,7 +129,7 @@ def run(env_id: str, act: Any, seed: int, seconds: float, command: tuple[float, 
 
 def open_loop_actor(family: str, params: dict[str, float] | None) -> Any:
     """The action of an open-loop gait at control step k (the zero action for None)."""
-    names = open_loop_gait.FAMILIES[family]["names"]
+    names = gaits.FAMILIES[family]["names"]
     values = None if params is None else [params[n] for n in names]
 
     def act(env: gym.Env, obs: np.ndarray, k: int) -> np.ndarray:
@@ -141,9 +137,9 @@ def open_loop_actor(family: str, params: dict[str, float] | None) -> Any:
             return np.zeros(C.NUM_JOINTS)
         inner = env.unwrapped
         if family == "jtp":
-            return open_loop_gait.jtp_action(values, k * inner.control_dt)
+            return gaits.jtp_action(values, k * inner.control_dt)
         controller = inner.core.controller
-        return open_loop_gait.cpg_action(values, controller.cpg.leg_phases, controller.offset_space)
+        return gaits.cpg_action(values, controller.cpg.leg_phases, controller.offset_space)
 
     return act
 

@@ -1,7 +1,7 @@
 """The project's rl_zoo3 hyperparameter files (``zoo_configs/<algo>.yml``), read the way rl_zoo3 reads them.
 
 One reader for every place that trains from them: the on-robot sessions, ``benchmarks/paper_sim.py``,
-``benchmarks/open_loop_gait.py`` and ``examples/compare_algorithms.py``. An entry splits into the algorithm's
+``studies/open_loop_gait.py`` and ``examples/compare_algorithms.py``. An entry splits into the algorithm's
 constructor keywords, the env's keywords and the training length::
 
     from sb3_crossq_loco.configs import load_hyperparams

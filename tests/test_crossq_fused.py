@@ -5,7 +5,7 @@ import warnings
 import numpy as np
 import pytest
 import torch as th
-from conftest import SpacesOnly, fixed_batches
+from helpers import SpacesOnly, fixed_batches
 from stable_baselines3.common.logger import Logger
 
 from sb3_crossq_loco import CrossQ

@@ -5,7 +5,7 @@ import csv
 import numpy as np
 import pytest
 import torch as th
-from conftest import SpacesOnly, fixed_batches
+from helpers import SpacesOnly, fixed_batches
 from stable_baselines3.common.callbacks import EvalCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import Logger, configure

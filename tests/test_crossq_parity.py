@@ -3,7 +3,7 @@
 import pytest
 import sb3_contrib
 import torch as th
-from conftest import SpacesOnly, fixed_batches
+from helpers import SpacesOnly, fixed_batches
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 

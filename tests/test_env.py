@@ -9,8 +9,8 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
-from conftest import stand
 from gymnasium.utils.env_checker import check_env as gym_check_env
+from helpers import stand
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from stable_baselines3.common.vec_env import SubprocVecEnv
 

@@ -13,7 +13,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from conftest import sigkill_mid_run_and_resume
+from helpers import sigkill_mid_run_and_resume
 
 import honeybadger_gym  # noqa: F401
 from sb3_crossq_loco import CrossQ

@@ -4,7 +4,7 @@
 import json
 
 import pytest
-from conftest import sigkill_mid_run_and_resume
+from helpers import sigkill_mid_run_and_resume
 
 from honeybadger_gym import twin
 from sb3_crossq_loco.onrobot import CheckpointManager, OnRobotSession

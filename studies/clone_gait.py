@@ -13,8 +13,8 @@ trot's action, so that the clone also sees states just off the trot; the label i
 With ``--dagger N``, N rounds follow in which the clone drives and every state it visits is labelled with the
 trot's action at that time of the episode; the clone is then retrained on everything recorded.
 
-    python benchmarks/clone_gait.py                       # the 5 Hz MaxX-JTP trot of results/sim_results.md
-    python benchmarks/clone_gait.py --gait '{"f": 4.0, "a1": 1.5, "a2": 2.0, "phi": 0.3, "b1": 0, "b2": 0,
+    python -m studies.clone_gait                       # the 5 Hz MaxX-JTP trot of results/sim_results.md
+    python -m studies.clone_gait --gait '{"f": 4.0, "a1": 1.5, "a2": 2.0, "phi": 0.3, "b1": 0, "b2": 0,
                                              "a0": 0, "p0": 0}'
 """
 
@@ -22,10 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
-from collections.abc import Callable, Sequence
-from pathlib import Path
-from typing import Any
+from collections.abc import Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -33,62 +30,9 @@ import torch as th
 
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from honeybadger_gym import constants as C
+from honeybadger_gym.gaits import jtp_action
 from sb3_crossq_loco.configs import json_keywords, load_hyperparams
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from open_loop_gait import FAMILIES, jtp_action  # noqa: E402
-
-#: The fastest MaxX-JTP trot found at 5 Hz (``open_loop_gait.py --fix f=5.0``, search seed 1; results/sim_results.md,
-#: "Found on 2026-12-18, midday").
-FAST_TROT: dict[str, float] = {"f": 5.0, "a1": 1.427, "a2": 2.5, "phi": 0.433, "b1": 0.048, "b2": -0.022,
-                               "a0": 0.024, "p0": 0.1}
-
-Policy = Callable[[np.ndarray, int], np.ndarray]
-
-
-def gait_params(gait: dict[str, float]) -> list[float]:
-    """The JTP family's parameters in ``open_loop_gait.FAMILIES["jtp"]`` order.
-
-    :param gait: the parameters by name (all eight).
-    :return: their values, in order.
-    :raises ValueError: a name missing or unknown.
-    """
-    names = FAMILIES["jtp"]["names"]
-    if set(gait) != set(names):
-        raise ValueError(f"a JTP gait needs exactly the parameters {', '.join(names)}; got {', '.join(gait)}")
-    return [float(gait[name]) for name in names]
-
-
-def episode(env: gym.Env, policy: Policy, params: Sequence[float] | None, seed: int,
-            perturb: float = 0.0, noise: float = 0.0, rng: np.random.Generator | None = None) -> dict[str, Any]:
-    """One episode driven by ``policy``, each step labelled with the open-loop trot's action at that time.
-
-    :param env: the env (wrapped as ``gym.make`` gives it, so its time limit ends the episode).
-    :param policy: ``(observation, step) -> action``.
-    :param params: the trot the labels come from; None: no labels (``labels`` is empty).
-    :param seed: the reset's seed.
-    :param perturb: the share of steps whose action gets Gaussian noise (recording only).
-    :param noise: that noise's standard deviation, in units of the action box.
-    :param rng: the noise's generator (needed when ``perturb`` > 0).
-    :return: ``observations`` and ``labels`` (arrays), ``vx`` (each step's forward velocity), ``fell``.
-    """
-    obs, _ = env.reset(seed=seed)
-    dt = env.unwrapped.control_dt
-    observations, labels, vx, fell, k = [], [], [], False, 0
-    while True:
-        action = policy(obs, k)
-        if perturb and rng is not None and rng.random() < perturb:
-            action = np.clip(action + noise * rng.standard_normal(action.shape), -1.0, 1.0)
-        observations.append(obs)
-        if params is not None:
-            labels.append(jtp_action(params, k * dt))
-        obs, _, terminated, truncated, info = env.step(action)
-        vx.append(float(info["velocity"][0]))
-        k += 1
-        if terminated or truncated:
-            fell = bool(info.get("fell"))
-            break
-    return {"observations": np.array(observations), "labels": np.array(labels), "vx": np.array(vx), "fell": fell}
+from studies.common import FAST_TROT, episode, gait_params, summary
 
 
 def make_mlp(n_obs: int, n_act: int, hidden: Sequence[int] = (256, 256)) -> th.nn.Sequential:
@@ -131,20 +75,6 @@ def fit(net: th.nn.Module, observations: np.ndarray, labels: np.ndarray, updates
         optimiser.step()
     with th.no_grad():
         return float(th.nn.functional.mse_loss(net(x), y))
-
-
-def summary(runs: Sequence[dict[str, Any]], startup_steps: int) -> dict[str, Any]:
-    """Speed figures of evaluation episodes.
-
-    :param runs: :func:`episode` results.
-    :param startup_steps: the steps of the start from standing that the steady speed leaves out.
-    :return: each episode's whole-episode mean v_x (``whole``, as ``paper_sim.py``'s eval mean v_x), steady mean
-        (``steady``), their medians and the falls.
-    """
-    whole = [float(r["vx"].mean()) for r in runs]
-    steady = [float(r["vx"][startup_steps:].mean()) if len(r["vx"]) > startup_steps else 0.0 for r in runs]
-    return {"whole": whole, "steady": steady, "whole_median": float(np.median(whole)),
-            "steady_median": float(np.median(steady)), "falls": int(sum(r["fell"] for r in runs))}
 
 
 def main() -> None:

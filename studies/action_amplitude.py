@@ -4,20 +4,19 @@ A tanh-squashed policy's deterministic action, tanh(mean), reaches the action bo
 infinity, so a policy that has learnt a bang-bang trot may still stop short of the edge. This script measures what
 that costs, in the evaluation's env (the config's env keywords, the default reset noise and random action delays):
 
-- the open-loop trot (``clone_gait.FAST_TROT`` by default) with its actions clipped to +-L, for each limit L;
+- the open-loop trot (``studies.common.FAST_TROT`` by default) with its actions clipped to +-L, for each limit L;
 - each trained model given, with its deterministic action a sent as clip(g a, -1, 1), for each gain g (g = 1 is
   the model as trained; g > 1 moves its bang-bang actions out to the edge and leaves its small ones nearly alone).
 
 Each figure is the median over the episodes of the whole-episode mean forward velocity (``paper_sim.py``'s eval
 mean v_x), with the share of j1 and j2 actions at the box's edge (|a| >= 0.99) and the falls.
 
-    python benchmarks/action_amplitude.py --models logs/MaxX-JTP_s6.zip --png amplitude.png
+    python -m studies.action_amplitude --models logs/MaxX-JTP_s6.zip --png amplitude.png
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -28,11 +27,9 @@ import torch as th
 
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from honeybadger_gym.constants import STARTUP_STEPS
+from honeybadger_gym.gaits import jtp_action
 from sb3_crossq_loco.configs import json_keywords, load_hyperparams
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from clone_gait import FAST_TROT, episode, gait_params, summary  # noqa: E402
-from open_loop_gait import jtp_action  # noqa: E402
+from studies.common import FAST_TROT, episode, gait_params, summary
 
 Policy = Callable[[np.ndarray, int], np.ndarray]
 

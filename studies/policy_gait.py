@@ -12,8 +12,8 @@ with ``--command VX VY`` (m/s, body frame; required for TrackXY, refused by the 
 curriculum left out as in ``paper_sim.py``'s evaluation.
 
     python benchmarks/paper_sim.py --envs HoneyBadger-MaxX-JTP-v0 --seeds 6 --models models
-    python benchmarks/policy_gait.py models/HoneyBadger-MaxX-JTP-v0_s6.zip --env HoneyBadger-MaxX-JTP-v0 --png gait.png
-    python benchmarks/policy_gait.py models/HoneyBadger-TrackXY-CPG-v0_s0.zip --env HoneyBadger-TrackXY-CPG-v0 \
+    python -m studies.policy_gait models/HoneyBadger-MaxX-JTP-v0_s6.zip --env HoneyBadger-MaxX-JTP-v0 --png gait.png
+    python -m studies.policy_gait models/HoneyBadger-TrackXY-CPG-v0_s0.zip --env HoneyBadger-TrackXY-CPG-v0 \
         --command 0 0.5 --path-png path.png
 """
 

@@ -1,4 +1,4 @@
-"""benchmarks/tracking_breakdown.py: a walked velocity split along and across its command, and the CLI's refusals."""
+"""studies/tracking_breakdown.py: a walked velocity split along and across its command, and the CLI's refusals."""
 
 import math
 import sys
@@ -9,8 +9,8 @@ import pytest
 from sb3_crossq_loco.evaluation import COMPASS_DIRECTIONS, compass
 
 
-def test_a_velocity_splits_along_and_across_the_command(load_benchmark):
-    tb = load_benchmark("tracking_breakdown")
+def test_a_velocity_splits_along_and_across_the_command(load_study):
+    tb = load_study("tracking_breakdown")
     assert tb.command_split((0.0, 0.5), (0.1, 0.3)) == pytest.approx((0.3, -0.1))  # v_x is to the right of "left"
     assert tb.command_split((0.5, 0.0), (0.4, 0.2)) == pytest.approx((0.4, 0.2))
     diagonal = compass(0.5)[1]
@@ -21,8 +21,8 @@ def test_a_velocity_splits_along_and_across_the_command(load_benchmark):
         tb.command_split((0.0, 0.0), (0.1, 0.0))
 
 
-def test_a_model_is_named_after_its_env_and_seed(load_benchmark, tmp_path, monkeypatch, capsys):
-    tb = load_benchmark("tracking_breakdown")
+def test_a_model_is_named_after_its_env_and_seed(load_study, tmp_path, monkeypatch, capsys):
+    tb = load_study("tracking_breakdown")
     assert tb.model_name(Path("out/HoneyBadger-TrackXY-CPG-v0_s12.zip")) == ("HoneyBadger-TrackXY-CPG-v0", 12)
     with pytest.raises(ValueError, match="<env>_s<seed>.zip"):
         tb.model_name(Path("best_model.zip"))
@@ -38,8 +38,8 @@ def test_a_model_is_named_after_its_env_and_seed(load_benchmark, tmp_path, monke
         assert message in capsys.readouterr().err
 
 
-def test_the_speed_plot_draws_every_direction_and_skips_an_episode_that_ended(load_benchmark, tmp_path):
-    tb = load_benchmark("tracking_breakdown")
+def test_the_speed_plot_draws_every_direction_and_skips_an_episode_that_ended(load_study, tmp_path):
+    tb = load_study("tracking_breakdown")
     results = []
     for speed in (0.2, 0.5):
         per_command = [{"along": min(speed, 0.35), "across": 0.0} for _ in COMPASS_DIRECTIONS]

@@ -12,8 +12,8 @@ part along the command and the part across it:
 ``--png`` draws the speed walked along the command against the speed commanded, one line per direction, over the
 paper's r_track full-reward band (the commanded speed to twice it).
 
-    python benchmarks/tracking_breakdown.py models/HoneyBadger-TrackXY-CPG-v0_s0.zip --config crossq_symmetric
-    python benchmarks/tracking_breakdown.py models/*TrackXY-CPG*.zip --speeds 0.1 0.2 0.3 0.4 0.5 --png speeds.png
+    python -m studies.tracking_breakdown models/HoneyBadger-TrackXY-CPG-v0_s0.zip --config crossq_symmetric
+    python -m studies.tracking_breakdown models/*TrackXY-CPG*.zip --speeds 0.1 0.2 0.3 0.4 0.5 --png speeds.png
 
 The model's env and seed are read from its file name, ``<env>_s<seed>.zip`` (``paper_sim.py --models``).
 """

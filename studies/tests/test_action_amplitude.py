@@ -1,4 +1,4 @@
-"""benchmarks/action_amplitude.py: the trot held inside the box, a policy stretched, and what is measured of them."""
+"""studies/action_amplitude.py: the trot held inside the box, a policy stretched, and what is measured of them."""
 
 import sys
 
@@ -10,8 +10,8 @@ import honeybadger_gym  # noqa: F401
 
 
 @pytest.fixture(scope="module")
-def amplitude(load_benchmark):
-    return load_benchmark("action_amplitude")
+def amplitude(load_study):
+    return load_study("action_amplitude")
 
 
 def test_the_trot_is_clipped_and_a_policy_stretched(amplitude):

@@ -1,4 +1,4 @@
-"""benchmarks/policy_gait.py: the gait figures of known action sequences, and the command line on a saved model."""
+"""studies/policy_gait.py: the gait figures of known action sequences, and the command line on a saved model."""
 
 import subprocess
 import sys
@@ -7,12 +7,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "policy_gait.py"
+ROOT = Path(__file__).resolve().parents[2]
+STUDY = [sys.executable, "-m", "studies.policy_gait"]  # as the docs run it, from the checkout
 
 
 @pytest.fixture(scope="module")
-def gait(load_benchmark):
-    return load_benchmark("policy_gait")
+def gait(load_study):
+    return load_study("policy_gait")
 
 
 def test_a_clipped_5_hz_trot_reads_as_5_hz_at_8_steps_with_its_edges_counted(gait):
@@ -44,7 +45,8 @@ def test_the_frequency_is_the_strongest_one_and_none_for_a_held_pose(gait):
 def test_a_mirrored_trot_is_told_from_a_bound_and_from_a_turn(gait):
     """Two legs' worth of (j0, j1): the mirror swaps the legs and flips j0. A trot whose second half-cycle mirrors
     its first (period 8) is found at lag 4 with nothing left over; a bound is its own mirror; a biased trot is
-    neither."""
+    neither.
+    """
     perm, sign = np.array([2, 3, 0, 1]), np.array([-1.0, 1.0, -1.0, 1.0])
     half = np.random.default_rng(0).uniform(-1, 1, (4, 4))
     cycle = np.concatenate([half, half[:, perm] * sign])  # a(t + 4) = M a(t), and M M = 1: period 8
@@ -77,7 +79,7 @@ def test_command_line_reads_a_saved_model(tmp_path):
     config = tmp_path / "mine.yml"
     config.write_text(yaml.safe_dump({env_id: {"env_kwargs": {**load_hyperparams(env_id)[1],
                                                               "max_episode_steps": 120}}}))
-    result = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / "model.zip"), "--env", env_id,
+    result = subprocess.run(cwd=ROOT, args=[*STUDY, str(tmp_path / "model.zip"), "--env", env_id,
                              "--seeds", "3", "--png", str(png), "--env-kwargs", '{"observation_noise": "robot"}',
                              "--path-png", str(tmp_path / "path.png"), "--config", str(config)],
                             capture_output=True, text=True, timeout=300)
@@ -87,20 +89,21 @@ def test_command_line_reads_a_saved_model(tmp_path):
     assert "yaw drift" in result.stdout and "a(t + k) = M a(t) closest at k = " in result.stdout
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (tmp_path / "path.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    missing = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / "none.zip")], capture_output=True,
+    missing = subprocess.run(cwd=ROOT, args=[*STUDY, str(tmp_path / "none.zip")], capture_output=True,
                              text=True, timeout=120)
     assert missing.returncode == 2 and "no model file at" in missing.stderr
-    not_json = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / "model.zip"), "--env-kwargs", "{noise}"],
+    not_json = subprocess.run(cwd=ROOT, args=[*STUDY, str(tmp_path / "model.zip"), "--env-kwargs", "{noise}"],
                               capture_output=True, text=True, timeout=120)
     assert not_json.returncode == 2 and "argument --env-kwargs: not JSON" in not_json.stderr
-    no_config = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / "model.zip"), "--config", "crossq_nosuch"],
+    no_config = subprocess.run(cwd=ROOT, args=[*STUDY, str(tmp_path / "model.zip"), "--config", "crossq_nosuch"],
                                capture_output=True, text=True, timeout=120)
     assert no_config.returncode == 2 and "--config crossq_nosuch: config file" in no_config.stderr
 
 
 def test_a_trackxy_model_walks_the_command_given_and_each_task_refuses_the_wrong_use(tmp_path):
     """TrackXY runs at ``--command`` (the training's curriculum left out), and needs one; the forward tasks refuse
-    one."""
+    one.
+    """
     import gymnasium as gym
 
     import honeybadger_gym  # noqa: F401
@@ -109,14 +112,14 @@ def test_a_trackxy_model_walks_the_command_given_and_each_task_refuses_the_wrong
     env_id = "HoneyBadger-TrackXY-JTP-v0"  # its config trains with the curriculum
     model = CrossQ("MlpPolicy", gym.make(env_id), seed=0)
     model.save(tmp_path / "model.zip")
-    result = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / "model.zip"), "--env", env_id,
+    result = subprocess.run(cwd=ROOT, args=[*STUDY, str(tmp_path / "model.zip"), "--env", env_id,
                              "--seeds", "4", "--command", "0", "-0.5"], capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "for the command (+0.00, -0.50)" in result.stdout and "fr_j0=" in result.stdout
-    no_command = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / "model.zip"), "--env", env_id],
+    no_command = subprocess.run(cwd=ROOT, args=[*STUDY, str(tmp_path / "model.zip"), "--env", env_id],
                                 capture_output=True, text=True, timeout=120)
     assert no_command.returncode == 2 and "give it with --command VX VY" in no_command.stderr
-    forward = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / "model.zip"), "--env",
+    forward = subprocess.run(cwd=ROOT, args=[*STUDY, str(tmp_path / "model.zip"), "--env",
                               "HoneyBadger-TrackX-JTP-v0", "--command", "0.5", "0"], capture_output=True, text=True,
                              timeout=120)
     assert forward.returncode == 2 and "takes no command" in forward.stderr

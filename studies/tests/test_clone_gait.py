@@ -1,4 +1,4 @@
-"""benchmarks/clone_gait.py: the recording labels each step with the trot's action, and the clone learns it."""
+"""studies/clone_gait.py: the recording labels each step with the trot's action, and the clone learns it."""
 
 import re
 import sys
@@ -12,8 +12,8 @@ import honeybadger_gym  # noqa: F401
 
 
 @pytest.fixture(scope="module")
-def clone(load_benchmark):
-    return load_benchmark("clone_gait")
+def clone(load_study):
+    return load_study("clone_gait")
 
 
 @pytest.fixture
