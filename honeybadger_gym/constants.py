@@ -352,3 +352,63 @@ ONROBOT_KEEP_CHECKPOINTS: Final = 3
 #: steps at UTD 1) are owed.
 ONROBOT_CATCH_UP_LIMIT: Final = 60.0
 ONROBOT_CATCH_UP_LAG: Final = 40
+
+# ------------------------------------------------------------------------------------- domain randomisation
+#: Domain randomisation of the sim env (``domain_randomization=``), the released experiments' presets: uniform
+#: ranges (min, max), drawn at each reset from the env's seeded generator. Keys:
+#:
+#: - ``friction``: tangential friction of the ground and the feet (one draw for both);
+#: - ``torsional_friction_ground`` / ``torsional_friction_feet``; ``rolling_friction`` (ground and feet, one draw);
+#: - ``contact_stiffness`` / ``contact_damping``: MuJoCo's direct ``solref`` (-stiffness, -damping) of the ground and
+#:   the feet;
+#: - ``gravity`` (m/s^2); ``added_mass``: kg on the trunk, its inertia scaled with it; ``com_shift``: m on each axis
+#:   of the trunk's centre of mass; ``foot_radius`` (m);
+#: - ``joint_damping``, ``joint_armature``, ``joint_stiffness``, ``joint_frictionloss``: one draw each, every joint;
+#: - ``motor_strength`` (a factor on the drives' torque and its limit), ``kp_factor``, ``kd_factor``: one draw each,
+#:   times a per-motor ``motor_asymmetry`` factor drawn for each of the three;
+#: - ``joint_offset``: rad per motor, the encoder's calibration error (the drive holds and the observation reads
+#:   the measured angle, the true one plus the offset);
+#: - ``push_velocity``: m/s on each axis of the trunk's velocity, pushed at random times (a push per
+#:   ``push_interval`` s on average); a push adds the draw with probability 1/2, else sets the velocity to the
+#:   draw times ``push_factor``. ``push_interval`` and ``push_factor`` are numbers, not ranges.
+#:
+#: "hard" widens the drives' factors, the offsets and the pushes; the rest is as "default". The paper's runs used
+#: none. ``push_interval`` is ours (the facts give the pushes' size, not their rate).
+DOMAIN_RANDOMIZATION: Final = {
+    "default": {
+        "friction": (0.8, 1.2),
+        "torsional_friction_ground": (0.003, 0.007),
+        "torsional_friction_feet": (0.018, 0.022),
+        "rolling_friction": (8e-5, 1.2e-4),
+        "contact_stiffness": (900.0, 1100.0),
+        "contact_damping": (72.0, 88.0),
+        "gravity": (9.51, 10.11),
+        "added_mass": (-1.0, 1.0),
+        "com_shift": (-0.003, 0.003),
+        "foot_radius": (0.019, 0.021),
+        "joint_damping": (0.0, 0.2),
+        "joint_armature": (0.008, 0.02),
+        "joint_stiffness": (0.0, 0.2),
+        "joint_frictionloss": (0.0, 0.4),
+        "motor_strength": (0.9, 1.1),
+        "kp_factor": (0.9, 1.1),
+        "kd_factor": (0.9, 1.1),
+        "motor_asymmetry": (0.98, 1.02),
+        "joint_offset": (-0.01, 0.01),
+        "push_velocity": (-0.3, 0.3),
+        "push_factor": 1.1,
+        "push_interval": 4.0,
+    },
+}
+DOMAIN_RANDOMIZATION["hard"] = {
+    **DOMAIN_RANDOMIZATION["default"],
+    "motor_strength": (0.5, 1.5),
+    "kp_factor": (0.5, 1.5),
+    "kd_factor": (0.5, 1.5),
+    "motor_asymmetry": (0.95, 1.05),
+    "joint_offset": (-0.05, 0.05),
+    "push_velocity": (-1.0, 1.0),
+    "push_factor": 1.5,
+}
+#: The keys of a randomisation that are numbers, not (min, max) ranges.
+DOMAIN_RANDOMIZATION_SCALARS: Final = ("push_factor", "push_interval")

@@ -29,6 +29,7 @@ from honeybadger_gym.locomotion import (
     make_controller,
     rotate_to_body,
 )
+from honeybadger_gym.sim.randomization import DomainRandomization
 from honeybadger_gym.tasks import Task
 from honeybadger_gym.validation import check_number, check_vector
 
@@ -134,6 +135,12 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         its limit) ends the episode.
     :param joint_limit_margin: the safety margin to the joint limits (rad).
     :param reset_noise_scale: uniform noise on the initial joint angles (rad).
+    :param domain_randomization: None (the default: the nominal model, bit for bit), a preset (``"default"``,
+        ``"hard"``: the released experiments') or a dict of ranges, keys as
+        :data:`~honeybadger_gym.constants.DOMAIN_RANDOMIZATION` (those left out stay nominal). Each reset draws the
+        episode's figures from the env's generator, shown in ``reset()``'s ``info["domain_randomization"]``; pushes
+        during the episode are in the step's ``info["push"]`` (m/s, world frame; None without one). An unknown key or
+        a range with min above max is a ``ValueError``.
     :param xml_file: the scene MJCF (default: the shipped ``scene.xml``).
     :param render_mode: None, ``"rgb_array"`` or ``"human"`` (needs a GL context; set ``MUJOCO_GL=egl``
         for offscreen rendering).
@@ -183,6 +190,7 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         terminate_on_safety: bool = True,
         joint_limit_margin: float = C.JOINT_LIMIT_MARGIN,
         reset_noise_scale: float = 0.01,
+        domain_randomization: str | Mapping[str, Any] | None = None,
         xml_file: str | None = None,
         render_mode: str | None = None,
         width: int = 640,
@@ -244,6 +252,9 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         m.actuator_forcelimited[:] = 1
         m.actuator_forcerange[:] = (-self.torque_limit, self.torque_limit)
         self.data = mujoco.MjData(m)
+        self.randomization = None if domain_randomization is None else DomainRandomization(
+            m, domain_randomization, self.kp, self.kd, self.torque_limit)
+        self._joint_offset: np.ndarray | None = None
         # MuJoCo checks qpos, qvel and qacc for NaN, inf and huge values at every step and resets the
         # data when it meets one, counting a warning: these counters are the physics-error signal.
         self._instability = [self.data.warning[w] for w in (
@@ -337,8 +348,9 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         w, x, y, z = raw[3:7].tolist()
         vx, vy, vz = raw[at["velocity"]].tolist()  # the trunk's world-frame velocity
         contacts = raw[at["contacts"]] > 0.0
+        joint_pos = raw[7:19] if self._joint_offset is None else raw[7:19] + self._joint_offset  # the encoders'
         return RobotState(
-            joint_pos=raw[7:19],
+            joint_pos=joint_pos,
             joint_vel=raw[at["joint_vel"]],
             joint_torque=raw[at["torque"]],
             quat=raw[3:7],
@@ -423,6 +435,12 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         self.action_delay_substeps = int(delay)
 
         m, d = self.model, self.data
+        randomized = None
+        if self.randomization is not None:
+            randomized = self.randomization.draw(self.np_random)
+            self.randomization.apply(m, randomized, self.control_dt)
+            offset = randomized.get("joint_offset")
+            self._joint_offset = None if offset is None else np.asarray(offset)
         mujoco.mj_resetData(m, d)
         d.qpos[:] = self._home
         d.qpos[7:] += self.np_random.uniform(-self.reset_noise_scale, self.reset_noise_scale, C.NUM_JOINTS)
@@ -437,6 +455,8 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         obs = self.core.observe(self._noisy(state))
         info = {"command": self.core.command.copy(), "action_delay_substeps": self.action_delay_substeps,
                 "position": d.qpos[:3].copy(), "heading": heading(*state.quat.tolist())}
+        if randomized is not None:
+            info["domain_randomization"] = randomized
         if self.render_mode == "human":
             self.render()
         return obs, info
@@ -453,11 +473,14 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         if self._needs_reset:
             raise RuntimeError("the episode has ended; call reset() before step()")
         targets = self.core.joint_targets(a)
+        push = None if self.randomization is None else self.randomization.push(self.np_random, self.data)
         sound = self._simulate(targets)
         self.core.advance()
         info: dict[str, Any] = {"command": self.core.command.copy(),
                                 "action_delay_substeps": self.action_delay_substeps,
                                 "action_rate": self.core.action_rate()}
+        if self.randomization is not None:
+            info["push"] = push
         if not sound:
             self._needs_reset = True
             info.update(physics_error=True, observation_valid=False, fell=False, fall_cause=None,
