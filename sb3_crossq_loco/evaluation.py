@@ -123,9 +123,10 @@ def evaluate_locomotion(
           ``mean_velocity_error``, ``mean_velocity`` (the (v_x, v_y) it walked after the start-up; these three None
           if the episode ended within the start-up) and ``steps``;
         - where the env estimates the velocity (``velocity_source="estimated"``: ``info["velocity_estimate"]``
-          beside the true ``info["velocity"]``), ``estimate``: ``mean_vx`` and ``tracking_error`` as the policy saw
-          them, and the estimate's ``bias`` and ``rms`` of (v_x, v_y) against the truth after the start-up (m/s);
-          None otherwise;
+          beside the true ``info["velocity"]``; the real env against the twin: its estimate ``info["velocity"]``
+          beside the twin's truth ``info["true_velocity"]``, which the other figures then read), ``estimate``:
+          ``mean_vx`` and ``tracking_error`` as the policy saw them, and the estimate's ``bias`` and ``rms`` of
+          (v_x, v_y) against the truth after the start-up (m/s); None otherwise;
         - with ``trajectories``, ``trajectories``: per episode ``actions`` ``(steps, action_dim)``, ``velocity``
           ``(steps, 2)`` (m/s, body frame), and, if the env's ``info`` has them, ``heading`` ``(steps + 1,)`` (rad)
           and ``position`` ``(steps + 1, 2)`` (m, world frame; both from the reset on, else None).
@@ -160,13 +161,15 @@ def evaluate_locomotion(
                     positions.append(info["position"][:2].copy())
             if headings is not None:
                 headings.append(info["heading"])
-            velocity = np.asarray(info["velocity"][:2], dtype=float)
+            # the truth: the twin's where the real env has it (its "velocity" is then the estimate), else the sim's
+            velocity = np.asarray(info.get("true_velocity", info["velocity"])[:2], dtype=float)
             episode_velocities.append(velocity)
             rates.append(info["action_rate"])
             if tracks:
                 episode_errors.append(float(np.linalg.norm(velocity - info["command"])))
-            if "velocity_estimate" in info:
-                seen = np.asarray(info["velocity_estimate"][:2], dtype=float)
+            seen_velocity = info.get("velocity_estimate", info["velocity"] if "true_velocity" in info else None)
+            if seen_velocity is not None:
+                seen = np.asarray(seen_velocity[:2], dtype=float)
                 estimated.append(seen)
                 if tracks:
                     estimate_errors.append(float(np.linalg.norm(seen - info["command"])))
