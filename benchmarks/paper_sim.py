@@ -3,13 +3,16 @@
 For each env and seed it trains CrossQ with the config's hyperparameters, training length and env
 keywords (one torch thread by default), evaluates the deterministic policy (TrackXY: the 8 compass
 directions at 0.5 m/s), keeps each run's figures in ``<out>/runs/<env>_s<seed>.json`` and writes
-``<out>/sim_results.md`` (a table beside the paper's figures, over every run found in ``<out>/runs``,
-so runs made one at a time add up), one learning-curve PNG per env, and ``sim_summary.png``: each seed's
-headline figure against the paper's (``CRITERIA``).
+``<out>/sim_results.md`` (a table beside the paper's figures, over every run kept in ``<out>``, so runs made one
+at a time add up), one learning-curve PNG per env, and ``sim_summary.png``: each seed's headline figure against the
+paper's (``CRITERIA``). ``--pack`` then moves the run files into ``<out>/runs.jsonl.gz``, one line each: the form
+the committed results keep them in (``results/runs.jsonl.gz`` for the table, ``results/studies/<study>/`` for each
+study), which ``--report-only`` reads as well.
 
     python benchmarks/paper_sim.py                                  # all six envs, seeds 0 1 2
     python benchmarks/paper_sim.py --envs HoneyBadger-TrackX-JTP-v0 --seeds 0 --steps 5000
     python benchmarks/paper_sim.py --report-only                    # the table from the runs kept
+    python benchmarks/paper_sim.py --report-only --out results/studies/symmetric   # one study's table
     python benchmarks/paper_sim.py --envs HoneyBadger-MaxX-JTP-v0 --seeds 0 --eval-every 1000  # and along the way
 
 ``--eval-every N`` also evaluates the policy every N steps of the second half of training (``--eval-from``), the
@@ -29,6 +32,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import csv
+import gzip
 import json
 import math
 import statistics
@@ -361,15 +365,59 @@ def _curriculum_openings(path: str) -> list[tuple[int, int, int]]:
 NOTES_MARKER = "<!-- notes: paper_sim.py rewrites the report above this line and keeps what follows -->"
 
 
+#: Where a folder's packed runs live: one JSON line per run file, ``{"file": name, "run": summary}`` (a study's other
+#: records, text files, as ``{"file": name, "text": ...}``), gzipped.
+PACKED = "runs.jsonl.gz"
+
+
+def read_packed(path: Path) -> dict[str, dict[str, Any]]:
+    """The lines of a packed file, by their file name (a later line of the same name wins).
+
+    :param path: a ``runs.jsonl.gz``.
+    :return: each line's record (``run`` or ``text``), by ``file``.
+    """
+    with gzip.open(path, "rt", encoding="utf-8") as f:
+        return {record["file"]: record for record in (json.loads(text) for text in f if text.strip())}
+
+
 def load_runs(out: Path) -> dict[str, list[dict[str, Any]]]:
-    """Every run kept in ``<out>/runs``, by env, in the order of the registered env ids."""
-    results: dict[str, list[dict[str, Any]]] = {}
+    """Every run kept in ``<out>``: the packed ones (``<out>/runs.jsonl.gz``) and the files in ``<out>/runs``, which
+    win over a packed run of the same name; by env, in the order of the registered env ids.
+    """
+    runs: dict[str, dict[str, Any]] = {}
+    if (out / PACKED).exists():
+        runs.update({name: record["run"] for name, record in read_packed(out / PACKED).items() if "run" in record})
     for path in sorted((out / "runs").glob("*.json")):
-        run_summary = json.loads(path.read_text())
+        runs[path.name] = json.loads(path.read_text())
+    results: dict[str, list[dict[str, Any]]] = {}
+    for _, run_summary in sorted(runs.items()):
         results.setdefault(run_summary["env"], []).append(run_summary)
     order = list(honeybadger_gym.SIM_ENV_IDS)
     return {env_id: sorted(results[env_id], key=lambda r: r["seed"])
             for env_id in sorted(results, key=lambda e: order.index(e) if e in order else len(order))}
+
+
+def pack_runs(out: Path) -> Path:
+    """Move the run files of ``<out>/runs`` into ``<out>/runs.jsonl.gz`` (merged with what it holds; a file replaces
+    a packed run of its name) and remove them: a study's record in one file.
+
+    :param out: the results folder.
+    :return: the packed file.
+    """
+    packed = read_packed(out / PACKED) if (out / PACKED).exists() else {}
+    files = sorted((out / "runs").glob("*.json"))
+    for path in files:
+        packed[path.name] = {"file": path.name, "run": json.loads(path.read_text())}
+    temporary = out / (PACKED + ".tmp")
+    with gzip.open(temporary, "wt", encoding="utf-8") as f:
+        for name in sorted(packed):
+            f.write(json.dumps(packed[name]) + "\n")
+    temporary.replace(out / PACKED)  # the runs are in the packed file before any of them is removed
+    for path in files:
+        path.unlink()
+    if (out / "runs").is_dir() and not any((out / "runs").iterdir()):
+        (out / "runs").rmdir()
+    return out / PACKED
 
 
 def write_report(results: dict[str, list[dict[str, Any]]], out: Path) -> Path:
@@ -614,7 +662,10 @@ def main() -> None:
     parser.add_argument("--eval-every", type=int, default=None,
                         help="also evaluate every N steps (of the second half of training, or from --eval-from)")
     parser.add_argument("--eval-from", type=int, default=None, help="the first step --eval-every evaluates")
-    parser.add_argument("--report-only", action="store_true", help="only write the report from <out>/runs")
+    parser.add_argument("--report-only", action="store_true",
+                        help="only write the report from the runs kept in <out> (runs/ and runs.jsonl.gz)")
+    parser.add_argument("--pack", action="store_true",
+                        help="after the report, move <out>/runs/*.json into <out>/runs.jsonl.gz")
     parser.add_argument("--out", type=Path, default=Path("results"))
     args = parser.parse_args()
     if args.eval_from is not None and args.eval_every is None:
@@ -630,6 +681,8 @@ def main() -> None:
                              if k not in ("episodes_log", "per_command", "checkpoint_evals")}
                 print(json.dumps(printable), flush=True)
     print(f"wrote {write_report(load_runs(args.out), args.out)}")
+    if args.pack:
+        print(f"packed the runs into {pack_runs(args.out)}")
 
 
 if __name__ == "__main__":

@@ -228,7 +228,7 @@ def test_each_update_of_crossq_uses_the_target_of_its_step_and_the_log_shows_it(
 
 def test_the_schedule_equals_setting_the_target_before_each_train_call(one_thread) -> None:
     """The callback (set after each env step) gives the same run, to the last bit, as changing ``target_entropy``
-    at the top of every ``train`` call, the way the one-off of results/experiments/one_off/entropy_late.py did."""
+    at the top of every ``train`` call, the way the one-off of studies/one_off/entropy_late.py did."""
     schedule = TargetEntropySchedule(start=-1.0, end=-5.0, start_step=30, end_step=60)
     by_callback = CrossQ("MlpPolicy", "Pendulum-v1", **FAST_CROSSQ)
     by_callback.learn(70, callback=schedule)

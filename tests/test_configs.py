@@ -180,7 +180,7 @@ def test_only_maxx_jtp_lowers_its_target_entropy_late_in_the_shipped_config_and_
     assert (schedule.start, schedule.end, schedule.start_step, schedule.end_step) == (-6.0, -15.0, 10_000, 20_000)
     assert load_hyperparams("HoneyBadger-MaxX-JTP-v0")[0]["target_entropy"] == schedule.start  # no jump at step 0
     # the experiments' files: the shipped entry with their schedule (the table's runs were made from the -15 one)
-    experiments = Path(__file__).resolve().parents[1] / "results" / "experiments"
+    experiments = Path(__file__).resolve().parents[1] / "results" / "studies" / "configs"
     for name, end in (("crossq_entropy_late.yml", -24.0), ("crossq_entropy_late-15.yml", -15.0)):
         (theirs,) = load_callbacks("HoneyBadger-MaxX-JTP-v0", experiments / name)
         assert (theirs.start, theirs.end, theirs.start_step, theirs.end_step) == (-6.0, end, 10_000, 20_000)

@@ -306,3 +306,25 @@ def test_the_machine_is_read_from_the_first_processor_of_cpuinfo(tmp_path, load_
     assert bare["cpu_family"] is None and bare["cpu_model"] is None and bare["torch"] == torch.__version__
     assert module.machine_label({"cpu": None, "torch_cpu_capability": None}) == "unknown CPU"
     assert module.machine_label(None) is None  # a run file from before machines were recorded
+
+
+def test_packed_runs_give_the_same_report_and_a_file_wins_over_its_packed_line(tmp_path, load_benchmark):
+    """``--pack``'s form, one gzipped JSON line per run, is read as the run files were; nothing is lost packing."""
+    paper_sim = load_benchmark("paper_sim")
+    (tmp_path / "runs").mkdir()
+    runs = {f"{ENV}_s{seed}.json": {"env": ENV, "seed": seed, "mean_vx": 0.1 * seed} for seed in (0, 1, 2)}
+    for name, run in runs.items():
+        (tmp_path / "runs" / name).write_text(json.dumps(run))
+    before = paper_sim.load_runs(tmp_path)
+    packed = paper_sim.pack_runs(tmp_path)
+    assert not (tmp_path / "runs").exists() and packed.name == "runs.jsonl.gz"
+    assert paper_sim.load_runs(tmp_path) == before == {ENV: list(runs.values())}
+    # a new run file beside the packed ones: it adds up, and a rerun of a packed seed replaces that seed
+    (tmp_path / "runs").mkdir()
+    (tmp_path / "runs" / f"{ENV}_s1.json").write_text(json.dumps({"env": ENV, "seed": 1, "mean_vx": 9.0}))
+    (tmp_path / "runs" / f"{ENV}_s3.json").write_text(json.dumps({"env": ENV, "seed": 3, "mean_vx": 0.3}))
+    merged = paper_sim.load_runs(tmp_path)[ENV]
+    assert [run["seed"] for run in merged] == [0, 1, 2, 3] and merged[1]["mean_vx"] == 9.0
+    paper_sim.pack_runs(tmp_path)
+    assert paper_sim.load_runs(tmp_path)[ENV] == merged
+    assert len(paper_sim.read_packed(packed)) == 4
