@@ -181,7 +181,7 @@ CPG_FREQUENCY_ROBOT: Final = 1.75
 CPG_FOOT_HEIGHT: Final = 0.15
 #: CPG: bound of the policy's Cartesian offset per foot (x, y, z), m, for the forward tasks (TrackX,
 #: MaxX). Our choice (the paper gives no figure). x: a 2 Hz sine of +-0.12 m through the One-Euro
-#: filter walks at 0.70 m/s (0.10 m: 0.59, 0.08: 0.45; results/sim_results.md). y and z are small
+#: filter walks at 0.70 m/s (0.10 m: 0.59, 0.08: 0.45; results/notebook.md). y and z are small
 #: because random offsets in a larger box topple the trot: uniformly random actions (the first
 #: 1,000 training steps) fell in 8 of 8 episodes with the earlier (0.15, 0.08, 0.06) and in 6 of 16
 #: with this box; the released code's joint-space offsets of +-(0.15, 0.15, 0.10) rad are about

@@ -104,7 +104,7 @@ class TargetEntropySchedule(BaseCallback):
         model.learn(20_000, callback=TargetEntropySchedule(start=-6.0, end=-24.0, start_step=10_000, end_step=20_000))
 
     Lowering the target late in training lets the policy settle on sharper actions once it has found its gait (on
-    MaxX-JTP: results/sim_results.md). The value is set after every env step, from the model's step count, so the
+    MaxX-JTP: results/notebook.md). The value is set after every env step, from the model's step count, so the
     updates that follow that step use it (as a change of ``target_entropy`` before each ``train`` call would).
     It depends only on the step count: a resumed run (``reset_num_timesteps=False``) or an on-robot session
     (:class:`sb3_crossq_loco.onrobot.OnRobotSession`, which has no callbacks and calls :meth:`apply` from its

@@ -13,7 +13,7 @@ trot's action, so that the clone also sees states just off the trot; the label i
 With ``--dagger N``, N rounds follow in which the clone drives and every state it visits is labelled with the
 trot's action at that time of the episode; the clone is then retrained on everything recorded.
 
-    python -m studies.clone_gait                       # the 5 Hz MaxX-JTP trot of results/sim_results.md
+    python -m studies.clone_gait                       # the 5 Hz MaxX-JTP trot of results/notebook.md
     python -m studies.clone_gait --gait '{"f": 4.0, "a1": 1.5, "a2": 2.0, "phi": 0.3, "b1": 0, "b2": 0,
                                              "a0": 0, "p0": 0}'
 """

@@ -13,7 +13,7 @@ Gait families (actions in [-1, 1]; amplitudes above 1 clip, so the search can re
   a0 at 0 and spreads it by the command's sideways share. ``--split-abduction`` (family ``jtp_split``) adds
   k0, the rear hips' abduction as a multiple of the front hips' (1: alike), since the feet stand unevenly
   about the trunk's centre (front x = +0.159 m, rear -0.227 m). (On TrackXY-JTP's sideways trot k0 from 0.5 to 2
-  left the yaw rocking as it was: results/sim_results.md, "Found on 2026-12-24, last".)
+  left the yaw rocking as it was: results/notebook.md, "Found on 2026-12-24, last".)
 - CPG: foot offsets on the env's own trot clock, each axis a sine of the leg's phase:
   x = a_x sin(2 pi psi + p_x), and so for y and z. Parameters (a_x, p_x, a_y, p_y, a_z, p_z). With the env's
   ``cpg_offset_space="joint"`` the same sines drive the joints that move the feet that way, signed so that every

@@ -1,6 +1,6 @@
 """What gait a trained policy walks: its stepping frequency, how much of the action box it uses, and how fast.
 
-A policy's figure in ``results/sim_results.md`` says how fast it walks, not why it walks no faster. This script runs a
+A policy's figure in ``results/notebook.md`` says how fast it walks, not why it walks no faster. This script runs a
 saved model deterministically (as ``paper_sim.py``'s evaluation does) and reads its actions after the start from
 standing: the dominant frequency of the gait (the peak of the actions' summed spectrum, with the period in control
 steps, since a policy's limit cycle can lock to the control rate), each joint's half range and mean in units of the

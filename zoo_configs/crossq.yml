@@ -19,7 +19,7 @@ crossq-honeybadger: &crossq
   ent_coef: 'auto'
   # The released experiments' target entropy -6.0 and batch renormalisation after 1,000 updates: MaxX-JTP
   # and both TrackXY entries take both (below). Tried together on the other forward tasks (2026-12-17, 10 seeds
-  # each, results/sim_results.md) and not taken there: TrackX-JTP fell in 2 of its 30 eval episodes
+  # each, results/notebook.md) and not taken there: TrackX-JTP fell in 2 of its 30 eval episodes
   # with them (none without) and turned more; TrackX-CPG and MaxX-CPG walked as fast and fell about
   # as often in training.
   policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]))"
@@ -29,7 +29,7 @@ crossq-honeybadger: &crossq
     # The released experiments multiplied the reward by 10 before the max(., 0) clip. With the
     # temperature starting at 1.0 it makes the task, not the entropy bonus, drive the first updates:
     # after 10,000 steps (seed 0) TrackX-CPG walked at 0.56 m/s with it, 0.40 m/s without, and
-    # MaxX-JTP ran at 1.15 m/s with it, 0.47 m/s without even after 20,000 (results/sim_results.md).
+    # MaxX-JTP ran at 1.15 m/s with it, 0.47 m/s without even after 20,000 (results/notebook.md).
     reward_scale: 10
 
 HoneyBadger-TrackX-JTP-v0: *crossq
@@ -49,7 +49,7 @@ release-figures: &release_figures
 
 HoneyBadger-MaxX-JTP-v0:
   <<: *release_figures
-  # The target entropy lowered over the second half of training (2026-12-18, results/sim_results.md,
+  # The target entropy lowered over the second half of training (2026-12-18, results/notebook.md,
   # "Found on 2026-12-18, evening"): -6 up to step 10,000, where the gait is found, then linearly to -15
   # at 20,000, so the temperature lets the actor's mean move out to the action box's edge. 20 seeds:
   # median 1.39 m/s against 1.34 (seeds 10 to 19: 1.39 against 1.27), faster in 15 of 20, 4 seeds at

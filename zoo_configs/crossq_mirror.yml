@@ -1,6 +1,6 @@
 # CrossQ with mirrored replay (`mirror_augmentation: true`, sb3_crossq_loco's CrossQ only): each entry is
 # zoo_configs/crossq.yml's entry for the env with that one key added (tests/test_configs.py checks it), for the
-# envs where it helped in results/sim_results.md ("Tried on 2026-12-17, last", and "after the mirror"):
+# envs where it helped in results/notebook.md ("Tried on 2026-12-17, last", and "after the mirror"):
 # - TrackXY-CPG: mean tracking error median 0.20 against 0.26 over 8 seeds, a third fewer falls in training;
 # - TrackXY-JTP: tracks all three backward directions (0.34 and 0.38 against 0.40 and 0.39, 2 seeds);
 # - TrackX-CPG: yaw drift median 55 against 105 deg, falls in training 13.5 against 22 (8 seeds);

@@ -4,7 +4,7 @@
 #   from the task's square, with the reward the env would have paid under it;
 # - the CPG's sideways box widened from +-0.06 to +-0.09 m (`cpg_offset_bound: [0.12, 0.09, 0.02]`, an env keyword of
 #   the sim and the real env), where a tanh policy reaches the fast sideways trot inside the box's edge.
-# From results/sim_results.md ("Tried on 2026-12-24"; 8 seeds of 50,000 steps): mean tracking error median 0.125
+# From results/notebook.md ("Tried on 2026-12-24"; 8 seeds of 50,000 steps): mean tracking error median 0.125
 # (0.104 to 0.148), all 8 seeds at 0.15 or less with every eval episode walked to its end (the paper's 0.15 met at
 # its own budget), against 0.200 for crossq_symmetric.yml (1 seed), 0.157 for the wider box alone and 0.179 for
 # relabelling alone; falls in training median 23 against 16.5 (crossq_symmetric.yml) and 35 (the wider box alone).

@@ -1,7 +1,7 @@
 # CrossQ with a mirror-equivariant actor (`symmetric_actor: true`, sb3_crossq_loco's CrossQ only: pi(M o) = M pi(o)
 # by construction, with the env's left-right mirror maps), and for the CPG envs mirrored replay as in
 # crossq_mirror.yml. Each entry is zoo_configs/crossq.yml's entry for the env with those keys added
-# (tests/test_configs.py checks it). From results/sim_results.md ("Found on 2026-12-18"; TrackX: 8 seeds of 20,000 steps):
+# (tests/test_configs.py checks it). From results/notebook.md ("Found on 2026-12-18"; TrackX: 8 seeds of 20,000 steps):
 # - TrackX-JTP walks straight: yaw drift median 3 deg per 10 s episode (2 to 24) against 70 deg for the same
 #   seeds with crossq.yml; 8 of 8 seeds in the 0.5 to 1.0 m/s band; half the falls in training (15.5 against 29.5).
 # - TrackX-CPG walks straight: median 3 deg (1 to 15) against 105 (crossq.yml) and 55 (crossq_mirror.yml);

@@ -28,7 +28,7 @@ from honeybadger_gym.kinematics import HoneyBadgerKinematics
 #: How the trot's clock enters the observation: ``"phase"`` (the two pairs' normalised phases psi_A, psi_B in
 #: [0, 1), each jumping from 1 to 0 once a cycle; the default) or ``"sin_cos"`` (sin and cos of 2 pi psi_A,
 #: smooth over the cycle's wrap). The paper does not say which; over 10 TrackX-CPG seeds the smooth clock walked
-#: no straighter or faster beyond the seeds' spread (results/sim_results.md).
+#: no straighter or faster beyond the seeds' spread (results/notebook.md).
 PHASE_OBSERVATIONS: tuple[str, ...] = ("phase", "sin_cos")
 
 #: Where the policy's offsets act: ``"cartesian"`` (the paper's: an (x, y, z) offset per foot target, m, before

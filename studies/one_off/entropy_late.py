@@ -1,7 +1,7 @@
 r"""The one-off of 2026-12-18, afternoon: ``paper_sim.py`` with CrossQ's target entropy lowered late in training.
 
 The target stays at the config's -6 up to step ``TE_FROM`` and falls linearly to ``TE_END`` at step 20,000. Run from a
-checkout of commit 6f780b6 or later (results/sim_results.md, "Found on 2026-12-18, afternoon"), e.g.::
+checkout of commit 6f780b6 or later (results/notebook.md, "Found on 2026-12-18, afternoon"), e.g.::
 
     TE_FROM=10000 TE_END=-24 PYTHONPATH=. python studies/one_off/entropy_late.py \
         --envs HoneyBadger-MaxX-JTP-v0 --seeds 6 --out /tmp/entropy_late

@@ -25,7 +25,7 @@ def test_rollout_scores_the_zero_action_and_a_fall(gait):
     env = gym.make("HoneyBadger-TrackX-CPG-v0", reset_noise_scale=0.0).unwrapped
     try:
         bare = gait.rollout(env, "cpg", None, (0.5, 0.0), 3.0, 0)
-        # the bare trot stands its 3 s, drifting backwards slowly (results/sim_results.md: 0.08 m/s)
+        # the bare trot stands its 3 s, drifting backwards slowly (results/notebook.md: 0.08 m/s)
         assert not bare["fell"] and bare["steps"] == 120
         assert -0.2 < bare["along"] < 0.05 and bare["score"] == pytest.approx(bare["along"] - bare["across"])
         assert set(bare["terms"]) == {"task", "yaw", "upright", "energy"}
