@@ -41,31 +41,25 @@ class CrossQ(OffPolicyAlgorithm):
     beta1 = 0.5, automatic entropy tuning, the actor and the temperature updated every ``policy_delay`` critic
     updates. Acting and the actor loss use the running statistics; the critic update the batch's.
 
-    A drop-in replacement of ``sb3_contrib.CrossQ``: every argument and policy keyword means the same, and one
-    update equals sb3-contrib's to float32 round-off for the same networks, weights and batch. The defaults are the
-    on-robot settings of "Gait in Eight" (Bohlinger et al.): ``learning_rate=5e-3``, ``batch_size=128``,
-    ``learning_starts=1000``, 256 x 256 actor and critics. The updates are written out by hand
-    (:mod:`sb3_crossq_loco.crossq.fused`) and compiled for long runs, which makes them several times faster than
-    sb3-contrib's on a CPU (the docs' speed page). After each :meth:`train` the logger holds ``train/critic_loss``,
-    ``train/ent_coef``, ``train/actor_loss`` and ``train/ent_coef_loss`` (means since the last dump, whoever
-    dumped), ``train/n_updates`` and ``train/learning_rate``; on an accelerator the losses are written at
-    :meth:`dump_logs` only, sparing a device sync per update.
+    A drop-in replacement of ``sb3_contrib.CrossQ`` (the same keywords; one update equal to float32 round-off),
+    with the on-robot defaults of "Gait in Eight": learning rate 5e-3, batch 128, 1,000 random steps, 256 x 256
+    actor and critics. The updates are written out by hand and compiled for long runs (the docs' speed page). After
+    each :meth:`train` the logger holds ``train/critic_loss``, ``train/actor_loss``, ``train/ent_coef`` and
+    ``train/ent_coef_loss``, means since the last dump (on an accelerator: written at :meth:`dump_logs` only).
 
     :param policy: The policy model to use (``"MlpPolicy"``, ``"MultiInputPolicy"`` or a :class:`CrossQPolicy`
         subclass)
     :param env: The environment to learn from (if registered in Gym, can be str)
-    :param learning_rate: Adam learning rate of actor, critic and entropy coefficient; can be a function of the
-        remaining progress (from 1 to 0)
+    :param learning_rate: Adam learning rate (a float, or a function of the remaining progress)
     :param buffer_size: Size of the replay buffer, in transitions
     :param learning_starts: Number of env steps with uniformly random actions before learning starts
     :param batch_size: Minibatch size of each gradient update (at least 2 with normalisation layers)
     :param gamma: Discount factor
-    :param train_freq: Update the model every ``train_freq`` steps, or a tuple like ``(5, "step")`` or
-        ``(2, "episode")``
+    :param train_freq: Update the model every ``train_freq`` steps, or a tuple like ``(2, "episode")``
     :param gradient_steps: Gradient steps after each rollout (``-1``: as many as env steps in the rollout)
     :param action_noise: Additional action noise
-    :param replay_buffer_class: Replay buffer class; ``None`` selects :class:`TensorReplayBuffer` for flat ``Box``
-        observations, SB3's buffers otherwise
+    :param replay_buffer_class: Replay buffer class (``None``: :class:`TensorReplayBuffer` for flat ``Box``
+        observations)
     :param replay_buffer_kwargs: Keyword arguments of the replay buffer
     :param optimize_memory_usage: SB3's memory-efficient replay buffer variant
     :param n_steps: n-step returns (SB3's ``NStepReplayBuffer`` when above 1)
@@ -77,29 +71,22 @@ class CrossQ(OffPolicyAlgorithm):
     :param use_sde_at_warmup: Use gSDE instead of uniform sampling before learning starts
     :param stats_window_size: Window size (episodes) of the rollout statistics
     :param tensorboard_log: Log location for tensorboard (if None, no logging)
-    :param policy_kwargs: Keywords of the policy (:class:`CrossQPolicy`): ``net_arch``, ``activation_fn``,
-        ``n_critics``, ``batch_norm``, ``batch_norm_momentum``, ``batch_norm_eps``, ``renorm_warmup_steps``,
-        ``norm`` (``"batch_renorm"`` or ``"batch_norm"``), ``optimizer_class``, ``optimizer_kwargs``, ...
+    :param policy_kwargs: Keywords of the policy (:class:`CrossQPolicy`: ``net_arch``, ``n_critics``, ``norm``,
+        ``batch_norm_momentum``, ``renorm_warmup_steps``, ...)
     :param verbose: Verbosity level: 0 none, 1 info, 2 debug
     :param seed: Seed for the pseudo random generators
     :param device: Device (cpu, cuda, ...); ``"auto"`` uses the GPU if available
     :param _init_setup_model: Whether or not to build the network at the creation of the instance
     :param n_threads: If given, ``torch.set_num_threads(n_threads)`` at construction (process-wide)
-    :param use_compile: Compile the updates with ``torch.compile``: ``"auto"`` at the first :meth:`learn` call of at
-        least ``COMPILE_AUTO_MIN_UPDATES`` updates, where the compilation pays; ``True`` from the first update;
-        ``False`` never. Without a C++ compiler the model warns and goes on eagerly.
-    :param use_fused_critic: Update the critic with the hand-written forward and backward where the critic allows
-        it (normalisation layers, ReLU, vector observations); ``False`` always uses autograd
-    :param use_fused_actor: The same for the actor (no gSDE either)
-    :param mirror_augmentation: Mirror each transition of a replay batch with probability 1/2 (observation, action
-        and next observation), by the env's ``mirror_maps`` (signed permutations, saved with the model); for envs
-        whose dynamics and reward are mirror-symmetric. Not with ``VecNormalize``. Off in the paper's CrossQ.
-    :param symmetric_actor: Make the actor mirror-equivariant, ``pi(M o) = M pi(o)`` exactly, with the same maps
-        (which must be involutions). Off in the paper's CrossQ.
-    :param command_relabeling: Share in [0, 1] of each replay batch that gets a new velocity command drawn from the
-        task's range, written into both observations, with the reward recomputed for it (the env's
-        ``command_relabeling`` attribute says how). Needs flat ``Box`` observations, no ``VecNormalize``,
-        ``n_steps=1`` and the default buffer. 0 in the paper's CrossQ.
+    :param use_compile: Compile the updates: ``"auto"`` from a :meth:`learn` call of ``COMPILE_AUTO_MIN_UPDATES``
+        updates or more, ``True`` always, ``False`` never (without a C++ compiler: a warning, then eager)
+    :param use_fused_critic: Update the critic by hand-written gradients where it allows (``False``: autograd)
+    :param use_fused_actor: The same for the actor
+    :param mirror_augmentation: Mirror each replayed transition with probability 1/2 by the env's ``mirror_maps``
+        (off in the paper's CrossQ)
+    :param symmetric_actor: Make the actor mirror-equivariant, ``pi(M o) = M pi(o)``, by the same maps (off)
+    :param command_relabeling: Share of each replay batch given a new velocity command and its reward, by the env's
+        ``command_relabeling`` (0 in the paper's CrossQ)
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
