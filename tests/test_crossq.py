@@ -386,3 +386,36 @@ def test_moving_the_policy_keeps_the_flat_buffers_and_the_optimizer_state():
     before = [p.detach().clone() for p in policy.critic.parameters()]
     model.learn(20, reset_num_timesteps=False)
     assert any(not th.equal(b, p) for b, p in zip(before, policy.critic.parameters(), strict=True))
+
+
+class _SquareActions(gym.Env):
+    """A Box action of shape (2, 2), as SB3's own space tests use: the reward is the action's first entry."""
+
+    observation_space = gym.spaces.Box(-1.0, 1.0, (3,), dtype=np.float32)
+    action_space = gym.spaces.Box(-1.0, 1.0, (2, 2), dtype=np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return self.observation_space.sample(), {}
+
+    def step(self, action):
+        assert np.shape(action) == (2, 2), np.shape(action)  # the env gets its own shape, while learning too
+        self.t += 1
+        return self.observation_space.sample(), float(action[0, 0]), False, self.t >= 16, {}
+
+
+def test_a_multidimensional_box_action_is_acted_in_its_own_shape():
+    model = CrossQ("MlpPolicy", _SquareActions(), learning_starts=8, batch_size=8, train_freq=4, seed=0,
+                   policy_kwargs=dict(net_arch=[16]))
+    model.learn(48)  # the learning phase acts through the actor's fast path, which must give (2, 2)
+    action, _ = model.predict(np.zeros(3, dtype=np.float32), deterministic=True)
+    assert action.shape == (2, 2)
+
+
+def test_a_discrete_action_space_is_refused_as_sb3_and_with_its_name():
+    from sb3_crossq_loco.crossq.policies import ActionSpaceError
+
+    for caught in (ValueError, AssertionError, ActionSpaceError):  # SB3's algorithms raise AssertionError
+        with pytest.raises(caught, match=r"needs a Box \(continuous\) action space, got Discrete\(2\)"):
+            CrossQ("MlpPolicy", "CartPole-v1")

@@ -21,7 +21,15 @@ from sb3_crossq_loco.crossq.fused import (
     supports_fused_critic,
 )
 from sb3_crossq_loco.crossq.guard import UpdateGuard, non_finite_tensors
-from sb3_crossq_loco.crossq.policies import NORMS, Actor, CrossQCritic, CrossQPolicy, MlpPolicy, MultiInputPolicy
+from sb3_crossq_loco.crossq.policies import (
+    NORMS,
+    ActionSpaceError,
+    Actor,
+    CrossQCritic,
+    CrossQPolicy,
+    MlpPolicy,
+    MultiInputPolicy,
+)
 
 COMPILE_AUTO_MIN_UPDATES = 10_000
 """With ``use_compile="auto"``, a :meth:`CrossQ.learn` call that will do at least this many updates compiles them."""
@@ -199,13 +207,13 @@ class CrossQ(OffPolicyAlgorithm):
             use_sde=use_sde,
             sde_sample_freq=sde_sample_freq,
             use_sde_at_warmup=use_sde_at_warmup,
-            supported_action_spaces=None,  # checked below, with a ValueError
+            supported_action_spaces=None,  # checked below, with an error that names the space
             support_multi_env=True,
         )
         # load() builds the model without an env first; its spaces arrive with the saved data
         action_space = getattr(self, "action_space", None)
         if action_space is not None and not isinstance(action_space, spaces.Box):
-            raise ValueError(f"CrossQ needs a Box (continuous) action space, got {action_space}")
+            raise ActionSpaceError(f"CrossQ needs a Box (continuous) action space, got {action_space}")
         self.target_entropy = target_entropy
         self.log_ent_coef: th.Tensor | None = None
         self.ent_coef = ent_coef
@@ -502,7 +510,8 @@ class CrossQ(OffPolicyAlgorithm):
             return super()._sample_action(learning_starts, action_noise, n_envs)
         with th.inference_mode():
             obs = th.as_tensor(self._last_obs, device=self.device).reshape(n_envs, -1)
-            scaled_action = self.actor(obs).cpu().numpy()
+            # the actor's flat output in the action space's own shape (a (2, 2) Box acts as such)
+            scaled_action = self.actor(obs).cpu().numpy().reshape(n_envs, *self.action_space.shape)
         if action_noise is not None:
             scaled_action = np.clip(scaled_action + action_noise(), -1, 1)
         return self.policy.unscale_action(scaled_action), scaled_action

@@ -18,6 +18,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
 __all__ = [
+    "ActionSpaceError",
     "NORMS",
     "Actor",
     "BatchRenorm",
@@ -37,6 +38,12 @@ _TANH_EPS = 1e-6
 
 #: Accepted values of the ``norm`` policy keyword
 NORMS = ("batch_norm", "batch_renorm")
+
+
+class ActionSpaceError(ValueError, AssertionError):
+    """An action space CrossQ cannot act in (not a ``Box``): a ``ValueError`` that names it, and the
+    ``AssertionError`` SB3's algorithms raise for an unsupported space, so code written for either catches it.
+    """
 
 
 class BatchRenorm(nn.Module):
@@ -888,7 +895,7 @@ class CrossQPolicy(BasePolicy):
         if norm not in NORMS:
             raise ValueError(f"Unknown norm {norm!r}: expected one of {NORMS}")
         if not isinstance(action_space, spaces.Box):
-            raise ValueError(f"CrossQ needs a Box (continuous) action space, got {action_space}")
+            raise ActionSpaceError(f"CrossQ needs a Box (continuous) action space, got {action_space}")
         if n_critics < 1:
             raise ValueError(f"n_critics must be >= 1, got {n_critics}")
         is_adam = optimizer_class in (th.optim.Adam, th.optim.AdamW)
