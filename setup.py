@@ -11,6 +11,8 @@ ROS2 = ["ros-rclpy>=9", "ros-sensor-msgs>=5", "ros-std-msgs>=5", "ros-geometry-m
         "ros-rmw-fastrtps-cpp>=9"]
 #: Exporting a policy to ONNX and running it without torch (``python -m sb3_crossq_loco.export``, ``play``).
 ONNX = ["onnx>=1.15", "onnxruntime>=1.17"]
+#: Hyperparameter sweeps across machines on a PostgreSQL database (``-optimize --storage postgresql://...``).
+SWEEPS = ["psycopg[binary]>=3.1"]
 #: The documentation site (``sphinx-build -W -b html docs docs/_build/html``).
 DOCS = ["sphinx>=7", "myst-parser>=2", "furo>=2023.9", "sphinx-autodoc-typehints>=1.25", "sphinx-argparse>=0.4"]
 
@@ -60,10 +62,12 @@ setup(
         "ros2": ROS2,
         "onnx": ONNX,
         "docs": DOCS,
+        "sweeps": SWEEPS,
         # SB3's tensorboard_log= and rl_zoo3's --tensorboard-log need it
         "tensorboard": ["tensorboard>=2.10"],
         # the tests drive the "ros2" transport (rclpy) and a plain rclpy robot, and run exported ONNX policies;
         # pytest-xdist runs the tests that hold no wall-clock loop on two workers
-        "tests": ["pytest>=7", "pytest-xdist>=3", "ruff>=0.4", *ROS2, *ONNX],
+        # and share an -optimize study through a PostgreSQL server of their own
+        "tests": ["pytest>=7", "pytest-xdist>=3", "ruff>=0.4", *ROS2, *ONNX, *SWEEPS],
     },
 )

@@ -33,6 +33,7 @@ import ast
 import json
 import math
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -598,6 +599,34 @@ def _environment_name(env_id: str) -> Any:
     return EnvironmentName(env_id)
 
 
+def prepare_storage(storage: str, attempts: int = 6) -> None:
+    """Create an Optuna database storage's tables before rl_zoo3 opens it, trying again while another worker does.
+
+    Workers started at once on an empty database race to create Optuna's schema, and the losers fail (PostgreSQL:
+    "duplicate key value violates unique constraint", on Optuna's ``studydirection`` type). A journal file (no
+    ``://``) needs nothing.
+
+    :param storage: ``--storage``'s value.
+    :param attempts: how many times to try, a random 0.2 to 1.2 s apart.
+    :raises sqlalchemy.exc.SQLAlchemyError: the last attempt's error (a wrong URL, no driver, no server).
+    """
+    if "://" not in storage:
+        return
+    import random
+
+    import optuna
+    import sqlalchemy.exc
+
+    for attempt in range(attempts):
+        try:
+            optuna.storages.RDBStorage(storage)
+            return
+        except (sqlalchemy.exc.IntegrityError, sqlalchemy.exc.ProgrammingError):
+            if attempt == attempts - 1:
+                raise
+            time.sleep(0.2 + random.random())
+
+
 def main(argv: list[str] | None = None) -> None:
     """Run an rl_zoo3 script (``train``, ``enjoy``, ``plot_train``, ...) with this package registered.
 
@@ -626,6 +655,9 @@ def main(argv: list[str] | None = None) -> None:
         cli.main()
         return
     _check_keyword_values(rest)
+    storage = _value(rest, "--storage")
+    if script == "train" and storage is not None:
+        prepare_storage(storage)
     rest = with_defaults(script, rest)
     sys.argv = [f"sb3_crossq_loco.zoo {script}", *rest]
     run()

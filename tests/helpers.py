@@ -94,3 +94,48 @@ def sigkill_mid_run_and_resume(command, run_dir, every, cwd, extra_steps):
     np.testing.assert_array_equal(resumed.model.replay_buffer._storage[: checkpoint.step, 0], rows)
     assert resumed.counters == checkpoint.state["counters"] and resumed.counters["steps"] == checkpoint.step
     return checkpoint, resumed
+
+
+def postgres_server():
+    """Start a throwaway PostgreSQL server on 127.0.0.1, its data in a new folder under the system's temp (as the
+    ``postgres`` user when run as root: initdb refuses root, and pytest's own temp folders are closed to others).
+    Stop it, and remove its folder, with the returned function.
+
+    :return: ``(url, stop)``: a SQLAlchemy URL of its ``postgres`` database, and a function that stops the server.
+    :raises FileNotFoundError: no PostgreSQL server binaries on this machine.
+    """
+    import glob
+    import shutil
+    import socket
+    import subprocess
+    import tempfile
+
+    candidates = [os.path.dirname(p) for p in sorted(glob.glob("/usr/lib/postgresql/*/bin/initdb"))]
+    found = shutil.which("initdb")
+    bindir = os.path.dirname(found) if found else (candidates[-1] if candidates else None)
+    if bindir is None:
+        raise FileNotFoundError("no PostgreSQL server (initdb) on this machine: apt-get install postgresql")
+    folder = Path(tempfile.mkdtemp(prefix="postgres-"))
+    data, sockets = folder / "data", folder / "sockets"
+    data.mkdir(parents=True)
+    sockets.mkdir()
+    prefix = []
+    if os.geteuid() == 0:  # initdb and postgres refuse to run as root
+        shutil.chown(folder, "postgres")
+        for path in (data, sockets):
+            shutil.chown(path, "postgres")
+        prefix = ["runuser", "-u", "postgres", "--"]
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    subprocess.run([*prefix, f"{bindir}/initdb", "-D", str(data), "-U", "postgres", "--auth=trust", "-E", "UTF8"],
+                   check=True, capture_output=True)
+    subprocess.run([*prefix, f"{bindir}/pg_ctl", "-D", str(data), "-w", "-l", str(folder / "server.log"),
+                    "-o", f"-h 127.0.0.1 -p {port} -k {sockets}", "start"], check=True, capture_output=True)
+
+    def stop():
+        subprocess.run([*prefix, f"{bindir}/pg_ctl", "-D", str(data), "-m", "fast", "-w", "stop"],
+                       capture_output=True)
+        shutil.rmtree(folder, ignore_errors=True)
+
+    return f"postgresql://postgres@127.0.0.1:{port}/postgres", stop

@@ -10,6 +10,7 @@ import optuna
 import pytest
 import sb3_contrib
 import yaml
+from helpers import postgres_server
 
 import honeybadger_gym
 from sb3_crossq_loco import CrossQ, zoo
@@ -238,8 +239,8 @@ def test_crossq_sampler_gives_valid_constructor_keywords():
         assert model.policy_delay == params["policy_delay"]
 
 
-def test_two_workers_share_one_study_through_a_journal_storage(tmp_path):
-    storage = tmp_path / "study.log"
+def _two_workers(tmp_path, storage):
+    """Two ``-optimize`` workers, one trial each, on one study at ``storage``; both must finish."""
     args = ["-m", "sb3_crossq_loco.zoo", "train", "--env", "HoneyBadger-TrackX-JTP-v0", "-optimize",
             "--n-trials", "1", "--n-jobs", "1", "--sampler", "random", "--pruner", "none", "--n-evaluations", "1",
             "--eval-episodes", "1", "--storage", str(storage), "--study-name", "shared", "-n", "150",
@@ -249,11 +250,58 @@ def test_two_workers_share_one_study_through_a_journal_storage(tmp_path):
                for i in range(2)]
     outputs = [w.communicate(timeout=600)[0] for w in workers]
     assert all(w.returncode == 0 for w in workers), "\n".join(o[-2000:] for o in outputs)
-    study = optuna.load_study(study_name="shared", storage=optuna.storages.JournalStorage(
-        optuna.storages.journal.JournalFileBackend(str(storage))))
+
+
+def _two_complete_trials(study):
     complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
     assert len(complete) == 2, [t.state for t in study.trials]  # one trial from each worker, one study
     assert len({t.params["learning_rate"] for t in complete}) == 2
+
+
+def test_two_workers_share_one_study_through_a_journal_storage(tmp_path):
+    storage = tmp_path / "study.log"
+    _two_workers(tmp_path, storage)
+    _two_complete_trials(optuna.load_study(study_name="shared", storage=optuna.storages.JournalStorage(
+        optuna.storages.journal.JournalFileBackend(str(storage)))))
+
+
+@pytest.fixture
+def postgres_url():
+    """A PostgreSQL server of the test's own on 127.0.0.1, empty (psycopg from the tests extra)."""
+    url, stop = postgres_server()
+    try:
+        yield url
+    finally:
+        stop()
+
+
+def test_two_workers_share_one_study_through_a_postgresql_url(tmp_path, postgres_url):
+    """The docs' sweep across machines: a database URL as the storage."""
+    _two_workers(tmp_path, postgres_url)
+    _two_complete_trials(optuna.load_study(study_name="shared", storage=postgres_url))
+
+
+def test_workers_that_open_an_empty_database_at_once_all_get_its_tables(postgres_url):
+    """Optuna's schema is created by whichever worker comes first; the others, racing it, try again instead of
+    failing on a duplicate key."""
+    import threading
+
+    barrier, errors = threading.Barrier(6), []
+
+    def open_storage():
+        barrier.wait()
+        try:
+            zoo.prepare_storage(postgres_url)
+        except Exception as error:  # noqa: BLE001 (collected for the assertion)
+            errors.append(error)
+
+    threads = [threading.Thread(target=open_storage) for _ in range(6)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert errors == []
+    assert optuna.storages.RDBStorage(postgres_url).get_all_studies() == []  # the tables are there, and empty
 
 
 @pytest.mark.parametrize("name", ["droq", "redq", "aqe"])
