@@ -14,6 +14,15 @@ os.environ["CYCLONEDDS_URI"] = (
 os.environ["FASTDDS_DEFAULT_PROFILES_FILE"] = str(
     Path(__file__).resolve().parent.parent / "honeybadger_gym" / "assets" / "fastdds-loopback.xml")
 os.environ.pop("ROS_DOMAIN_ID", None)  # each test names its domain; test_ros2.py sets this one itself
+# SB3 makes a dated folder under the system's temp for every learn() without a log folder (SB3_LOGDIR, if set, is
+# used instead): one folder of this run's, removed at its end, rather than hundreds of empty ones left in /tmp.
+if "SB3_LOGDIR" not in os.environ:
+    import atexit
+    import shutil
+    import tempfile
+
+    os.environ["SB3_LOGDIR"] = tempfile.mkdtemp(prefix="sb3-test-logs-")
+    atexit.register(shutil.rmtree, os.environ["SB3_LOGDIR"], True)
 if os.environ.get("PYTEST_XDIST_WORKER"):
     # `pytest -n 2` on a 2-core machine: one torch / OpenMP thread per worker (and its subprocesses), not two each
     os.environ.setdefault("OMP_NUM_THREADS", "1")

@@ -8,6 +8,13 @@ from pathlib import Path
 
 if os.environ.get("PYTEST_XDIST_WORKER"):  # one torch thread per xdist worker, as in the package's tests
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+if "SB3_LOGDIR" not in os.environ:  # one folder for SB3's dated log folders, removed at the end (as tests/conftest.py)
+    import atexit
+    import shutil
+    import tempfile
+
+    os.environ["SB3_LOGDIR"] = tempfile.mkdtemp(prefix="sb3-test-logs-")
+    atexit.register(shutil.rmtree, os.environ["SB3_LOGDIR"], True)
 
 import pytest
 
