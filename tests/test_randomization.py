@@ -15,7 +15,9 @@ def make(env_id="HoneyBadger-TrackX-JTP-v0", **kwargs):
 
 
 def model_fields(model):
-    return {**{field: getattr(model, field).copy() for field in _FIELDS}, "gravity": model.opt.gravity.copy()}
+    derived = ("dof_invweight0", "body_invweight0", "body_subtreemass")  # what mj_setConst recomputes
+    return {**{field: getattr(model, field).copy() for field in (*_FIELDS, *derived)},
+            "gravity": model.opt.gravity.copy()}
 
 
 def test_without_randomisation_the_model_is_the_nominal_one_bit_for_bit():
@@ -25,7 +27,7 @@ def test_without_randomisation_the_model_is_the_nominal_one_bit_for_bit():
     randomised.reset(seed=3)
     changed = model_fields(randomised.model)
     assert any(not np.array_equal(changed[k], nominal[k]) for k in nominal)  # the draw did change it
-    randomised.randomization.apply(randomised.model, {}, randomised.control_dt)  # nothing drawn: nominal again
+    randomised.randomization.apply(randomised.model, {}, randomised.control_dt, randomised.data)  # nominal again
     for key, value in model_fields(randomised.model).items():
         np.testing.assert_array_equal(value, nominal[key], err_msg=key)
     # and a plain env's episode carries no randomisation at all
@@ -67,6 +69,8 @@ def test_each_draw_is_written_into_the_model_from_the_nominal_figures():
         np.testing.assert_allclose(m.actuator_gainprm[:, 0], strength * kp)
         np.testing.assert_allclose(m.actuator_biasprm[:, 2], -strength * kd)
         np.testing.assert_allclose(m.actuator_forcerange[:, 1], strength * C.TORQUE_LIMIT)
+        # the solver's inverse weights follow the new mass (mj_setConst), as a model compiled with it would have them
+        assert not np.array_equal(m.dof_invweight0, make().model.dof_invweight0)
         # the trunk not touched by anything but the draw: the other bodies keep their masses
         np.testing.assert_array_equal(np.delete(m.body_mass, trunk), np.delete(nominal["body_mass"], trunk))
 

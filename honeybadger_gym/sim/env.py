@@ -438,7 +438,7 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         randomized = None
         if self.randomization is not None:
             randomized = self.randomization.draw(self.np_random)
-            self.randomization.apply(m, randomized, self.control_dt)
+            self.randomization.apply(m, randomized, self.control_dt, d)
             offset = randomized.get("joint_offset")
             self._joint_offset = None if offset is None else np.asarray(offset)
         mujoco.mj_resetData(m, d)

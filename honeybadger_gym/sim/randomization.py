@@ -140,12 +140,15 @@ class DomainRandomization:
                 draws[key] = float(rng.uniform(low, high))
         return draws
 
-    def apply(self, model: mujoco.MjModel, draws: Mapping[str, Any], control_dt: float) -> None:
+    def apply(self, model: mujoco.MjModel, draws: Mapping[str, Any], control_dt: float,
+              data: mujoco.MjData | None = None) -> None:
         """Write one episode's figures into ``model``, starting from the nominal ones.
 
         :param model: the env's model.
         :param draws: :meth:`draw`'s result.
         :param control_dt: the policy period (s), for the push rate.
+        :param data: the env's data: with it, MuJoCo's derived constants (the bodies' and joints' inverse weights,
+            which scale the contact solver) are recomputed for the new masses (``mj_setConst``, about 25 us).
         """
         for field, nominal in self._nominal.items():
             getattr(model, field)[:] = nominal
@@ -190,6 +193,8 @@ class DomainRandomization:
             model.actuator_biasprm[:, 1] = -strength * kp
             model.actuator_biasprm[:, 2] = -strength * kd
             model.actuator_forcerange[:] = np.stack([-strength * self.torque_limit, strength * self.torque_limit], 1)
+        if data is not None:
+            mujoco.mj_setConst(model, data)
         interval = self.ranges.get("push_interval", C.DOMAIN_RANDOMIZATION["default"]["push_interval"])
         self.push_probability = control_dt / interval if "push_velocity" in self.ranges else 0.0
 
