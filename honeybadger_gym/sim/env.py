@@ -473,14 +473,12 @@ class HoneyBadgerSimEnv(gym.Env, EzPickle):
         if self._needs_reset:
             raise RuntimeError("the episode has ended; call reset() before step()")
         targets = self.core.joint_targets(a)
-        push = None if self.randomization is None else self.randomization.push(self.np_random, self.data)
+        pushed = {} if self.randomization is None else {"push": self.randomization.push(self.np_random, self.data)}
         sound = self._simulate(targets)
         self.core.advance()
         info: dict[str, Any] = {"command": self.core.command.copy(),
                                 "action_delay_substeps": self.action_delay_substeps,
-                                "action_rate": self.core.action_rate()}
-        if self.randomization is not None:
-            info["push"] = push
+                                "action_rate": self.core.action_rate(), **pushed}
         if not sound:
             self._needs_reset = True
             info.update(physics_error=True, observation_valid=False, fell=False, fall_cause=None,
