@@ -1,4 +1,5 @@
-"""CrossQ(symmetric_actor=True): an actor that is mirror-equivariant by construction, pi(M o) = M pi(o)."""
+"""The symmetric actor (``policy_kwargs=dict(symmetric_actor=True)``): mirror-equivariant by construction,
+pi(M o) = M pi(o)."""
 
 import numpy as np
 import pytest
@@ -8,7 +9,10 @@ from test_crossq import one_thread  # noqa: F401  (autouse: one torch thread, as
 from test_crossq_mirror import RightOnlyBandit, _maps
 
 import honeybadger_gym  # noqa: F401  (registers the envs)
-from sb3_crossq_loco import CrossQ
+from sb3_crossq_loco import CrossQ, MirrorReplayBuffer
+
+#: The symmetric actor, in the small model of the other tests
+SYMMETRIC = {"policy_kwargs": {**SMALL.get("policy_kwargs", {}), "symmetric_actor": True}}
 
 
 def _obs_batch(model, n=64, seed=0):
@@ -26,7 +30,7 @@ def _trained(env_id, **kwargs):
 
 @pytest.mark.parametrize("env_id", ["HoneyBadger-TrackX-JTP-v0", "HoneyBadger-TrackXY-CPG-v0"])
 def test_the_mirrored_observation_gets_the_mirrored_action(env_id):
-    model = _trained(env_id, symmetric_actor=True)
+    model = _trained(env_id, **SYMMETRIC)
     maps = model.get_env().get_attr("mirror_maps")[0]
     obs = _obs_batch(model)
     actions = model.predict(obs, deterministic=True)[0]
@@ -43,8 +47,8 @@ def test_the_mirrored_observation_gets_the_mirrored_action(env_id):
 def test_the_distribution_is_mirrored_too_in_training_mode():
     """The exploration distribution (training-mode normalisation, batch statistics) mirrors as well: the mirrored
     noise gives the mirrored sample with the same log-probability, so exploration has no side either."""
-    model = _trained("HoneyBadger-TrackX-CPG-v0", symmetric_actor=True)
-    obs_perm, obs_sign, action_perm, action_sign = (th.as_tensor(a) for a in model.mirror_arrays)
+    model = _trained("HoneyBadger-TrackX-CPG-v0", **SYMMETRIC)
+    obs_perm, obs_sign, action_perm, action_sign = (th.as_tensor(a) for a in model.policy_kwargs["mirror_maps"])
     obs = th.as_tensor(_obs_batch(model))
     noise = th.randn(obs.shape[0], model.action_space.shape[0])
     actor = model.actor
@@ -58,7 +62,7 @@ def test_the_distribution_is_mirrored_too_in_training_mode():
 def test_it_learns_and_acts_by_the_mirror_where_training_never_went():
     """The one-sided bandit of the mirrored-replay tests: trained on x > 0 only, the equivariant actor learns the
     rewarded action there (0.8) and, by construction, its mirror (-0.8) for x < 0."""
-    model = CrossQ("MlpPolicy", RightOnlyBandit(), seed=0, symmetric_actor=True, **SMALL)
+    model = CrossQ("MlpPolicy", RightOnlyBandit(), seed=0, **{**SMALL, **SYMMETRIC})
     model.learn(1000)
     right = np.stack([np.linspace(0.2, 1.0, 5), np.full(5, 0.5)], axis=1).astype(np.float32)
     left = right * np.array([-1, 1], np.float32)
@@ -69,19 +73,20 @@ def test_it_learns_and_acts_by_the_mirror_where_training_never_went():
 
 
 def test_it_uses_the_autograd_actor_update_and_keeps_the_critic_path():
-    model = _trained("HoneyBadger-TrackX-JTP-v0", symmetric_actor=True)
-    assert model._fused_actor is False  # the hand-written actor update knows no mirror
-    assert model._mirror is None  # symmetric_actor alone does not mirror the replay batches
-    both = CrossQ("MlpPolicy", "HoneyBadger-TrackX-JTP-v0", symmetric_actor=True, mirror_augmentation=True, **SMALL)
-    assert both._mirror is not None and both.actor.mirror is not None
+    model = _trained("HoneyBadger-TrackX-JTP-v0", **SYMMETRIC)
+    assert model.engine.fused_actor is False  # the hand-written actor update knows no mirror
+    assert type(model.replay_buffer).__name__ == "TensorReplayBuffer"  # the symmetric actor alone mirrors no batch
+    both = CrossQ("MlpPolicy", "HoneyBadger-TrackX-JTP-v0", replay_buffer_class=MirrorReplayBuffer,
+                  **{**SMALL, **SYMMETRIC})
+    assert both.replay_buffer.mirror and both.actor.mirror is not None
     assert CrossQ("MlpPolicy", "HoneyBadger-TrackX-JTP-v0", **SMALL).actor.mirror is None  # off by default
 
 
 def test_a_saved_symmetric_model_loads_symmetric_and_acts_the_same(tmp_path):
-    model = _trained("HoneyBadger-TrackX-JTP-v0", symmetric_actor=True)
+    model = _trained("HoneyBadger-TrackX-JTP-v0", **SYMMETRIC)
     model.save(tmp_path / "model.zip")
     loaded = CrossQ.load(tmp_path / "model.zip")  # no env: the maps come from the file
-    assert loaded.symmetric_actor and loaded.actor.mirror is not None
+    assert loaded.policy_kwargs["symmetric_actor"] and loaded.actor.mirror is not None
     obs = _obs_batch(model)
     np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
 
@@ -94,15 +99,23 @@ class NotAnInvolutionEnv(RightOnlyBandit):
 
 @pytest.mark.parametrize(("env", "kwargs", "message"), [
     (NotAnInvolutionEnv, {}, "involution"),
-    (RightOnlyBandit, {"symmetric_actor": "yes"}, "True or False"),
+    (RightOnlyBandit, {"policy_kwargs": {"symmetric_actor": "yes"}}, "True or False"),
     (RightOnlyBandit, {"use_sde": True}, "gSDE"),
 ])
 def test_what_cannot_be_made_symmetric_is_refused(env, kwargs, message):
     with pytest.raises(ValueError, match=message):
-        CrossQ("MlpPolicy", env(), **{"symmetric_actor": True, **kwargs})
+        CrossQ("MlpPolicy", env(), **{**SYMMETRIC, **kwargs})
 
 
 def test_an_involution_check_does_not_refuse_mirrored_replay_alone():
     """Mirrored replay asks only for a signed permutation, as it did before the symmetric actor existed."""
-    model = CrossQ("MlpPolicy", NotAnInvolutionEnv(), mirror_augmentation=True, **SMALL)
-    assert model._mirror is not None and model.actor.mirror is None
+    model = CrossQ("MlpPolicy", NotAnInvolutionEnv(), replay_buffer_class=MirrorReplayBuffer, **SMALL)
+    assert model.replay_buffer.mirror and model.actor.mirror is None
+
+
+def test_the_former_keyword_still_makes_the_actor_symmetric_with_a_deprecation_warning():
+    with pytest.warns(DeprecationWarning, match="symmetric_actor=True"):
+        model = CrossQ("MlpPolicy", "HoneyBadger-TrackX-JTP-v0", symmetric_actor=True, **SMALL)
+    assert model.actor.mirror is not None and model.policy_kwargs["symmetric_actor"]
+    with pytest.raises(ValueError, match="True or False"):
+        CrossQ("MlpPolicy", RightOnlyBandit(), symmetric_actor="yes")

@@ -1,4 +1,6 @@
-"""Policies (actor, critic ensemble, normalisation layers) of :class:`sb3_crossq_loco.CrossQ`."""
+"""Policies of :class:`sb3_crossq_loco.CrossQ`: the actor, the critic ensemble and the policy that holds both (its
+layers are in :mod:`~sb3_crossq_loco.crossq.layers`).
+"""
 
 import math
 from typing import Any
@@ -16,6 +18,23 @@ from stable_baselines3.common.torch_layers import (
 )
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
+
+from sb3_crossq_loco.crossq.convert import convert_sb3_contrib_state_dict
+from sb3_crossq_loco.crossq.flat import bind_flat_grads, flatten, is_flat, unflatten
+from sb3_crossq_loco.crossq.layers import (  # noqa: F401 - the layers' former home: imports from here keep working
+    NORMS,
+    BatchRenorm,
+    EnsembleLinear,
+    NormLayers,
+    _activate,
+    _BatchRenormFunction,
+    batch_affine,
+    batch_input_grad_coef,
+    batch_norm_grads,
+    batch_norm_train,
+    batch_scale_grad,
+)
+from sb3_crossq_loco.crossq.mirror import check_mirror_arrays, mirror_arrays, mirror_tensors
 
 __all__ = [
     "ActionSpaceError",
@@ -35,428 +54,15 @@ LOG_STD_MIN = -20
 _LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
 # Epsilon of SB3's tanh log-det correction ``log(1 - tanh(u)^2 + eps)``
 _TANH_EPS = 1e-6
+# Where a mirror-equivariant actor keeps its mirror
+_MIRROR_BUFFERS = ("_mirror_obs_perm", "_mirror_obs_sign", "_mirror_action_perm", "_mirror_action_sign")
 
-#: Accepted values of the ``norm`` policy keyword
-NORMS = ("batch_norm", "batch_renorm")
 
 
 class ActionSpaceError(ValueError, AssertionError):
     """An action space CrossQ cannot act in (not a ``Box``): a ``ValueError`` that names it, and the
     ``AssertionError`` SB3's algorithms raise for an unsupported space, so code written for either catches it.
     """
-
-
-class BatchRenorm(nn.Module):
-    """Batch normalisation (Ioffe & Szegedy, 2015) or batch renormalisation (Ioffe, 2017, https://arxiv.org/abs/1702.03275)
-    over the batch dimension (``-2``) of a ``(batch, features)`` or ``(members, batch, features)`` input.
-
-    In training mode the batch mean and the *unbiased* batch variance normalise the input and update the running
-    statistics with an exponential moving average (rate ``momentum``). With ``renorm=True``, after ``warmup_steps``
-    training-mode calls the batch statistics are corrected towards the running statistics with the clipped factors
-    ``r = clip(std_B / std_run, 1/r_max, r_max)`` and ``d = clip((mean_B - mean_run) / std_run, -d_max, d_max)``
-    (no gradient through ``r``, ``d``). Before that, and always with ``renorm=False``, it is plain batch norm.
-    In evaluation mode the running statistics are used and not updated. The arithmetic follows
-    ``sb3_contrib.common.torch_layers.BatchRenorm`` (same statistics, same state), so weights can be exchanged.
-
-    :param num_features: Number of features (last dimension of the input)
-    :param eps: Added to the variance before the square root
-    :param momentum: Rate of the running statistics' moving average, in (0, 1]
-        (``0.01`` here equals flax/JAX ``momentum=0.99``)
-    :param warmup_steps: Number of training-mode calls with plain batch statistics before renormalisation starts
-        (only with ``renorm=True``)
-    :param renorm: Batch renormalisation (``True``) or batch normalisation (``False``)
-    :param rmax: Clip bound ``r_max`` of the scale correction (>= 1)
-    :param dmax: Clip bound ``d_max`` of the shift correction (>= 0)
-    :param ensemble_size: ``0`` for a single network (input ``(batch, features)``), else the number of ensemble
-        members (input ``(members or 1, batch, features)``, one set of statistics and affine parameters per member)
-    """
-
-    def __init__(
-        self,
-        num_features: int,
-        eps: float = 0.001,
-        momentum: float = 0.01,
-        warmup_steps: int = 100_000,
-        renorm: bool = True,
-        rmax: float = 3.0,
-        dmax: float = 5.0,
-        ensemble_size: int = 0,
-    ) -> None:
-        super().__init__()
-        shape = (ensemble_size, 1, num_features) if ensemble_size else (num_features,)
-        self.register_buffer("ra_mean", th.zeros(shape))
-        self.register_buffer("ra_var", th.ones(shape))
-        self.register_buffer("steps", th.tensor(0, dtype=th.long))
-        self.scale = nn.Parameter(th.ones(shape))
-        self.bias = nn.Parameter(th.zeros(shape))
-        self.num_features = num_features
-        self.eps = eps
-        self.momentum = momentum
-        self.warmup_steps = warmup_steps
-        self.renorm = renorm
-        self.rmax = rmax
-        self.dmax = dmax
-        self.ensemble_size = ensemble_size
-        # Python mirror of the ``steps`` buffer: avoids a tensor op and a device sync per call
-        self._steps = 0
-        self._renorm_active = self.renorm and self._steps > self.warmup_steps
-
-    def _save_to_state_dict(self, destination: dict[str, Any], prefix: str, keep_vars: bool) -> None:
-        self.steps.fill_(self._steps)
-        super()._save_to_state_dict(destination, prefix, keep_vars)
-
-    def _load_from_state_dict(self, state_dict: dict[str, Any], prefix: str, *args: Any, **kwargs: Any) -> None:
-        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
-        self._steps = int(self.steps)
-        self._renorm_active = self.renorm and self._steps > self.warmup_steps
-
-    @property
-    def n_updates(self) -> int:
-        """Number of training-mode calls so far (the ``steps`` buffer)."""
-        return self._steps
-
-    def forward(self, x: th.Tensor, train: bool | None = None, detach_params: bool = False) -> th.Tensor:
-        """Normalise ``x``.
-
-        :param x: Input of shape ``(batch, features)`` or ``(members or 1, batch, features)``
-        :param train: Use (and update) batch statistics; ``None`` follows ``self.training``
-        :param detach_params: Use detached affine parameters (no gradient to them)
-        :return: The normalised input, broadcast to ``(members, batch, features)`` for an ensemble
-        """
-        scale, bias = (self.scale.detach(), self.bias.detach()) if detach_params else (self.scale, self.bias)
-        if train is None:
-            train = self.training
-        if not train:
-            # (x - mean) * a + bias as ONE pass over x: x * a + (bias - mean * a), the per-feature part is small
-            a = scale * th.rsqrt(self.ra_var + self.eps)
-            return th.addcmul(bias - self.ra_mean * a, x, a)
-        if th.compiler.is_compiling():
-            # Traced by torch.compile: plain autograd formula (inductor fuses it); the step counter is advanced
-            # by the caller (``advance()``) so that no Python int changes inside the compiled graph
-            return self._forward_autograd(x, scale, bias, self._renorm_active)
-        renorm_active = self._renorm_active
-        self.advance()
-        return _BatchRenormFunction.apply(
-            x, scale, bias, self.ra_mean, self.ra_var, self.momentum, self.eps, renorm_active, self.rmax, self.dmax
-        )
-
-    def advance(self) -> None:
-        """Count one training-mode call (done by :meth:`forward` itself except inside ``torch.compile``)."""
-        self._steps += 1
-        # A plain bool attribute: torch.compile guards on it (one recompilation when renormalisation starts)
-        self._renorm_active = self.renorm and self._steps > self.warmup_steps
-
-    def _forward_autograd(self, x: th.Tensor, scale: th.Tensor, bias: th.Tensor, renorm_active: bool) -> th.Tensor:
-        m = x.shape[-2]
-        batch_mean = x.mean(dim=-2, keepdim=True)
-        xc = x - batch_mean
-        batch_var = (xc * xc).sum(dim=-2, keepdim=True) / (m - 1)
-        if renorm_active:
-            with th.no_grad():
-                running_std = th.sqrt(self.ra_var + self.eps)
-                r = (th.sqrt(batch_var + self.eps) / running_std).clamp(1 / self.rmax, self.rmax)
-                d = ((batch_mean - self.ra_mean) / running_std).clamp(-self.dmax, self.dmax)
-            xc = xc + d / r * batch_var.sqrt()
-            inv_sigma = th.rsqrt(batch_var / r**2 + self.eps)
-        else:
-            inv_sigma = th.rsqrt(batch_var + self.eps)
-        with th.no_grad():
-            if batch_mean.dim() != self.ra_mean.dim():
-                self.ra_mean.lerp_(batch_mean.squeeze(-2), self.momentum)
-                self.ra_var.lerp_(batch_var.squeeze(-2), self.momentum)
-            else:
-                self.ra_mean.lerp_(batch_mean, self.momentum)
-                self.ra_var.lerp_(batch_var, self.momentum)
-        return th.addcmul(bias, xc, scale * inv_sigma)
-
-    def extra_repr(self) -> str:
-        """:return: The layer's settings, for ``print(module)``"""
-        kind = "renorm" if self.renorm else "norm"
-        return (
-            f"{self.num_features}, {kind}, eps={self.eps}, momentum={self.momentum}, warmup_steps={self.warmup_steps}, "
-            f"rmax={self.rmax}, dmax={self.dmax}, ensemble_size={self.ensemble_size}"
-        )
-
-
-class _NormLayers:
-    """What the actor and the critic ensemble do with their normalisation layers ``self.norms`` (None without)."""
-
-    norms: nn.ModuleList | None
-
-    def set_bn_training_mode(self, mode: bool) -> None:
-        """Set the mode of the normalisation layers only (training: batch statistics, updated running statistics).
-
-        :param mode: Training mode or not
-        """
-        if self.norms is not None:
-            for module in self.norms:
-                module.train(mode)
-
-    def norm_steps(self) -> list[int]:
-        """The step counters of the normalisation layers (see :meth:`advance_norms`)."""
-        return [] if self.norms is None else [module.n_updates for module in self.norms]
-
-    def advance_norms(self, since: list[int] | None = None) -> None:
-        """Count one training-mode pass in the normalisation layers, after a pass that does not count itself.
-
-        :param since: Counters read before the pass (:meth:`norm_steps`). If given, only layers whose counter has
-            not moved since are advanced (a ``torch.compile``-d forward run eagerly by dynamo counts itself)
-        """
-        if self.norms is None:
-            return
-        for i, module in enumerate(self.norms):
-            if since is None or module.n_updates == since[i]:
-                module.advance()
-
-
-def batch_affine(
-    mean: th.Tensor,
-    var: th.Tensor,
-    ra_mean: th.Tensor,
-    ra_var: th.Tensor,
-    scale: th.Tensor,
-    bias: th.Tensor,
-    eps: float,
-    renorm_active: bool,
-    rmax: float,
-    dmax: float,
-) -> tuple[th.Tensor, th.Tensor, th.Tensor, tuple[th.Tensor, th.Tensor, th.Tensor] | None]:
-    """The per-feature affine map of training-mode batch (re)normalisation: ``y = a * (x - mean) + b``.
-
-    With renormalisation, ``r = clip(std_B / std_run, 1/r_max, r_max)`` and ``d = clip((mean_B - mean_run) /
-    std_run, -d_max, d_max)`` (from the running statistics *before* this batch's update), ``sigma = sqrt(v / r^2 +
-    eps)`` and ``b = bias + a * k sqrt(v)`` with ``k = d / r``; without it ``sigma = sqrt(v + eps)``, ``b = bias``.
-
-    :param mean: Batch mean
-    :param var: Unbiased batch variance ``v``
-    :param ra_mean: Running mean
-    :param ra_var: Running variance
-    :param scale: Affine scale
-    :param bias: Affine bias
-    :param eps: Added to the variance
-    :param renorm_active: Renormalise (after the warm-up)
-    :param rmax: Clip bound of ``r``
-    :param dmax: Clip bound of ``d``
-    :return: ``a = scale / sigma``, ``b``, ``1 / sigma`` and, when renormalising, ``(r, sqrt(v), k sqrt(v))``
-    """
-    if renorm_active:
-        running_std = th.sqrt(ra_var + eps)
-        r = (th.sqrt(var + eps) / running_std).clamp_(1 / rmax, rmax)
-        d = ((mean - ra_mean) / running_std).clamp_(-dmax, dmax)
-        std = var.sqrt()
-        ks = d / r * std
-        inv_sigma = th.rsqrt(var / r**2 + eps)
-        a = scale * inv_sigma
-        return a, bias + a * ks, inv_sigma, (r, std, ks)
-    inv_sigma = th.rsqrt(var + eps)
-    return scale * inv_sigma, bias, inv_sigma, None
-
-
-def batch_scale_grad(
-    s_gxc: th.Tensor,
-    dbias: th.Tensor,
-    inv_sigma: th.Tensor,
-    renorm: tuple[th.Tensor, th.Tensor, th.Tensor] | None,
-) -> th.Tensor:
-    """Gradient of the normalisation's scale (see :func:`batch_affine`).
-
-    :param s_gxc: ``sum_m g * (x - mean)``, ``g`` the gradient of the output
-    :param dbias: ``sum_m g`` (the bias gradient)
-    :param inv_sigma: ``1 / sigma``
-    :param renorm: ``(r, sqrt(v), k sqrt(v))`` when renormalising, else None
-    :return: ``dscale``
-    """
-    if renorm is not None:
-        return (s_gxc + renorm[2] * dbias) * inv_sigma
-    return s_gxc * inv_sigma
-
-
-def batch_input_grad_coef(
-    dscale: th.Tensor,
-    dbias: th.Tensor,
-    scale: th.Tensor,
-    inv_sigma: th.Tensor,
-    renorm: tuple[th.Tensor, th.Tensor, th.Tensor] | None,
-    m: int,
-) -> th.Tensor:
-    """The per-feature ``coef`` of the normalisation's input gradient ``dx = a (g - dbias / M) + (x - mean) coef``
-    (see :func:`batch_affine`; ``M`` the batch size).
-
-    :param dscale: Gradient of the scale (:func:`batch_scale_grad`)
-    :param dbias: Gradient of the bias
-    :param scale: Affine scale
-    :param inv_sigma: ``1 / sigma``
-    :param renorm: ``(r, sqrt(v), k sqrt(v))`` when renormalising, else None
-    :param m: Batch size
-    :return: ``coef``
-    """
-    s2 = scale * dscale
-    if renorm is not None:
-        r, std, ks = renorm
-        return (ks / std**2 * (scale * dbias) * inv_sigma - s2 * inv_sigma**2 / r**2) / (m - 1)
-    return -s2 * inv_sigma**2 / (m - 1)
-
-
-def batch_norm_train(
-    x: th.Tensor,
-    scale: th.Tensor,
-    bias: th.Tensor,
-    ra_mean: th.Tensor,
-    ra_var: th.Tensor,
-    momentum: float,
-    eps: float,
-    renorm_active: bool,
-    rmax: float,
-    dmax: float,
-) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor, tuple[th.Tensor, th.Tensor, th.Tensor] | None]:
-    """Training-mode batch (re)normalisation over dimension -2 (unbiased batch variance), updating the running
-    statistics in place; no autograd of its own (see :class:`_BatchRenormFunction`).
-
-    :param x: Input ``(batch, features)`` or ``(members or 1, batch, features)``
-    :param scale: Affine scale
-    :param bias: Affine bias
-    :param ra_mean: Running mean (updated)
-    :param ra_var: Running variance (updated)
-    :param momentum: Rate of the running statistics' moving average
-    :param eps: Added to the variance
-    :param renorm_active: Renormalise (after the warm-up)
-    :param rmax: Clip bound of ``r``
-    :param dmax: Clip bound of ``d``
-    :return: The output ``y = a * xc + b``, the centred input ``xc``, ``a``, ``1 / sigma`` and the renorm factors
-        of :func:`batch_affine` (what :func:`batch_norm_grads` needs)
-    """
-    m = x.shape[-2]
-    mean = x.mean(dim=-2, keepdim=True)
-    xc = x - mean
-    var = (xc * xc).sum(dim=-2, keepdim=True) / (m - 1)
-    a, b, inv_sigma, renorm = batch_affine(mean, var, ra_mean, ra_var, scale, bias, eps, renorm_active, rmax, dmax)
-    y = th.addcmul(b, xc, a)
-    # Running statistics (torch convention: new = old + momentum * (batch - old)), from the raw batch stats
-    if mean.dim() != ra_mean.dim():
-        mean, var = mean.squeeze(-2), var.squeeze(-2)
-    ra_mean.lerp_(mean, momentum)
-    ra_var.lerp_(var, momentum)
-    return y, xc, a, inv_sigma, renorm
-
-
-def batch_norm_grads(
-    grad: th.Tensor,
-    xc: th.Tensor,
-    scale: th.Tensor,
-    a: th.Tensor,
-    inv_sigma: th.Tensor,
-    renorm: tuple[th.Tensor, th.Tensor, th.Tensor] | None,
-    input_grad: bool = True,
-) -> tuple[th.Tensor | None, th.Tensor, th.Tensor]:
-    """Backward of :func:`batch_norm_train`.
-
-    :param grad: Gradient of the output
-    :param xc: Centred input (from :func:`batch_norm_train`)
-    :param scale: Affine scale
-    :param a: ``scale / sigma``
-    :param inv_sigma: ``1 / sigma``
-    :param renorm: Renorm factors, or None
-    :param input_grad: Also compute the input gradient
-    :return: ``dx`` (None unless ``input_grad``; the shape of ``grad``), ``dscale`` and ``dbias`` (kept dimensions)
-    """
-    m = xc.shape[-2]
-    dbias = grad.sum(dim=-2, keepdim=True)
-    s_gxc = (grad * xc).sum(dim=-2, keepdim=True)
-    dscale = batch_scale_grad(s_gxc, dbias, inv_sigma, renorm)
-    dx = None
-    if input_grad:
-        coef = batch_input_grad_coef(dscale, dbias, scale, inv_sigma, renorm, m)
-        dx = th.addcmul(th.addcmul(-a * dbias / m, xc, coef), grad, a)
-    return dx, dscale, dbias
-
-
-class _BatchRenormFunction(th.autograd.Function):
-    """Training-mode batch (re)normalisation with a hand-written backward: 5 large tensor ops forward and at most
-    5 backward, instead of the ~20 nodes autograd records for the same formula. Same arithmetic as
-    sb3_contrib's ``BatchRenorm`` (unbiased batch variance, statistics over dimension -2), exact gradient.
-
-    With ``xc = x - mean_B``, ``v`` the unbiased batch variance, the output is ``y = a * xc + b`` per feature with
-    ``a = scale / sigma``, ``b = bias + a * k * sqrt(v)``, ``sigma = sqrt(v / r^2 + eps)``, ``k = d / r``
-    (``r = 1, d = 0`` for plain batch norm and during the renorm warm-up). Backward, for ``g = dL/dy``:
-    ``dbias = sum g``, ``dscale = (sum g * xc + k sqrt(v) dbias) / sigma`` and
-    ``dx = a (g - dbias / M) + xc * B`` with ``B = (k S1 / (sqrt(v) sigma) - S2 / (r^2 sigma^2)) / (M - 1)``,
-    ``S1 = scale * dbias``, ``S2 = scale * dscale`` (M: batch size).
-    """
-
-    @staticmethod
-    def forward(  # type: ignore[override]
-        ctx: Any,
-        x: th.Tensor,
-        scale: th.Tensor,
-        bias: th.Tensor,
-        ra_mean: th.Tensor,
-        ra_var: th.Tensor,
-        momentum: float,
-        eps: float,
-        renorm_active: bool,
-        rmax: float,
-        dmax: float,
-    ) -> th.Tensor:
-        y, xc, a, inv_sigma, renorm = batch_norm_train(
-            x, scale, bias, ra_mean, ra_var, momentum, eps, renorm_active, rmax, dmax
-        )
-        ctx.save_for_backward(xc, scale, a, inv_sigma, *(renorm or ()))
-        ctx.renorm_active = renorm_active
-        ctx.x_shape = x.shape
-        return y
-
-    @staticmethod
-    def backward(ctx: Any, grad: th.Tensor) -> tuple[th.Tensor | None, ...]:  # type: ignore[override]
-        xc, scale, a, inv_sigma, *saved = ctx.saved_tensors
-        renorm = tuple(saved) if ctx.renorm_active else None
-        dx, dscale, dbias = batch_norm_grads(grad, xc, scale, a, inv_sigma, renorm, ctx.needs_input_grad[0])
-        if dx is not None and dx.shape != ctx.x_shape:  # input shared by all ensemble members
-            dx = dx.sum(dim=0, keepdim=True)
-        dscale = dscale.reshape(scale.shape) if ctx.needs_input_grad[1] else None
-        dbias = dbias.reshape(scale.shape) if ctx.needs_input_grad[2] else None
-        return dx, dscale, dbias, None, None, None, None, None, None, None
-
-
-class EnsembleLinear(nn.Module):
-    """``n`` independent linear layers evaluated as one batched matrix product (``torch.baddbmm``).
-
-    The weight is stored as ``(n, in_features, out_features)``, i.e. member ``i`` computes ``x @ weight[i] +
-    bias[i]``; each member is initialised like ``torch.nn.Linear`` (uniform in ``±1/sqrt(in_features)``).
-
-    :param n: Number of members
-    :param in_features: Input dimension
-    :param out_features: Output dimension
-    """
-
-    def __init__(self, n: int, in_features: int, out_features: int) -> None:
-        super().__init__()
-        bound = 1.0 / math.sqrt(in_features)
-        self.weight = nn.Parameter(th.empty(n, in_features, out_features).uniform_(-bound, bound))
-        self.bias = nn.Parameter(th.empty(n, 1, out_features).uniform_(-bound, bound))
-        self.n = n
-        self.in_features = in_features
-        self.out_features = out_features
-
-    def forward(self, x: th.Tensor, detach_params: bool = False) -> th.Tensor:
-        """:param x: Input of shape ``(n, batch, in_features)`` or ``(1, batch, in_features)`` (shared by all members)
-        :param detach_params: Use detached parameters (no gradient to them)
-        :return: Output of shape ``(n, batch, out_features)``
-        """
-        weight, bias = (self.weight.detach(), self.bias.detach()) if detach_params else (self.weight, self.bias)
-        if x.shape[0] != self.n:
-            x = x.expand(self.n, -1, -1)
-        return th.baddbmm(bias, x, weight)
-
-    def extra_repr(self) -> str:
-        """:return: The layer's sizes, for ``print(module)``"""
-        return f"n={self.n}, in_features={self.in_features}, out_features={self.out_features}"
-
-
-def _activate(activation: nn.Module, x: th.Tensor) -> th.Tensor:
-    """Apply ``activation``; ReLU in place (``x`` is a fresh matmul output that backward does not need)."""
-    if type(activation) is nn.ReLU:
-        return th.relu_(x)
-    return activation(x)
 
 
 def _is_flat(features_extractor: nn.Module, observation_space: spaces.Space) -> bool:
@@ -468,7 +74,7 @@ def _is_flat(features_extractor: nn.Module, observation_space: spaces.Space) -> 
     )
 
 
-class Actor(_NormLayers, BasePolicy):
+class Actor(NormLayers, BasePolicy):
     """Squashed-Gaussian actor of CrossQ: an MLP (optionally with a normalisation layer before every linear layer and
     after the last hidden layer, as in sb3_contrib) with a mean head and a log-std head, ``tanh`` squashing.
 
@@ -571,7 +177,7 @@ class Actor(_NormLayers, BasePolicy):
             self.mu = nn.Linear(last_layer_dim, action_dim)
             self.log_std = nn.Linear(last_layer_dim, action_dim)  # type: ignore[assignment]
         self._flat = _is_flat(self.features_extractor, observation_space)
-        self.mirror: tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor] | None = None
+        self.set_mirror(None)
 
     def set_mirror(self, mirror: tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor] | None) -> None:
         """Make the actor mirror-equivariant, ``pi(M o) = M pi(o)``, or plain again (``None``).
@@ -586,7 +192,16 @@ class Actor(_NormLayers, BasePolicy):
         """
         if mirror is not None and self.use_sde:
             raise ValueError("a mirror-equivariant actor does not work with gSDE (its noise is not mirrored)")
-        self.mirror = mirror
+        # buffers that are not saved: they follow the actor through .to(), and the state dict stays the plain one
+        for name, tensor in zip(_MIRROR_BUFFERS, mirror if mirror is not None else (None,) * 4):
+            self.register_buffer(name, tensor, persistent=False)
+
+    @property
+    def mirror(self) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor] | None:
+        """The mirror of :meth:`set_mirror` (``None``: a plain actor)."""
+        if self._mirror_obs_perm is None:
+            return None
+        return tuple(getattr(self, name) for name in _MIRROR_BUFFERS)  # type: ignore[return-value]
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -714,7 +329,7 @@ class Actor(_NormLayers, BasePolicy):
         return self(observation, deterministic)
 
 
-class CrossQCritic(_NormLayers, BaseModel):
+class CrossQCritic(NormLayers, BaseModel):
     """Ensemble of ``n_critics`` Q-networks for CrossQ, evaluated as ONE batched network: every layer is an
     :class:`EnsembleLinear` (weights ``(n_critics, in, out)``) and every normalisation layer keeps one set of
     statistics per critic, computed over that critic's batch. Layout per critic (sb3_contrib's): a normalisation
@@ -860,6 +475,11 @@ class CrossQPolicy(BasePolicy):
     :param actor_batch_norm: Normalisation layers in the actor; ``None`` (default) follows ``batch_norm``
     :param renorm_rmax: Batch-renorm clip bound ``r_max`` of the scale correction
     :param renorm_dmax: Batch-renorm clip bound ``d_max`` of the shift correction
+    :param symmetric_actor: Make the actor mirror-equivariant, ``pi(M o) = M pi(o)``, by ``mirror_maps`` (not the
+        paper's; see :meth:`Actor.set_mirror`)
+    :param mirror_maps: The env's left-right mirror (its ``mirror_maps``: ``observation_perm``,
+        ``observation_sign``, ``action_perm``, ``action_sign``), for ``symmetric_actor``; ``CrossQ`` reads it from
+        the env when not given
     """
 
     actor: Actor
@@ -891,9 +511,24 @@ class CrossQPolicy(BasePolicy):
         actor_batch_norm: bool | None = None,
         renorm_rmax: float = 3.0,
         renorm_dmax: float = 5.0,
+        symmetric_actor: bool = False,
+        mirror_maps: Any = None,
     ) -> None:
         if norm not in NORMS:
             raise ValueError(f"Unknown norm {norm!r}: expected one of {NORMS}")
+        if not isinstance(symmetric_actor, bool):
+            raise ValueError(f"symmetric_actor must be True or False, got {symmetric_actor!r}")
+        if symmetric_actor and use_sde:
+            raise ValueError("symmetric_actor=True does not work with gSDE (use_sde=True): its noise is not mirrored")
+        self.symmetric_actor = symmetric_actor
+        self.mirror_maps: tuple | None = None
+        if symmetric_actor:
+            if mirror_maps is None:
+                raise ValueError("symmetric_actor=True needs mirror_maps, the env's left-right mirror (CrossQ reads "
+                                 "the env's mirror_maps attribute)")
+            self.mirror_maps = mirror_arrays(mirror_maps)
+            check_mirror_arrays(self.mirror_maps, observation_space, action_space, "symmetric_actor=True",
+                                involution=True)
         if not isinstance(action_space, spaces.Box):
             raise ActionSpaceError(f"CrossQ needs a Box (continuous) action space, got {action_space}")
         if n_critics < 1:
@@ -952,6 +587,8 @@ class CrossQPolicy(BasePolicy):
         }
         self.share_features_extractor = share_features_extractor
         self._build(lr_schedule)
+        if self.mirror_maps is not None:
+            self.actor.set_mirror(mirror_tensors(self.mirror_maps, self.device))  # type: ignore[arg-type]
 
     def _make_optimizer(self, params: list[nn.Parameter], lr: float) -> th.optim.Optimizer:
         kwargs = dict(self.optimizer_kwargs)
@@ -973,49 +610,17 @@ class CrossQPolicy(BasePolicy):
         self.critic.optimizer = self._make_optimizer(self._critic_parameters(), lr_schedule(1))
 
     def flatten_parameters(self) -> None:
-        """Put the parameters (and gradients) of the actor and of the critic each into one contiguous buffer and make
-        their optimizers step that single flat tensor: one kernel per optimizer step and one ``zero_()`` per
-        ``zero_grad`` instead of one per parameter tensor. The module parameters become views of the buffers, so
-        ``state_dict``/``load_state_dict`` (which copies in place) keep working. Only for element-wise optimizers
-        (Adam, AdamW); a no-op otherwise. Call it after moving the policy to its device (``CrossQ`` does).
+        """Put the parameters (and gradients) of the actor and of the critic each into one contiguous buffer
+        (:mod:`sb3_crossq_loco.crossq.flat`) and make their optimizers step that single flat tensor. Only for
+        element-wise optimizers (Adam, AdamW); a no-op otherwise. Call it after moving the policy to its device
+        (``CrossQ`` does).
         """
         if self.optimizer_class not in (th.optim.Adam, th.optim.AdamW):
             return
-        for net, params in ((self.actor, list(self.actor.parameters())), (self.critic, self._critic_parameters())):
-            if getattr(net, "flat_params", None) is not None:
-                continue
-            flat = nn.Parameter(th.cat([p.detach().reshape(-1) for p in params]))
-            flat.grad = th.zeros_like(flat)
-            offset, views = 0, []
-            for param in params:
-                n = param.numel()
-                param.data = flat.data[offset : offset + n].view_as(param)
-                param.grad = flat.grad[offset : offset + n].view_as(param)
-                views.append((param, param.grad))
-                offset += n
-            # Plain attributes, not registered: the flat buffer must not appear in parameters() or state_dict()
-            object.__setattr__(net, "flat_params", flat)
-            object.__setattr__(net, "flat_grad", flat.grad)
-            object.__setattr__(net, "_grad_views", views)
-            net.optimizer = self._make_optimizer([flat], net.optimizer.param_groups[0]["lr"])
+        flatten(self.actor, list(self.actor.parameters()), self._make_optimizer)
+        flatten(self.critic, self._critic_parameters(), self._make_optimizer)
 
-    @staticmethod
-    def bind_flat_grads(net: nn.Module) -> None:
-        """Point every parameter's ``.grad`` of a flattened ``net`` back at its view of the flat gradient buffer
-        (``Module.zero_grad()`` sets them to None; autograd would then write fresh tensors the optimizer never
-        sees, and the hand-written updates would have nowhere to write). A few identity checks; a no-op for a
-        network that is not flattened.
-
-        :param net: the actor or the critic
-        """
-        flat = getattr(net, "flat_params", None)
-        if flat is None:
-            return
-        if flat.grad is not net.flat_grad:
-            flat.grad = net.flat_grad
-        for param, view in net._grad_views:
-            if param.grad is not view:
-                param.grad = view
+    bind_flat_grads = staticmethod(bind_flat_grads)
 
     def _apply(self, fn: Any, recurse: bool = True) -> "CrossQPolicy":
         """Keep the flat buffers of :meth:`flatten_parameters` through ``.to()``, ``.double()`` and the like.
@@ -1024,13 +629,8 @@ class CrossQPolicy(BasePolicy):
         buffer the optimizer steps. So the buffers are undone first and rebuilt after, and the optimizers'
         state (Adam's moments, the learning rate) is carried over, converted like the parameters.
         """
-        flat_nets = [net for net in (self.actor, self.critic) if getattr(net, "flat_params", None) is not None]
-        states = {}
-        for net in flat_nets:
-            states[id(net)] = net.optimizer.state_dict()
-            object.__setattr__(net, "flat_params", None)
-            object.__setattr__(net, "flat_grad", None)
-            object.__setattr__(net, "_grad_views", [])
+        flat_nets = [net for net in (self.actor, self.critic) if is_flat(net)]
+        states = {id(net): unflatten(net) for net in flat_nets}
         super()._apply(fn, recurse)
         if flat_nets:
             for net in flat_nets:  # fresh, separate gradients: flatten_parameters makes views of a new buffer
@@ -1064,6 +664,8 @@ class CrossQPolicy(BasePolicy):
                 features_extractor_kwargs=self.features_extractor_kwargs,
                 share_features_extractor=self.share_features_extractor,
                 actor_batch_norm=self.actor_batch_norm,
+                symmetric_actor=self.symmetric_actor,
+                mirror_maps=self.mirror_maps,
                 **self.batch_norm_params,
             )
         )
@@ -1122,51 +724,6 @@ class CrossQPolicy(BasePolicy):
         :param state_dict: State dict of ``sb3_contrib.crossq.policies.CrossQPolicy``
         """
         self.load_state_dict(convert_sb3_contrib_state_dict(state_dict, self))
-
-
-def convert_sb3_contrib_state_dict(state_dict: dict[str, th.Tensor], policy: CrossQPolicy) -> dict[str, th.Tensor]:
-    """Map the state dict of an ``sb3_contrib`` CrossQ policy (``nn.Sequential`` per critic, ``BatchRenorm1d``
-    layers) to the layout of :class:`CrossQPolicy` (batched critic ensemble).
-
-    :param state_dict: State dict of ``sb3_contrib.crossq.policies.CrossQPolicy``
-    :param policy: The target policy (gives the structure)
-    :return: State dict for ``policy.load_state_dict``
-    """
-    out: dict[str, th.Tensor] = {}
-    norm_names = {"ra_mean": "ra_mean", "ra_var": "ra_var", "steps": "steps", "scale": "scale", "bias": "bias"}
-    for key, value in state_dict.items():
-        if key.startswith(("actor.features_extractor", "critic.features_extractor", "features_extractor")):
-            out[key] = value
-    # Actor: latent_pi is a Sequential [BN, Linear, act, BN, Linear, act, ..., BN]
-    seq = sorted({int(k.split(".")[2]) for k in state_dict if k.startswith("actor.latent_pi.")})
-    lin_idx = [i for i in seq if f"actor.latent_pi.{i}.weight" in state_dict]
-    bn_idx = [i for i in seq if f"actor.latent_pi.{i}.ra_mean" in state_dict]
-    for j, i in enumerate(lin_idx):
-        out[f"actor.linears.{j}.weight"] = state_dict[f"actor.latent_pi.{i}.weight"]
-        out[f"actor.linears.{j}.bias"] = state_dict[f"actor.latent_pi.{i}.bias"]
-    for j, i in enumerate(bn_idx):
-        for name, ours in norm_names.items():
-            out[f"actor.norms.{j}.{ours}"] = state_dict[f"actor.latent_pi.{i}.{name}"]
-    for head in ("mu", "log_std"):
-        for key in [k for k in state_dict if k.startswith(f"actor.{head}")]:
-            out[key] = state_dict[key]
-    # Critic: qf{c} is a Sequential [BN, Linear, act, BN, Linear, act, BN, Linear]
-    n = policy.critic.n_critics
-    seq = sorted({int(k.split(".")[2]) for k in state_dict if k.startswith("critic.qf0.")})
-    lin_idx = [i for i in seq if f"critic.qf0.{i}.weight" in state_dict]
-    bn_idx = [i for i in seq if f"critic.qf0.{i}.ra_mean" in state_dict]
-    for j, i in enumerate(lin_idx):
-        out[f"critic.linears.{j}.weight"] = th.stack([state_dict[f"critic.qf{c}.{i}.weight"].T for c in range(n)])
-        out[f"critic.linears.{j}.bias"] = th.stack([state_dict[f"critic.qf{c}.{i}.bias"][None] for c in range(n)])
-    for j, i in enumerate(bn_idx):
-        for name, ours in norm_names.items():
-            if name == "steps":
-                out[f"critic.norms.{j}.steps"] = state_dict[f"critic.qf0.{i}.steps"]
-            else:
-                out[f"critic.norms.{j}.{ours}"] = th.stack(
-                    [state_dict[f"critic.qf{c}.{i}.{name}"][None] for c in range(n)]
-                )
-    return out
 
 
 MlpPolicy = CrossQPolicy
