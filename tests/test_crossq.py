@@ -303,8 +303,8 @@ def test_compile_failure_falls_back_to_eager(monkeypatch):
         warnings.simplefilter("always")
         model.learn(120)
     assert any("falls back to eager" in str(w.message) for w in caught)
-    assert not model._compiled and model._n_updates == 20
-    assert model.use_compile is True and model._compile_broken  # what is saved: a loaded model tries again
+    assert not model.engine.compiled and model._n_updates == 20
+    assert model.use_compile is True and model.engine.broken  # what is saved: a loaded model tries again
 
 
 def test_a_failing_compiled_actor_loss_falls_back_to_eager(monkeypatch):
@@ -321,12 +321,12 @@ def test_a_failing_compiled_actor_loss_falls_back_to_eager(monkeypatch):
 
     monkeypatch.setattr(th, "compile", compile_all_but_the_actor_loss)
     model = CrossQ("MlpPolicy", "Pendulum-v1", use_compile=True, use_fused_actor=False, policy_delay=1, **FAST)
-    assert model._compiled and model._fused_critic and not model._fused_actor
+    assert model.engine.compiled and model.engine.fused_critic and not model.engine.fused_actor
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         model.learn(120)
     assert any("falls back to eager" in str(w.message) for w in caught)
-    assert not model._compiled and model._n_updates == 20
+    assert not model.engine.compiled and model._n_updates == 20
     assert model.actor.norm_steps() == [20] * len(model.actor.norms)
     assert model.critic.norm_steps() == [20] * len(model.critic.norms)
 
@@ -340,12 +340,12 @@ def test_auto_compile_only_for_long_learn_runs(monkeypatch):
     monkeypatch.setattr(th, "compile", lambda fn, **kwargs: compiled.append(fn) or fn)
     monkeypatch.setattr(crossq_module, "COMPILE_AUTO_MIN_UPDATES", 150)
     short = CrossQ("MlpPolicy", "Pendulum-v1", **FAST)  # 100 random steps
-    assert short.use_compile == "auto" and not short._compiled
+    assert short.use_compile == "auto" and not short.engine.compiled
     short.learn(240)  # 140 updates
-    assert not short._compiled and not compiled
+    assert not short.engine.compiled and not compiled
     long = CrossQ("MlpPolicy", "Pendulum-v1", **FAST)
     long.learn(250)  # 150 updates
-    assert long._compiled and len(compiled) == 2 and long._n_updates == 150
+    assert long.engine.compiled and len(compiled) == 2 and long._n_updates == 150
     assert long.use_compile == "auto"  # what is saved: a loaded model decides again
     sparse = CrossQ("MlpPolicy", "Pendulum-v1", train_freq=4, gradient_steps=2, **FAST)
     assert sparse._planned_updates(300) == 150
@@ -353,10 +353,10 @@ def test_auto_compile_only_for_long_learn_runs(monkeypatch):
     per_episode = CrossQ("MlpPolicy", "Pendulum-v1", train_freq=(1, "episode"), **FAST)
     assert per_episode._planned_updates(10**6) == 0  # unknown: never compiled by "auto"
     short.learn(160, reset_num_timesteps=False)  # the random phase is over: 160 updates
-    assert short._compiled and short._n_updates == 300
+    assert short.engine.compiled and short._n_updates == 300
     never = CrossQ("MlpPolicy", "Pendulum-v1", use_compile=False, **FAST)
     never.learn(300)
-    assert not never._compiled and len(compiled) == 4
+    assert not never.engine.compiled and len(compiled) == 4
     with pytest.raises(ValueError, match="use_compile"):
         CrossQ("MlpPolicy", "Pendulum-v1", use_compile="yes")
 

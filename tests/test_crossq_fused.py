@@ -9,7 +9,7 @@ from helpers import SpacesOnly, fixed_batches
 from stable_baselines3.common.logger import Logger
 
 from sb3_crossq_loco import CrossQ
-from sb3_crossq_loco.crossq import crossq as crossq_module
+from sb3_crossq_loco.crossq import engine as engine_module
 from sb3_crossq_loco.crossq import fused
 
 OBS_DIM, ACT_DIM, BATCH = 9, 4, 48
@@ -72,7 +72,8 @@ def test_fused_critic_update_equals_autograd(name):
     both updates hand-written against both by autograd."""
     ours = make_model(CONFIGS[name])
     ref = make_model(CONFIGS[name], use_fused_critic=False, use_fused_actor=False)
-    assert ours._fused_critic and ours._fused_actor and not ref._fused_critic and not ref._fused_actor
+    assert ours.engine.fused_critic and ours.engine.fused_actor
+    assert not ref.engine.fused_critic and not ref.engine.fused_actor
     ref.policy.load_state_dict(ours.policy.state_dict())
     batches = make_batches(6)
     for expected, actual in zip(run(ref, batches), run(ours, batches)):
@@ -246,7 +247,7 @@ def _subclass(cls):
 )
 def test_fused_path_only_where_it_applies(factory, critic, actor):
     model = factory()
-    assert (model._fused_critic, model._fused_actor) == (critic, actor)
+    assert (model.engine.fused_critic, model.engine.fused_actor) == (critic, actor)
 
 
 def test_a_subclass_actor_loss_is_the_one_trained():
@@ -267,7 +268,7 @@ def test_fused_path_survives_save_and_load(tmp_path):
     model.save(tmp_path / "model.zip")
     loaded = CrossQ.load(tmp_path / "model.zip", env=spaces_only())
     loaded.set_logger(Logger(folder=None, output_formats=[]))
-    assert loaded._fused_critic and loaded._fused_actor
+    assert loaded.engine.fused_critic and loaded.engine.fused_actor
     batches = make_batches(2, seed=1)
     assert run(loaded, batches) == pytest.approx(run(model, batches), rel=1e-6)
 
@@ -292,12 +293,13 @@ def test_compiled_updates_equal_the_eager_ones():
     counters as eager mode over 6 updates, through the start of renormalisation (a second compiled graph)."""
     config = CONFIGS["batch_renorm_active"]
     compiled, eager = make_model(config, use_compile=True), make_model(config, use_compile=False)
-    assert compiled._compiled and compiled._fused_critic and compiled._fused_actor and not eager._compiled
+    assert compiled.engine.compiled and compiled.engine.fused_critic and compiled.engine.fused_actor
+    assert not eager.engine.compiled
     eager.policy.load_state_dict(compiled.policy.state_dict())
     batches = make_batches(6)
     for expected, actual in zip(run(eager, batches), run(compiled, batches)):
         assert actual == pytest.approx(expected, rel=1e-5)
-    assert compiled._compiled  # no fallback to eager happened
+    assert compiled.engine.compiled  # no fallback to eager happened
     assert max_state_error(eager, compiled) < 1e-5
     for net in ("critic", "actor"):
         steps = [n.n_updates for n in getattr(compiled, net).norms]
@@ -330,12 +332,12 @@ def test_a_model_past_dynamos_recompile_limit_compiles_its_own_copies_and_stays_
             assert actual == pytest.approx(expected, rel=1e-5)
         run(first, make_batches(2))
     assert not [w for w in caught if "falls back to eager" in str(w.message)]
-    assert second._compiled and second._own_code and not second._compile_broken
+    assert second.engine.compiled and second.engine.own_code and not second.engine.broken
     assert max_state_error(eager, second) < 1e-5
-    own_code = second._fused_critic_fn._torchdynamo_orig_callable.__code__
-    assert own_code is not crossq_module._fused_critic_pass.__code__
-    assert own_code.co_code == crossq_module._fused_critic_pass.__code__.co_code  # the same function
-    assert first._compiled and not first._compile_broken and first._n_updates == 4
+    own_code = second.engine.fused_critic_fn._torchdynamo_orig_callable.__code__
+    assert own_code is not engine_module.fused_critic_pass.__code__
+    assert own_code.co_code == engine_module.fused_critic_pass.__code__.co_code  # the same function
+    assert first.engine.compiled and not first.engine.broken and first._n_updates == 4
 
 
 def test_models_on_the_autograd_path_each_compile_their_losses_past_the_recompile_limit(dynamo_only):
@@ -355,7 +357,7 @@ def test_models_on_the_autograd_path_each_compile_their_losses_past_the_recompil
         for expected, actual in zip(run(eager, batches), run(second, batches)):
             assert actual == pytest.approx(expected, rel=1e-5)
         assert counters["stats"]["unique_graphs"] - graphs == 2  # the critic's loss and the actor's
-    assert second._compiled and not second._compile_broken and not second._fused_critic
+    assert second.engine.compiled and not second.engine.broken and not second.engine.fused_critic
     assert max_state_error(eager, second) < 1e-5
 
 
@@ -369,7 +371,7 @@ def test_step_counters_count_once_when_dynamo_runs_the_compiled_update_eagerly()
     batches = make_batches(4)
     with th.compiler.set_stance("force_eager"):
         assert run(compiled, batches) == run(eager, batches)
-    assert compiled._compiled
+    assert compiled.engine.compiled
     assert compiled.critic.norm_steps() == eager.critic.norm_steps() == [4, 4, 4]
     assert compiled.actor.norm_steps() == eager.actor.norm_steps() == [2, 2, 2]
     assert max_state_error(eager, compiled) == 0.0

@@ -73,7 +73,8 @@ def test_same_update_as_sb3_contrib(name):
     policy_kwargs = CONFIGS[name]
     ref, ours = make_pair(policy_kwargs)
     normalised = policy_kwargs.get("batch_norm", True) and policy_kwargs.get("activation_fn") is None
-    assert ours._fused_critic == ours._fused_actor == normalised  # the hand-written updates are what is compared
+    # the hand-written updates are what is compared
+    assert ours.engine.fused_critic == ours.engine.fused_actor == normalised
     logs = run_updates(ref, ours, make_batches(N_UPDATES))
     for log in logs:
         for key, (expected, actual) in log.items():

@@ -1,7 +1,5 @@
 """CrossQ (Bhatt et al., ICLR 2024) for Stable-Baselines3, tuned for on-robot learning on a CPU."""
 
-import types
-import warnings
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -13,13 +11,9 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule, TrainFrequencyUnit
 
+from sb3_crossq_loco.crossq import losses, options
 from sb3_crossq_loco.crossq.buffers import TensorReplayBuffer
-from sb3_crossq_loco.crossq.fused import (
-    actor_loss_and_grad,
-    critic_loss_and_grad,
-    supports_fused_actor,
-    supports_fused_critic,
-)
+from sb3_crossq_loco.crossq.engine import UpdateEngine, optimizer_step
 from sb3_crossq_loco.crossq.guard import UpdateGuard, non_finite_tensors
 from sb3_crossq_loco.crossq.policies import (
     NORMS,
@@ -51,8 +45,9 @@ class CrossQ(OffPolicyAlgorithm):
 
     A drop-in replacement of ``sb3_contrib.CrossQ`` (the same keywords; one update equal to float32 round-off),
     with the on-robot defaults of "Gait in Eight": learning rate 5e-3, batch 128, 1,000 random steps, 256 x 256
-    actor and critics. The updates are written out by hand and compiled for long runs (the docs' speed page). After
-    each :meth:`train` the logger holds ``train/critic_loss``, ``train/actor_loss``, ``train/ent_coef`` and
+    actor and critics. :meth:`train` reads as the paper's update; how its gradients are computed (written out by
+    hand, compiled) is :mod:`~sb3_crossq_loco.crossq.engine`'s business (the docs' speed page). After each
+    :meth:`train` the logger holds ``train/critic_loss``, ``train/actor_loss``, ``train/ent_coef`` and
     ``train/ent_coef_loss``, means since the last dump (on an accelerator: written at :meth:`dump_logs` only).
 
     :param policy: The policy model to use (``"MlpPolicy"``, ``"MultiInputPolicy"`` or a :class:`CrossQPolicy`
@@ -67,7 +62,8 @@ class CrossQ(OffPolicyAlgorithm):
     :param gradient_steps: Gradient steps after each rollout (``-1``: as many as env steps in the rollout)
     :param action_noise: Additional action noise
     :param replay_buffer_class: Replay buffer class (``None``: :class:`TensorReplayBuffer` for flat ``Box``
-        observations)
+        observations; :class:`MirrorReplayBuffer` and :class:`CommandRelabelingReplayBuffer` augment the samples,
+        with the env's ``mirror_maps`` and ``command_relabeling``, which CrossQ reads and saves with the model)
     :param replay_buffer_kwargs: Keyword arguments of the replay buffer
     :param optimize_memory_usage: SB3's memory-efficient replay buffer variant
     :param n_steps: n-step returns (SB3's ``NStepReplayBuffer`` when above 1)
@@ -80,7 +76,7 @@ class CrossQ(OffPolicyAlgorithm):
     :param stats_window_size: Window size (episodes) of the rollout statistics
     :param tensorboard_log: Log location for tensorboard (if None, no logging)
     :param policy_kwargs: Keywords of the policy (:class:`CrossQPolicy`: ``net_arch``, ``n_critics``, ``norm``,
-        ``batch_norm_momentum``, ``renorm_warmup_steps``, ...)
+        ``batch_norm_momentum``, ``renorm_warmup_steps``, ``symmetric_actor`` with the env's ``mirror_maps``, ...)
     :param verbose: Verbosity level: 0 none, 1 info, 2 debug
     :param seed: Seed for the pseudo random generators
     :param device: Device (cpu, cuda, ...); ``"auto"`` uses the GPU if available
@@ -90,11 +86,10 @@ class CrossQ(OffPolicyAlgorithm):
         updates or more, ``True`` always, ``False`` never (without a C++ compiler: a warning, then eager)
     :param use_fused_critic: Update the critic by hand-written gradients where it allows (``False``: autograd)
     :param use_fused_actor: The same for the actor
-    :param mirror_augmentation: Mirror each replayed transition with probability 1/2 by the env's ``mirror_maps``
-        (off in the paper's CrossQ)
-    :param symmetric_actor: Make the actor mirror-equivariant, ``pi(M o) = M pi(o)``, by the same maps (off)
-    :param command_relabeling: Share of each replay batch given a new velocity command and its reward, by the env's
-        ``command_relabeling`` (0 in the paper's CrossQ)
+    :param mirror_augmentation: Deprecated: ``replay_buffer_class=MirrorReplayBuffer``
+    :param symmetric_actor: Deprecated: ``policy_kwargs=dict(symmetric_actor=True)``
+    :param command_relabeling: Deprecated: ``replay_buffer_class=CommandRelabelingReplayBuffer`` with
+        ``replay_buffer_kwargs=dict(command_relabeling=p)``
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -138,9 +133,9 @@ class CrossQ(OffPolicyAlgorithm):
         use_compile: bool | str = "auto",
         use_fused_critic: bool = True,
         use_fused_actor: bool = True,
-        mirror_augmentation: bool = False,
-        symmetric_actor: bool = False,
-        command_relabeling: float = 0.0,
+        mirror_augmentation: bool | None = None,
+        symmetric_actor: bool | None = None,
+        command_relabeling: float | None = None,
     ) -> None:
         kwargs = policy_kwargs or {}
         norm = kwargs.get("norm", "batch_renorm")
@@ -154,34 +149,14 @@ class CrossQ(OffPolicyAlgorithm):
             raise ValueError(f"policy_delay must be >= 1, got {policy_delay}")
         if use_compile not in (True, False, "auto"):
             raise ValueError(f"use_compile must be True, False or 'auto', got {use_compile!r}")
+        legacy = options.legacy_options(mirror_augmentation, symmetric_actor, command_relabeling, use_sde)
         if n_threads is not None:
             th.set_num_threads(n_threads)
         self.n_threads = n_threads
         self.use_compile = use_compile
-        self._compile_broken = False
-        self._own_code = False  # compile copies of the update functions that no other model shares
-        self._gamma_tensor: tuple[float, th.Tensor] | None = None
         self.use_fused_critic = use_fused_critic
         self.use_fused_actor = use_fused_actor
-        if not isinstance(mirror_augmentation, bool):
-            raise ValueError(f"mirror_augmentation must be True or False, got {mirror_augmentation!r}")
-        self.mirror_augmentation = mirror_augmentation
-        if not isinstance(symmetric_actor, bool):
-            raise ValueError(f"symmetric_actor must be True or False, got {symmetric_actor!r}")
-        if symmetric_actor and use_sde:
-            raise ValueError("symmetric_actor=True does not work with gSDE (use_sde=True): its noise is not mirrored")
-        self.symmetric_actor = symmetric_actor
-        self.mirror_arrays: tuple[np.ndarray, ...] | None = None  # (obs perm, obs sign, action perm, action sign)
         self._skipped_updates = 0
-        if isinstance(command_relabeling, bool) or not (
-            isinstance(command_relabeling, (int, float)) and 0.0 <= command_relabeling <= 1.0
-        ):
-            raise ValueError(f"command_relabeling must be a fraction in [0, 1], got {command_relabeling!r}")
-        self.command_relabeling = float(command_relabeling)
-        self.relabel_spec: Any = None  # the env's command_relabeling, saved with the model
-        self._relabel_index: th.Tensor | None = None
-        self._relabel_scale: th.Tensor | None = None
-        self._mirror: tuple[th.Tensor, ...] | None = None
         super().__init__(
             policy,
             env,
@@ -214,6 +189,7 @@ class CrossQ(OffPolicyAlgorithm):
         action_space = getattr(self, "action_space", None)
         if action_space is not None and not isinstance(action_space, spaces.Box):
             raise ActionSpaceError(f"CrossQ needs a Box (continuous) action space, got {action_space}")
+        self.__dict__.update(legacy)  # taken over by _setup_model, as the same keys of an older saved model
         self.target_entropy = target_entropy
         self.log_ent_coef: th.Tensor | None = None
         self.ent_coef = ent_coef
@@ -223,17 +199,17 @@ class CrossQ(OffPolicyAlgorithm):
             self._setup_model()
 
     def _setup_model(self) -> None:
+        options.adopt_legacy_options(self)
         if (
             self.replay_buffer_class is None
             and self.n_steps == 1
             and TensorReplayBuffer.supports(self.observation_space, self.action_space, self.optimize_memory_usage)
         ):
             self.replay_buffer_class = TensorReplayBuffer
-        self._setup_relabeling()
+        options.read_env_figures(self)
         super()._setup_model()
-        self._setup_mirror()
         self.policy.flatten_parameters()
-        self._create_aliases()
+        self.actor, self.critic = self.policy.actor, self.policy.critic
         if self.target_entropy == "auto":
             self.target_entropy = float(-np.prod(self.action_space.shape).astype(np.float32))  # type: ignore[attr-defined]
         else:
@@ -251,33 +227,123 @@ class CrossQ(OffPolicyAlgorithm):
         else:
             self.ent_coef_tensor = th.tensor(float(self.ent_coef), device=self.device)
         self._reset_stats()
-        self._setup_compile()
-        self._setup_guard()
-
-    def _setup_guard(self) -> None:
-        """The update guard (:class:`~sb3_crossq_loco.crossq.guard.UpdateGuard`): every optimiser step of an update
-        needs a finite loss and finite gradients, and running statistics that are not finite after an update are put
-        back; refused steps are counted in :attr:`skipped_updates` (saved with the model).
-        """
+        self.engine = UpdateEngine(
+            self, self.use_fused_critic, self.use_fused_actor,
+            custom_critic_loss=type(self)._critic_loss is not CrossQ._critic_loss,
+            custom_actor_loss=type(self)._actor_loss is not CrossQ._actor_loss,
+        )
+        if self.use_compile is True:
+            self.engine.configure(compile_now=True)
+        # Every optimiser step needs a finite loss and finite gradients; a refused step puts the running statistics
+        # back (guard.py) and is counted in skipped_updates (saved with the model)
         self._guard = UpdateGuard({name: getattr(net, "norms", None) or () for name, net in (("actor", self.actor),
                                                                                          ("critic", self.critic))})
-        self._skipped_updates = int(getattr(self, "_skipped_updates", 0))  # a loaded model keeps its count
+        self._skipped_updates = int(getattr(self, "_skipped_updates", 0))
 
-    def set_parameters(
-        self, load_path_or_dict: Any, exact_match: bool = True, device: th.device | str = "auto"
-    ) -> None:
-        """SB3's ``set_parameters`` (what ``load`` and fine-tuning call), then the update guard's snapshot of the
-        running statistics is taken anew: a refused update must put back the loaded ones, not the initial ones.
+    # ------------------------------------------------------------------------------------------------ the update
+    def train(self, gradient_steps: int, batch_size: int = 128) -> None:
+        """Do ``gradient_steps`` CrossQ updates: the critic at every one, the actor and the entropy coefficient
+        every ``policy_delay``.
 
-        :param load_path_or_dict: a saved model's path, or the parameters (``get_parameters()``)
-        :param exact_match: every parameter of the model must be given
-        :param device: where to load them
+        :param gradient_steps: Number of updates
+        :param batch_size: Minibatch size
         """
-        super().set_parameters(load_path_or_dict, exact_match=exact_match, device=device)
-        guard = self.__dict__.get("_guard")
-        if guard is not None:
-            guard.snapshot()
+        if self._critic_stats is not None and "train/critic_loss" not in self.logger.name_to_value:
+            self._reset_stats()  # someone else dumped the logger (an EvalCallback, a user): new means from here
+        optimizers = [self.actor.optimizer, self.critic.optimizer]
+        if self.ent_coef_optimizer is not None:
+            optimizers.append(self.ent_coef_optimizer)
+        self._update_learning_rate(optimizers)
+        for _ in range(gradient_steps):
+            self._n_updates += 1
+            obs, actions, next_obs, rewards, not_dones, discounts = self._sample_batch(batch_size)
+            if self.use_sde:
+                self.actor.reset_noise()
+            ent_coef = self._ent_coef()
+            # The critic: ONE forward pass of (o, a) and (o', a' ~ pi(o')) in training mode, so the normalisation
+            # layers see both halves; the TD target from its detached second half, no target network
+            noise = None if self.use_sde else th.randn(actions.shape, device=actions.device)
+            critic_loss = self.engine.critic_grad(obs, actions, next_obs, rewards, not_dones, discounts, ent_coef,
+                                                  noise)
+            if self._step_if_finite("critic", self.critic.optimizer, (critic_loss,), self.critic):
+                self._accumulate("_critic_stats", critic_loss, ent_coef.reshape(()))
+            # The actor and the temperature, every policy_delay critic updates: the critics with their running
+            # statistics, their own weights frozen
+            if self._n_updates % self.policy_delay == 0:
+                noise = None if self.use_sde else th.randn(actions.shape, device=self.device)
+                actor_loss, log_prob = self.engine.actor_grad(obs, ent_coef, noise)
+                ent_coef_loss = self._ent_coef_grad(log_prob)
+                # both step or neither: the temperature's gradient is the actor's log-probabilities
+                if self._step_if_finite("actor", self.actor.optimizer, (actor_loss, ent_coef_loss, self._ent_grad()),
+                                        self.actor):
+                    if self.ent_coef_optimizer is not None:
+                        optimizer_step(self.ent_coef_optimizer)
+                    self._accumulate("_actor_stats", actor_loss, ent_coef_loss)
+            self._guard.update_done()
+        # SB3's logging contract: after each train() the logger holds the current losses, so every dump writes them,
+        # whoever calls it. The means since the last dump cost one sync, which is free on the CPU; on an
+        # accelerator the sync waits for the queued updates, so there they are written only at CrossQ's own dump.
+        if self.device.type == "cpu":
+            self._record_train_stats(reset=False)
 
+    def _critic_loss(
+        self,
+        obs: Any,
+        actions: th.Tensor,
+        next_obs: Any,
+        rewards: th.Tensor,
+        not_dones: th.Tensor,
+        discounts: float | th.Tensor,
+        ent_coef: th.Tensor,
+        noise: th.Tensor | None,
+    ) -> th.Tensor:
+        """CrossQ's critic loss, :func:`.losses.critic_loss`, with its arguments (a subclass may override it: its
+        gradient is then taken by autograd).
+        """
+        return losses.critic_loss(self.actor, self.critic, obs, actions, next_obs, rewards, not_dones, discounts,
+                                  ent_coef, noise)
+
+    def _actor_loss(self, obs: Any, ent_coef: th.Tensor, noise: th.Tensor | None) -> tuple[th.Tensor, th.Tensor]:
+        """CrossQ's actor loss, :func:`.losses.actor_loss` (overridable as :meth:`_critic_loss`)."""
+        return losses.actor_loss(self.actor, self.critic, obs, ent_coef, noise)
+
+    def _ent_coef(self) -> th.Tensor:
+        """:return: the entropy coefficient alpha, detached."""
+        if self.log_ent_coef is not None:
+            return th.exp(self.log_ent_coef.detach())
+        return self.ent_coef_tensor
+
+    def _ent_coef_grad(self, log_prob: th.Tensor) -> th.Tensor:
+        """Set the gradient of the temperature's loss ``-mean(log(alpha) (log pi + target entropy))``.
+
+        :param log_prob: ``log pi(a|o)`` of the actor's update, detached
+        :return: the loss (0 with a fixed coefficient)
+        """
+        if self.log_ent_coef is None:
+            return th.zeros((), device=self.device)
+        with th.no_grad():
+            self.log_ent_coef.grad = -(log_prob + self.target_entropy).mean().reshape(1)
+            return -(self.log_ent_coef * (log_prob + self.target_entropy)).mean()
+
+    def _ent_grad(self) -> th.Tensor | None:
+        return None if self.log_ent_coef is None else self.log_ent_coef.grad
+
+    def _sample_batch(self, batch_size: int) -> tuple[Any, th.Tensor, Any, th.Tensor, th.Tensor, Any]:
+        """One replay batch (augmented by the replay buffer, if it is an :class:`AugmentedReplayBuffer`).
+
+        :param batch_size: Batch size
+        :return: ``(obs, actions, next_obs, rewards, not_dones, discounts)``; ``discounts`` is a float or a
+            ``(B, 1)`` tensor (n-step returns)
+        """
+        buffer = self.replay_buffer
+        if isinstance(buffer, TensorReplayBuffer) and self._vec_normalize_env is None:
+            obs, actions, next_obs, rewards, not_dones = buffer.sample_tensors(batch_size)
+            return obs, actions, next_obs, rewards, not_dones, self.gamma
+        data = buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+        discounts = data.discounts if data.discounts is not None else self.gamma
+        return data.observations, data.actions, data.next_observations, data.rewards, 1.0 - data.dones, discounts
+
+    # ------------------------------------------------------------------------------------------------ faults
     @property
     def skipped_updates(self) -> int:
         """Optimiser steps refused so far because their loss or gradient was not finite (each of the critic's and
@@ -295,7 +361,7 @@ class CrossQ(OffPolicyAlgorithm):
         if not self._guard.accept(name, losses, net):
             self._skipped_updates += 1
             return False
-        _optimizer_step(optimizer)
+        optimizer_step(optimizer)
         return True
 
     def non_finite_parameters(self) -> list[str]:
@@ -310,153 +376,20 @@ class CrossQ(OffPolicyAlgorithm):
             found.append("log_ent_coef")
         return found
 
-    def _setup_relabeling(self) -> None:
-        """Read the env's ``command_relabeling`` (or the saved one) and have the replay buffer store what it needs."""
-        self._relabel_index = None
-        if self.command_relabeling == 0.0:
-            return
-        what = f"command_relabeling={self.command_relabeling}"
-        if self._vec_normalize_env is not None:
-            raise ValueError(f"{what} does not work with VecNormalize: the relabelled command and reward would "
-                             "have to be normalised as the stored ones were")
-        buffer_class = self.replay_buffer_class
-        if not (isinstance(buffer_class, type) and issubclass(buffer_class, TensorReplayBuffer)):
-            raise ValueError(f"{what} needs the default replay buffer (TensorReplayBuffer: flat Box observations, "
-                             f"n_steps=1, optimize_memory_usage=False), got {self.replay_buffer_class}")
-        if self.relabel_spec is None:
-            if self.env is None:
-                raise ValueError(f"{what} needs the env (for its command_relabeling) or a saved model's")
-            try:
-                spec = self.env.get_attr("command_relabeling", indices=0)[0]
-            except AttributeError:
-                spec = None
-            if spec is None:
-                raise ValueError(f"{what} needs an env whose command_relabeling attribute describes its command "
-                                 f"(the HoneyBadger TrackXY envs have one); {self._env_id()} has none")
-            self.relabel_spec = spec
-        spec = self.relabel_spec
-        index = np.asarray(spec.command_index)
-        obs_dim = int(np.prod(self.observation_space.shape))  # type: ignore[arg-type]
-        if index.ndim != 1 or index.size == 0 or index.min() < 0 or index.max() >= obs_dim:
-            raise ValueError(f"{what}: the command's observation indices must lie in range({obs_dim}), got {index}")
-        self._relabel_index = th.as_tensor(index, dtype=th.long)
-        self._relabel_scale = th.as_tensor(np.asarray(spec.command_obs_scale), dtype=th.float32)
-        stored_size = int(spec.STORED_SIZE)
-        probe = np.asarray(spec.rewards(np.zeros((1, stored_size)), np.zeros((1, index.size))))
-        if probe.shape != (1,):
-            raise ValueError(f"{what}: command_relabeling.rewards must return one reward per row, got {probe.shape}")
-        self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "extra_info_key": spec.INFO_KEY,
-                                     "extra_dim": stored_size}
-
-    def _env_id(self) -> str:
-        """:return: the env's Gymnasium id, for error messages ("this env" if it has none)."""
-        assert self.env is not None
-        return getattr(self.env.get_attr("spec", indices=0)[0], "id", "this env")
-
-    def _relabel_batch(
-        self, obs: th.Tensor, next_obs: th.Tensor, rewards: th.Tensor, stored: th.Tensor
+    def set_parameters(
+        self, load_path_or_dict: Any, exact_match: bool = True, device: th.device | str = "auto"
     ) -> None:
-        """Give a ``command_relabeling`` share of the batch's rows a new command (torch's generator), in place.
+        """SB3's ``set_parameters`` (what ``load`` and fine-tuning call), then the update guard's snapshot of the
+        running statistics is taken anew: a refused update must put back the loaded ones, not the initial ones.
 
-        :param obs: Observations ``(B, obs_dim)``, of a freshly gathered batch
-        :param next_obs: Next observations ``(B, obs_dim)``
-        :param rewards: Rewards ``(B, 1)``
-        :param stored: The rows' stored info figures ``(B, STORED_SIZE)``
+        :param load_path_or_dict: a saved model's path, or the parameters (``get_parameters()``)
+        :param exact_match: every parameter of the model must be given
+        :param device: where to load them
         """
-        assert self._relabel_index is not None and self._relabel_scale is not None
-        rows = th.nonzero(th.rand(rewards.shape[0]) < self.command_relabeling).squeeze(1)
-        n = int(rows.numel())
-        if n == 0:
-            return
-        uniform = th.rand(n, int(self._relabel_index.numel()), dtype=th.float64)
-        commands = np.asarray(self.relabel_spec.commands(uniform.numpy()), dtype=np.float64)
-        new_rewards = self.relabel_spec.rewards(stored[rows].double().cpu().numpy(), commands)
-        observed = (th.as_tensor(commands, dtype=th.float32) * self._relabel_scale).to(obs.device)
-        rows = rows.to(obs.device)
-        where = (rows.unsqueeze(1), self._relabel_index.to(obs.device).unsqueeze(0))  # the rows' command block
-        obs[where] = observed
-        next_obs[where] = observed
-        rewards[rows, 0] = th.as_tensor(np.asarray(new_rewards), dtype=th.float32, device=rewards.device)
-
-    def _setup_mirror(self) -> None:
-        """Read the env's ``mirror_maps`` (or the saved ones) and check them, for ``mirror_augmentation`` and
-        ``symmetric_actor``; give the actor its mirror if ``symmetric_actor``.
-        """
-        self._mirror = None
-        self.policy.actor.set_mirror(None)
-        options = [name for name, on in (("mirror_augmentation", self.mirror_augmentation),
-                                         ("symmetric_actor", self.symmetric_actor)) if on]
-        if not options:
-            return
-        what = " and ".join(f"{name}=True" for name in options)
-        if self._vec_normalize_env is not None:
-            raise ValueError(f"{what} does not work with VecNormalize: its running mean and "
-                             "variance are not mirror-symmetric, so a normalised observation has no mirror image")
-        obs_space, action_space = self.observation_space, self.action_space
-        if not (isinstance(obs_space, spaces.Box) and len(obs_space.shape) == 1):
-            raise ValueError(f"{what} needs a flat Box observation space, got {obs_space}")
-        if self.mirror_arrays is None:
-            if self.env is None:
-                raise ValueError(f"{what} needs the env (for its mirror_maps) or a saved model's maps")
-            try:
-                maps = self.env.get_attr("mirror_maps", indices=0)[0]
-            except AttributeError as error:
-                env_id = self._env_id()
-                raise ValueError(
-                    f"{what} needs an env with a mirror_maps attribute (observation_perm, "
-                    f"observation_sign, action_perm, action_sign); {env_id} has none"
-                ) from error
-            names = ("observation_perm", "observation_sign", "action_perm", "action_sign")
-            self.mirror_arrays = tuple(np.asarray(getattr(maps, name)) for name in names)
-        obs_perm, obs_sign, action_perm, action_sign = self.mirror_arrays
-        for what, perm, sign, size in (("observation", obs_perm, obs_sign, obs_space.shape[0]),
-                                       ("action", action_perm, action_sign, int(np.prod(action_space.shape)))):
-            if perm.shape != (size,) or sorted(perm.tolist()) != list(range(size)):
-                raise ValueError(f"mirror_maps: the {what} permutation must reorder range({size}), got {perm}")
-            if sign.shape != (size,) or not np.all(np.abs(sign) == 1):
-                raise ValueError(f"mirror_maps: the {what} signs must be {size} values of +1 or -1, got {sign}")
-        low, high = action_space.low.reshape(-1), action_space.high.reshape(-1)  # type: ignore[attr-defined]
-        if not (np.allclose(low, -high) and np.allclose(high[action_perm], high)):
-            # the buffer holds actions scaled to [-1, 1]: the mirror commutes with that scaling only then
-            raise ValueError(f"{what} needs an action box centred on 0 that the mirror maps onto "
-                             f"itself, got low {low}, high {high}")
-        if self.symmetric_actor:
-            for what_map, perm, sign in (("observation", obs_perm, obs_sign), ("action", action_perm, action_sign)):
-                if not (np.array_equal(perm[perm], np.arange(perm.size)) and np.all(sign[perm] * sign == 1)):
-                    raise ValueError(f"symmetric_actor=True needs the {what_map} mirror to be an involution "
-                                     "(mirroring twice gives the input back): perm[perm] must be the identity and "
-                                     f"sign[perm] * sign all +1, got perm {perm}, sign {sign}")
-        mirror = tuple(
-            th.as_tensor(a, dtype=th.long if i % 2 == 0 else th.float32, device=self.device)
-            for i, a in enumerate(self.mirror_arrays)
-        )
-        if self.mirror_augmentation:
-            self._mirror = mirror
-        if self.symmetric_actor:
-            self.policy.actor.set_mirror(mirror)  # type: ignore[arg-type]
-
-    def _mirror_batch(
-        self, obs: th.Tensor, actions: th.Tensor, next_obs: th.Tensor
-    ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
-        """Mirror each transition with probability 1/2 (torch's generator).
-
-        :param obs: Observations ``(B, obs_dim)``
-        :param actions: Actions ``(B, action_dim)``, in [-1, 1]
-        :param next_obs: Next observations ``(B, obs_dim)``
-        :return: the three, each row either as given or mirrored (the same rows for all three)
-        """
-        assert self._mirror is not None
-        obs_perm, obs_sign, action_perm, action_sign = self._mirror
-        flip = th.rand(actions.shape[0], 1, device=actions.device) < 0.5
-        return (
-            th.where(flip, obs[:, obs_perm] * obs_sign, obs),
-            th.where(flip, actions[:, action_perm] * action_sign, actions),
-            th.where(flip, next_obs[:, obs_perm] * obs_sign, next_obs),
-        )
-
-    def _create_aliases(self) -> None:
-        self.actor = self.policy.actor
-        self.critic = self.policy.critic
+        super().set_parameters(load_path_or_dict, exact_match=exact_match, device=device)
+        guard = self.__dict__.get("_guard")
+        if guard is not None:
+            guard.snapshot()
 
     # ------------------------------------------------------------------------------------------------ logging
     def _reset_stats(self) -> None:
@@ -465,6 +398,13 @@ class CrossQ(OffPolicyAlgorithm):
         self._actor_stats: th.Tensor | None = None
         self._n_critic_stats = 0
         self._n_actor_stats = 0
+
+    def _accumulate(self, name: str, first: th.Tensor, second: th.Tensor) -> None:
+        stats = th.stack([first.detach().reshape(()), second.detach().reshape(())])
+        total = getattr(self, name)
+        setattr(self, name, stats if total is None else total + stats)
+        count = "_n_critic_stats" if name == "_critic_stats" else "_n_actor_stats"
+        setattr(self, count, getattr(self, count) + 1)
 
     def _record_train_stats(self, reset: bool = True) -> None:
         """Write the means of the losses accumulated since the last dump to the logger (one device sync).
@@ -517,350 +457,6 @@ class CrossQ(OffPolicyAlgorithm):
         return self.policy.unscale_action(scaled_action), scaled_action
 
     # ------------------------------------------------------------------------------------------------ learning
-    def _sample_batch(self, batch_size: int) -> tuple[Any, th.Tensor, Any, th.Tensor, th.Tensor, Any]:
-        """One replay batch.
-
-        :param batch_size: Batch size
-        :return: ``(obs, actions, next_obs, rewards, not_dones, discounts)``; ``discounts`` is a float or a
-            ``(B, 1)`` tensor (n-step returns)
-        """
-        buffer = self.replay_buffer
-        if isinstance(buffer, TensorReplayBuffer) and self._vec_normalize_env is None:
-            if self._relabel_index is None:
-                obs, actions, next_obs, rewards, not_dones = buffer.sample_tensors(batch_size)
-            else:  # (command_relabeling refuses VecNormalize and other buffers at set-up)
-                obs, actions, next_obs, rewards, not_dones, stored = buffer.sample_tensors(batch_size, with_extras=True)
-                self._relabel_batch(obs, next_obs, rewards, stored)
-            discounts: Any = self.gamma
-        else:
-            data = buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
-            discounts = data.discounts if data.discounts is not None else self.gamma
-            obs, actions, next_obs = data.observations, data.actions, data.next_observations
-            rewards, not_dones = data.rewards, 1.0 - data.dones
-        if self._mirror is not None:
-            obs, actions, next_obs = self._mirror_batch(obs, actions, next_obs)
-        return obs, actions, next_obs, rewards, not_dones, discounts
-
-    def train(self, gradient_steps: int, batch_size: int = 128) -> None:
-        """Do ``gradient_steps`` CrossQ updates (critic every step, actor and entropy coefficient every
-        ``policy_delay`` steps).
-
-        :param gradient_steps: Number of updates
-        :param batch_size: Minibatch size
-        """
-        if self._critic_stats is not None and "train/critic_loss" not in self.logger.name_to_value:
-            self._reset_stats()  # someone else dumped the logger (an EvalCallback, a user): new means from here
-        optimizers = [self.actor.optimizer, self.critic.optimizer]
-        if self.ent_coef_optimizer is not None:
-            optimizers.append(self.ent_coef_optimizer)
-        self._update_learning_rate(optimizers)
-        for _ in range(gradient_steps):
-            self._n_updates += 1
-            batch = self._sample_batch(batch_size)
-            self._update(*batch, update_actor=self._n_updates % self.policy_delay == 0)
-        # SB3's logging contract: after each train() the logger holds the current losses, so every dump writes them,
-        # whoever calls it. The means since the last dump cost one sync, which is free on the CPU; on an
-        # accelerator the sync waits for the queued updates, so there they are written only at CrossQ's own dump.
-        if self.device.type == "cpu":
-            self._record_train_stats(reset=False)
-
-    def _critic_loss(
-        self,
-        obs: Any,
-        actions: th.Tensor,
-        next_obs: Any,
-        rewards: th.Tensor,
-        not_dones: th.Tensor,
-        discounts: float | th.Tensor,
-        ent_coef: th.Tensor,
-        noise: th.Tensor | None,
-    ) -> th.Tensor:
-        """Critic loss of CrossQ (training-mode statistics of the critic; updates its running statistics).
-
-        :param obs: Observations
-        :param actions: Actions in [-1, 1]
-        :param next_obs: Next observations
-        :param rewards: Rewards ``(B, 1)``
-        :param not_dones: ``1 - done * (1 - timeout)``, ``(B, 1)``
-        :param discounts: Discount factor(s)
-        :param ent_coef: Entropy coefficient alpha (detached)
-        :param noise: Standard normal noise of a' ~ pi(o') (``None``: drawn inside)
-        :return: ``0.5 * sum_i mean((Q_i(o, a) - y)^2)`` with ``y = r + gamma (1 - d) (min_i Q_i(o', a') -
-            alpha log pi(a'|o'))``
-        """
-        batch_size = actions.shape[0]
-        x, next_log_prob = self._joint_critic_input(obs, actions, next_obs, noise)
-        all_q = self.critic.q_values(x, train=True)
-        current_q, next_q = all_q[:, :batch_size], all_q[:, batch_size:]
-        with th.no_grad():
-            target_q = _td_target(next_q, next_log_prob, rewards, not_dones, discounts, ent_coef)
-        return 0.5 * ((current_q - target_q) ** 2).mean(dim=(1, 2)).sum()
-
-    def _joint_critic_input(
-        self, obs: Any, actions: th.Tensor, next_obs: Any, noise: th.Tensor | None
-    ) -> tuple[th.Tensor, th.Tensor]:
-        """The critic's input for ONE joint pass of (o, a) and (o', a' ~ pi(o')): :func:`_joint_critic_input`."""
-        return _joint_critic_input(self.actor, self.critic, obs, actions, next_obs, noise)
-
-    def _actor_loss(self, obs: Any, ent_coef: th.Tensor, noise: th.Tensor | None) -> tuple[th.Tensor, th.Tensor]:
-        """Actor loss (training-mode statistics of the actor; critic with running statistics, no critic gradient).
-
-        :param obs: Observations
-        :param ent_coef: Entropy coefficient alpha (detached)
-        :param noise: Standard normal noise of a ~ pi(o) (``None``: drawn inside)
-        :return: ``mean(alpha log pi(a|o) - min_i Q_i(o, a))`` and ``log pi(a|o)``, ``(B, 1)``
-        """
-        actor, critic = self.actor, self.critic
-        actions_pi, log_prob = actor.action_log_prob(obs, train=True, noise=noise)
-        log_prob = log_prob.unsqueeze(1)
-        q_pi = critic.q_values(th.cat([critic.features(obs), actions_pi], dim=1), train=False, detach_params=True)
-        return (ent_coef * log_prob - q_pi.min(dim=0).values).mean(), log_prob
-
-    def _setup_compile(self, compile_now: bool | None = None) -> None:
-        """Choose the update paths (hand-written or autograd) and wrap them with ``torch.compile`` if asked.
-
-        :param compile_now: Compile; ``None``: if ``use_compile is True``
-        """
-        if compile_now is None:
-            compile_now = self.use_compile is True
-        compile_now = compile_now and not self._compile_broken
-        self._critic_loss_fn = self._critic_loss
-        self._actor_loss_fn = self._actor_loss
-        self._fused_critic_fn = _fused_critic_pass
-        self._fused_actor_fn = actor_loss_and_grad
-        self._compiled = False
-        self._fused_critic = (
-            self.use_fused_critic
-            and type(self)._critic_loss is CrossQ._critic_loss
-            and supports_fused_critic(self.critic)
-        )
-        self._fused_actor = (
-            self.use_fused_actor
-            and type(self)._actor_loss is CrossQ._actor_loss
-            and self.actor.mirror is None
-            and supports_fused_actor(self.actor, self.critic)
-        )
-        if compile_now and not self.use_sde:
-            own = _own_copy if self._own_code else (lambda fn: fn)
-            if self._fused_critic:
-                # fullgraph: a graph break or dynamo's recompile limit raises (and falls back to eager with a warning)
-                # instead of running parts eagerly without a word
-                self._fused_critic_fn = th.compile(own(_fused_critic_pass), dynamic=False, fullgraph=True)
-            else:
-                # The autograd losses are methods: dynamo guards on ``self``, so each model compiles them anew, and
-                # without fullgraph the recompile limit would run later models eagerly without a word. Each model
-                # compiles copies of its own, whose caches start empty (a subclass's graph breaks stay allowed).
-                self._critic_loss_fn = th.compile(_own_copy(self._critic_loss), dynamic=False)  # type: ignore[assignment]
-            if self._fused_actor:
-                self._fused_actor_fn = th.compile(own(actor_loss_and_grad), dynamic=False, fullgraph=True)
-            else:
-                self._actor_loss_fn = th.compile(_own_copy(self._actor_loss), dynamic=False)  # type: ignore[assignment]
-            self._compiled = True
-
-    def _call_update(self, name: str, *args: Any) -> Any:
-        """Call the update function held in attribute ``name``; if compiled and it fails (``torch.compile`` can fail
-        at the first call), fall back to eager mode and call it again.
-        """
-        try:
-            return getattr(self, name)(*args)
-        except Exception as error:  # never lose the run to the compiler
-            if not self._compiled:
-                raise
-            if _is_recompile_limit(error) and not self._own_code:
-                # Dynamo keeps its compiled graphs per code object, shared by every model of the process, and stops
-                # at ``recompile_limit`` (8) shapes: models of many sizes (a hyperparameter search) get there. This
-                # model compiles its own copies of the update functions instead, whose caches start empty.
-                self._own_code = True
-                self._setup_compile(compile_now=True)
-                return self._call_update(name, *args)
-            self._compile_failed(error)
-            return getattr(self, name)(*args)
-
-    def _compile_failed(self, error: Exception) -> None:
-        warnings.warn(
-            f"torch.compile failed ({type(error).__name__}: {error}); CrossQ falls back to eager mode", stacklevel=2
-        )
-        self._compile_broken = True  # on this machine, for this model; not saved (a loaded model tries again)
-        self._setup_compile()
-
-    def _update(
-        self,
-        obs: Any,
-        actions: th.Tensor,
-        next_obs: Any,
-        rewards: th.Tensor,
-        not_dones: th.Tensor,
-        discounts: float | th.Tensor,
-        update_actor: bool,
-    ) -> None:
-        """One CrossQ update on a batch: critic, then (if ``update_actor``) entropy coefficient and actor.
-
-        :param obs: Observations ``(B, ...)`` (tensor or dict of tensors)
-        :param actions: Actions, scaled to [-1, 1], ``(B, A)``
-        :param next_obs: Next observations
-        :param rewards: Rewards ``(B, 1)``
-        :param not_dones: ``1 - done * (1 - timeout)``, ``(B, 1)``
-        :param discounts: Discount factor(s) of the bootstrap
-        :param update_actor: Also update the actor and the entropy coefficient
-        """
-        actor, critic = self.actor, self.critic
-        if self.use_sde:
-            actor.reset_noise()
-        if self.log_ent_coef is not None:
-            ent_coef = th.exp(self.log_ent_coef.detach())
-        else:
-            ent_coef = self.ent_coef_tensor
-        # Noise drawn eagerly, in the same order as the reference: same random stream with or without compile
-        noise = None if self.use_sde else th.randn(actions.shape, device=actions.device)
-        # Each part (the critic's, the actor's) steps only with a finite loss and finite gradients; a refused part's
-        # running statistics are put back (before the actor reads the critic's)
-        critic_update = self._fused_critic_update if self._fused_critic else self._autograd_critic_update
-        critic_loss = critic_update(obs, actions, next_obs, rewards, not_dones, discounts, ent_coef, noise)
-        if self._step_if_finite("critic", critic.optimizer, (critic_loss,), critic):
-            stats = th.stack([critic_loss.detach(), ent_coef.reshape(())])
-            self._critic_stats = stats if self._critic_stats is None else self._critic_stats + stats
-            self._n_critic_stats += 1
-        if update_actor:
-            self._actor_update(obs, ent_coef, actions.shape)
-        self._guard.update_done()
-
-    def _fused_critic_update(
-        self,
-        obs: th.Tensor,
-        actions: th.Tensor,
-        next_obs: th.Tensor,
-        rewards: th.Tensor,
-        not_dones: th.Tensor,
-        discounts: float | th.Tensor,
-        ent_coef: th.Tensor,
-        noise: th.Tensor | None,
-    ) -> th.Tensor:
-        """The critic loss and its gradient by :func:`sb3_crossq_loco.crossq.fused.critic_loss_and_grad` (same
-        maths as :meth:`_critic_loss` and its backward), eager or compiled.
-
-        :return: The critic loss (the gradients are in the critic's parameters)
-        """
-        with th.no_grad():
-            # Every gradient of the critic is overwritten: no zeroing needed (rebind as _zero_grad does)
-            CrossQPolicy.bind_flat_grads(self.critic)
-            if not isinstance(discounts, th.Tensor):
-                discounts = self._discount_tensor(discounts)
-            loss = self._call_update(
-                "_fused_critic_fn", self.actor, self.critic, obs, actions, next_obs, rewards, not_dones, discounts,
-                ent_coef, noise,
-            )
-            self.critic.advance_norms()  # the hand-written update leaves the step counters to its caller
-        return loss
-
-    def _discount_tensor(self, gamma: float) -> th.Tensor:
-        """``gamma`` as a 0-dim tensor, made once: a compiled update then takes it as an input instead of baking in
-        (and guarding on) its value, so models that differ only in gamma share the compiled code.
-        """
-        cached = self._gamma_tensor
-        if cached is None or cached[0] != gamma:
-            self._gamma_tensor = cached = (gamma, th.tensor(gamma, dtype=th.float32, device=self.device))
-        return cached[1]
-
-    def _autograd_critic_update(
-        self,
-        obs: Any,
-        actions: th.Tensor,
-        next_obs: Any,
-        rewards: th.Tensor,
-        not_dones: th.Tensor,
-        discounts: float | th.Tensor,
-        ent_coef: th.Tensor,
-        noise: th.Tensor | None,
-    ) -> th.Tensor:
-        """The critic loss of :meth:`_critic_loss` (eager or compiled) and its backward.
-
-        :return: The critic loss (the gradients are in the critic's parameters)
-        """
-        # a compiled loss (or its backward, compiled at its first call) that fails falls back to eager mode
-        return self._call_update(
-            "_autograd_critic_pass", obs, actions, next_obs, rewards, not_dones, discounts, ent_coef, noise
-        )
-
-    def _autograd_critic_pass(self, *batch: Any) -> th.Tensor:
-        """What :meth:`_autograd_critic_update` does, once (eager or compiled), on its arguments ``batch``."""
-        critic = self.critic
-        steps = critic.norm_steps()
-        critic_loss = self._critic_loss_fn(*batch)
-        _zero_grad(critic)
-        critic_loss.backward()
-        if self._compiled:  # a compiled forward does not count itself (unless dynamo ran it eagerly)
-            critic.advance_norms(since=steps)
-        return critic_loss
-
-    def _actor_update(self, obs: Any, ent_coef: th.Tensor, noise_shape: th.Size) -> None:
-        """One update of the actor and of the entropy coefficient.
-
-        :param obs: Observations
-        :param ent_coef: Entropy coefficient alpha (detached)
-        :param noise_shape: Shape of the actions (of the noise of a ~ pi(o))
-        """
-        actor = self.actor
-        noise = None if self.use_sde else th.randn(noise_shape, device=self.device)
-        if self._fused_actor:
-            assert noise is not None
-            with th.no_grad():  # the hand-written actor loss and its gradient, then the entropy coefficient's
-                CrossQPolicy.bind_flat_grads(actor)  # every gradient is overwritten: no zeroing needed
-                actor_loss, log_prob = self._call_update("_fused_actor_fn", actor, self.critic, obs, ent_coef, noise)
-                actor.advance_norms()  # the hand-written update leaves the step counters to its caller
-                if self.ent_coef_optimizer is not None:
-                    assert self.log_ent_coef is not None
-                    # d/d log(alpha) of -mean(log(alpha) * (log pi + target entropy))
-                    ent_coef_loss = -(self.log_ent_coef * (log_prob + self.target_entropy)).mean()
-                    self.log_ent_coef.grad = -(log_prob + self.target_entropy).mean().reshape(1)
-                else:
-                    ent_coef_loss = th.zeros((), device=self.device)
-        else:
-            actor_loss, ent_coef_loss = self._autograd_actor_backward(obs, ent_coef, noise)
-        # the actor and the temperature step together or not at all (the temperature's gradient is the actor's
-        # log-probabilities): a non-finite loss or gradient in either refuses both
-        losses = (actor_loss,)
-        if self.ent_coef_optimizer is not None:
-            assert self.log_ent_coef is not None
-            losses = (actor_loss, ent_coef_loss, self.log_ent_coef.grad)
-        if not self._step_if_finite("actor", actor.optimizer, losses, actor):
-            return
-        if self.ent_coef_optimizer is not None:
-            _optimizer_step(self.ent_coef_optimizer)
-        stats = th.stack([actor_loss.detach(), ent_coef_loss.detach()])
-        self._actor_stats = stats if self._actor_stats is None else self._actor_stats + stats
-        self._n_actor_stats += 1
-
-    def _autograd_actor_backward(
-        self, obs: Any, ent_coef: th.Tensor, noise: th.Tensor | None
-    ) -> tuple[th.Tensor, th.Tensor]:
-        """The actor loss of :meth:`_actor_loss` (eager or compiled) and the entropy coefficient's loss, and
-        their gradients (the optimisers step in :meth:`_actor_update`).
-
-        :return: The actor loss and the entropy coefficient's loss
-        """
-        # a compiled loss (or its backward, compiled at its first call) that fails falls back to eager mode
-        return self._call_update("_autograd_actor_pass", obs, ent_coef, noise)
-
-    def _autograd_actor_pass(
-        self, obs: Any, ent_coef: th.Tensor, noise: th.Tensor | None
-    ) -> tuple[th.Tensor, th.Tensor]:
-        """What :meth:`_autograd_actor_backward` does, once (eager or compiled)."""
-        actor = self.actor
-        steps = actor.norm_steps()
-        actor_loss, log_prob = self._actor_loss_fn(obs, ent_coef, noise)
-        if self._compiled:  # a compiled forward does not count itself (unless dynamo ran it eagerly)
-            actor.advance_norms(since=steps)
-        _zero_grad(actor)
-        if self.ent_coef_optimizer is not None:
-            ent_coef_loss = -(self.log_ent_coef * (log_prob.detach() + self.target_entropy)).mean()  # type: ignore[operator]
-            self.ent_coef_optimizer.zero_grad(set_to_none=True)
-            # Disjoint graphs (log_prob is detached in the entropy loss): one backward call for both
-            (actor_loss + ent_coef_loss).backward()
-        else:
-            ent_coef_loss = th.zeros((), device=self.device)
-            actor_loss.backward()
-        return actor_loss, ent_coef_loss
-
     def learn(
         self: SelfCrossQ,
         total_timesteps: int,
@@ -880,13 +476,13 @@ class CrossQ(OffPolicyAlgorithm):
         :param progress_bar: Display a progress bar (needs tqdm and rich)
         :return: The trained model
         """
-        if self.use_compile == "auto" and not self._compiled and not self._compile_broken and not self.use_sde:
+        if self.use_compile == "auto" and not self.engine.compiled and not self.engine.broken and not self.use_sde:
             random_steps = max(self.learning_starts - (0 if reset_num_timesteps else self.num_timesteps), 0)
             if self._planned_updates(total_timesteps - random_steps) >= COMPILE_AUTO_MIN_UPDATES:
                 if self.verbose >= 1:
                     print("CrossQ: compiling the updates with torch.compile (use_compile='auto'; about 20 s the first "
                           "time on a 2-core CPU, a few seconds from torch's cache after; use_compile=False to skip)")
-                self._setup_compile(compile_now=True)
+                self.engine.configure(compile_now=True)
         return super().learn(
             total_timesteps=total_timesteps,
             callback=callback,
@@ -910,25 +506,20 @@ class CrossQ(OffPolicyAlgorithm):
         collected = (self.n_envs or 1) * self.train_freq.frequency  # env steps per collection
         return max(learning_steps, 0) / collected * self.gradient_steps
 
+    def load_replay_buffer(self, path: Any, truncate_last_traj: bool = True) -> None:
+        """SB3's ``load_replay_buffer``; a buffer saved as another of this package's buffer classes (an older
+        version's, or before the config changed) is taken over by the model's class in place, its transitions kept.
+
+        :param path: the saved buffer
+        :param truncate_last_traj: as SB3's
+        """
+        super().load_replay_buffer(path, truncate_last_traj)
+        options.adopt_replay_buffer(self)
+
+    # ------------------------------------------------------------------------------------------------ saving
     def _excluded_save_params(self) -> list[str]:
-        return [
-            *super()._excluded_save_params(),
-            "actor",
-            "critic",
-            "_critic_stats",
-            "_actor_stats",
-            "_critic_loss_fn",
-            "_actor_loss_fn",
-            "_fused_critic_fn",
-            "_fused_actor_fn",
-            "_compile_broken",
-            "_own_code",
-            "_gamma_tensor",
-            "_mirror",
-            "_relabel_index",
-            "_relabel_scale",
-            "_guard",
-        ]
+        return [*super()._excluded_save_params(), "actor", "critic", "_critic_stats", "_actor_stats", "engine",
+                "_guard"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts = ["policy", "actor.optimizer", "critic.optimizer"]
@@ -939,151 +530,3 @@ class CrossQ(OffPolicyAlgorithm):
             saved_pytorch_variables = ["ent_coef_tensor"]
         return state_dicts, saved_pytorch_variables
 
-
-def _joint_critic_input(
-    actor: Actor, critic: CrossQCritic, obs: Any, actions: th.Tensor, next_obs: Any, noise: th.Tensor | None
-) -> tuple[th.Tensor, th.Tensor]:
-    """The critic's input for ONE joint pass of (o, a) and (o', a' ~ pi(o')) (the batch statistics are those of the
-    mixture), with a' drawn from the actor with running statistics.
-
-    :param actor: The actor
-    :param critic: The critic ensemble
-    :param obs: Observations (tensor or dict of tensors)
-    :param actions: Actions in [-1, 1]
-    :param next_obs: Next observations
-    :param noise: Standard normal noise of a' ~ pi(o') (``None``: drawn inside)
-    :return: ``cat(features, actions)`` of the current rows then the next rows, ``(2B, features + A)``, and
-        ``log pi(a'|o')``, ``(B, 1)``
-    """
-    with th.no_grad():
-        next_actions, next_log_prob = actor.action_log_prob(next_obs, train=False, noise=noise)
-    if isinstance(obs, dict):
-        all_obs = {key: th.cat([obs[key], next_obs[key]]) for key in obs}
-    else:
-        all_obs = th.cat([obs, next_obs])
-    features = critic.features(all_obs)
-    return th.cat([features, th.cat([actions, next_actions])], dim=1), next_log_prob.unsqueeze(1)
-
-
-def _own_copy(fn: Any) -> Any:
-    """The same function (or bound method) with a code object of its own: dynamo's cache of compiled graphs, which
-    is kept per code object, starts empty for it.
-
-    :param fn: a plain function or a bound method
-    :return: the copy, bound to the same object for a method
-    """
-    if isinstance(fn, types.MethodType):
-        return types.MethodType(_own_copy(fn.__func__), fn.__self__)
-    copy = types.FunctionType(fn.__code__.replace(), fn.__globals__, fn.__name__, fn.__defaults__, fn.__closure__)
-    copy.__kwdefaults__, copy.__qualname__ = fn.__kwdefaults__, fn.__qualname__
-    copy.__dict__.update(fn.__dict__)
-    return copy
-
-
-def _is_recompile_limit(error: BaseException) -> bool:
-    """Whether ``error`` (or what it was raised from) is dynamo's recompile limit, hit under ``fullgraph=True``."""
-    limit_error = getattr(getattr(th, "_dynamo", None), "exc", None)
-    limit_error = getattr(limit_error, "FailOnRecompileLimitHit", None)
-    while error is not None:
-        if (limit_error is not None and isinstance(error, limit_error)) or "recompile_limit" in str(error):
-            return True
-        error = error.__cause__ or error.__context__
-    return False
-
-
-def _fused_critic_pass(
-    actor: Actor,
-    critic: CrossQCritic,
-    obs: th.Tensor,
-    actions: th.Tensor,
-    next_obs: th.Tensor,
-    rewards: th.Tensor,
-    not_dones: th.Tensor,
-    discounts: float | th.Tensor,
-    ent_coef: th.Tensor,
-    noise: th.Tensor | None,
-) -> th.Tensor:
-    """The joint input and :func:`sb3_crossq_loco.crossq.fused.critic_loss_and_grad`: what ``use_compile`` compiles
-    (a function of the networks, not of the model, so that models of the same shapes share the compiled code). Call
-    under ``torch.no_grad()`` with the critic's flat gradients bound.
-
-    :return: The critic loss (the gradients are in the critic's parameters)
-    """
-    x, next_log_prob = _joint_critic_input(actor, critic, obs, actions, next_obs, noise)
-
-    def target(next_q: th.Tensor) -> th.Tensor:
-        return _td_target(next_q, next_log_prob, rewards, not_dones, discounts, ent_coef)
-
-    return critic_loss_and_grad(critic, x, actions.shape[0], target)
-
-
-def _td_target(
-    next_q: th.Tensor,
-    next_log_prob: th.Tensor,
-    rewards: th.Tensor,
-    not_dones: th.Tensor,
-    discounts: float | th.Tensor,
-    ent_coef: th.Tensor,
-) -> th.Tensor:
-    """CrossQ's TD target ``y = r + gamma (1 - d) (min_i Q_i(o', a') - alpha log pi(a'|o'))``.
-
-    :param next_q: Q-values of the next rows, ``(n_critics, B, 1)``
-    :param next_log_prob: ``log pi(a'|o')``, ``(B, 1)``
-    :param rewards: Rewards ``(B, 1)``
-    :param not_dones: ``1 - done * (1 - timeout)``, ``(B, 1)``
-    :param discounts: Discount factor(s)
-    :param ent_coef: Entropy coefficient alpha
-    :return: The target, ``(B, 1)``
-    """
-    next_v = next_q.min(dim=0).values - ent_coef * next_log_prob
-    return rewards + not_dones * discounts * next_v
-
-
-def _zero_grad(net: th.nn.Module) -> None:
-    """Zero the gradients of ``net``: one ``zero_()`` on the flat gradient buffer if there is one."""
-    flat = getattr(net, "flat_params", None)
-    if flat is None:
-        net.optimizer.zero_grad(set_to_none=True)  # type: ignore[operator, union-attr]
-    else:
-        # Rebind in case someone set gradients to None (optimizer.zero_grad(), Module.zero_grad())
-        CrossQPolicy.bind_flat_grads(net)
-        net.flat_grad.zero_()  # type: ignore[operator, union-attr]
-
-
-def _optimizer_step(optimizer: th.optim.Optimizer) -> None:
-    """``optimizer.step()``; for a fused Adam/AdamW over ONE tensor (the flat parameter buffer) the fused kernel is
-    called directly, which skips ~0.1 ms of Python bookkeeping per step (same arithmetic as ``Adam.step``;
-    optimizer step hooks are not called on this path).
-
-    :param optimizer: The optimizer
-    """
-    groups = optimizer.param_groups
-    if len(groups) == 1 and isinstance(optimizer, th.optim.Adam):
-        group = groups[0]
-        params = group["params"]
-        if len(params) == 1 and group.get("fused") and not group["amsgrad"] and not group["maximize"]:
-            param = params[0]
-            state = optimizer.state.get(param)
-            fused = th._fused_adamw_ if group.get("decoupled_weight_decay") else th._fused_adam_
-            if state and param.grad is not None and not group.get("differentiable"):
-                state["step"].add_(1)
-                beta1, beta2 = group["betas"]
-                fused(
-                    [param],
-                    [param.grad],
-                    [state["exp_avg"]],
-                    [state["exp_avg_sq"]],
-                    [],
-                    [state["step"]],
-                    amsgrad=False,
-                    lr=group["lr"],
-                    beta1=beta1,
-                    beta2=beta2,
-                    weight_decay=group["weight_decay"],
-                    eps=group["eps"],
-                    maximize=False,
-                    grad_scale=None,
-                    found_inf=None,
-                )
-                return
-    optimizer.step()

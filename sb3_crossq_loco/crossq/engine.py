@@ -1,0 +1,298 @@
+"""How :class:`~sb3_crossq_loco.CrossQ` computes its gradients: the update engine.
+
+The losses are the paper's (:mod:`sb3_crossq_loco.crossq.losses`); what this module chooses is how their gradients
+are computed, fast on a CPU:
+
+- hand-written gradients (:mod:`sb3_crossq_loco.crossq.fused`, ``use_fused_critic`` / ``use_fused_actor``) where
+  the networks allow (an MLP with ReLU and normalisation layers, flat observations), else autograd of the model's
+  own ``_critic_loss`` / ``_actor_loss`` (a subclass that overrides one gets autograd for it);
+- ``torch.compile`` of either (``use_compile``), which falls back to eager mode with a warning whenever it fails,
+  so that a run is never lost to the compiler;
+- the optimiser step: a fused Adam over the one flat parameter buffer is called straight (:func:`optimizer_step`).
+
+Every path gives the same update to float32 round-off (tests/test_crossq_fused.py, tests/test_crossq_parity.py).
+"""
+
+import types
+import warnings
+from typing import TYPE_CHECKING, Any
+
+import torch as th
+from torch import nn
+
+from sb3_crossq_loco.crossq.flat import bind_flat_grads
+from sb3_crossq_loco.crossq.fused import (
+    actor_loss_and_grad,
+    critic_loss_and_grad,
+    supports_fused_actor,
+    supports_fused_critic,
+)
+from sb3_crossq_loco.crossq.losses import joint_critic_input, td_target
+from sb3_crossq_loco.crossq.policies import Actor, CrossQCritic
+
+if TYPE_CHECKING:
+    from sb3_crossq_loco.crossq.crossq import CrossQ
+
+__all__ = ["UpdateEngine", "fused_critic_pass", "optimizer_step", "zero_grad"]
+
+
+class UpdateEngine:
+    """The gradients of one CrossQ model's critic and actor losses, by the fastest path its networks allow.
+
+    :param model: The model (its actor, critic, loss methods, ``use_sde``)
+    :param use_fused_critic: Hand-written critic gradients where the critic allows
+    :param use_fused_actor: Hand-written actor gradients where the actor allows (not a mirror-equivariant one)
+    :param custom_critic_loss: The model's class overrides ``_critic_loss``: autograd of it, never hand-written
+    :param custom_actor_loss: The same for ``_actor_loss``
+    """
+
+    def __init__(self, model: "CrossQ", use_fused_critic: bool = True, use_fused_actor: bool = True,
+                 custom_critic_loss: bool = False, custom_actor_loss: bool = False) -> None:
+        self.model = model
+        self.use_fused_critic, self.use_fused_actor = use_fused_critic, use_fused_actor
+        self.custom_critic_loss, self.custom_actor_loss = custom_critic_loss, custom_actor_loss
+        #: torch.compile failed for this model on this machine: eager from then on (not saved: a loaded model tries)
+        self.broken = False
+        #: compile copies of the update functions that no other model shares (after dynamo's recompile limit)
+        self.own_code = False
+        self._gamma: tuple[float, th.Tensor] | None = None
+        self.configure(compile_now=False)
+
+    def configure(self, compile_now: bool) -> None:
+        """Choose the paths (hand-written or autograd) and wrap them with ``torch.compile`` if asked.
+
+        :param compile_now: Compile (not with gSDE, nor after a failure)
+        """
+        model = self.model
+        actor, critic = model.actor, model.critic
+        self.critic_loss_fn: Any = model._critic_loss
+        self.actor_loss_fn: Any = model._actor_loss
+        self.fused_critic_fn: Any = fused_critic_pass
+        self.fused_actor_fn: Any = actor_loss_and_grad
+        self.compiled = False
+        self.fused_critic = self.use_fused_critic and not self.custom_critic_loss and supports_fused_critic(critic)
+        self.fused_actor = (self.use_fused_actor and not self.custom_actor_loss and actor.mirror is None
+                            and supports_fused_actor(actor, critic))
+        if not compile_now or self.broken or model.use_sde:
+            return
+        own = _own_copy if self.own_code else (lambda fn: fn)
+        if self.fused_critic:
+            # fullgraph: a graph break or dynamo's recompile limit raises (and falls back to eager with a warning)
+            # instead of running parts eagerly without a word
+            self.fused_critic_fn = th.compile(own(fused_critic_pass), dynamic=False, fullgraph=True)
+        else:
+            # The autograd losses are methods: dynamo guards on the model, so each model compiles them anew, and
+            # without fullgraph the recompile limit would run later models eagerly without a word. Each model
+            # compiles copies of its own, whose caches start empty (a subclass's graph breaks stay allowed).
+            self.critic_loss_fn = th.compile(_own_copy(model._critic_loss), dynamic=False)
+        if self.fused_actor:
+            self.fused_actor_fn = th.compile(own(actor_loss_and_grad), dynamic=False, fullgraph=True)
+        else:
+            self.actor_loss_fn = th.compile(_own_copy(model._actor_loss), dynamic=False)
+        self.compiled = True
+
+    # ------------------------------------------------------------------------------------------------ the two steps
+    def critic_grad(
+        self,
+        obs: Any,
+        actions: th.Tensor,
+        next_obs: Any,
+        rewards: th.Tensor,
+        not_dones: th.Tensor,
+        discounts: float | th.Tensor,
+        ent_coef: th.Tensor,
+        noise: th.Tensor | None,
+    ) -> th.Tensor:
+        """The critic loss, its gradient left in the critic's parameters (their running statistics updated).
+
+        :return: The critic loss
+        """
+        if not self.fused_critic:
+            return self._call("_autograd_critic", obs, actions, next_obs, rewards, not_dones, discounts, ent_coef,
+                              noise)
+        critic = self.model.critic
+        with th.no_grad():
+            bind_flat_grads(critic)  # every gradient of the critic is overwritten: no zeroing needed
+            if not isinstance(discounts, th.Tensor):
+                discounts = self._discount_tensor(discounts)
+            loss = self._call("fused_critic_fn", self.model.actor, critic, obs, actions, next_obs, rewards,
+                              not_dones, discounts, ent_coef, noise)
+            critic.advance_norms()  # the hand-written update leaves the step counters to its caller
+        return loss
+
+    def actor_grad(self, obs: Any, ent_coef: th.Tensor, noise: th.Tensor | None) -> tuple[th.Tensor, th.Tensor]:
+        """The actor loss, its gradient left in the actor's parameters.
+
+        :param obs: Observations
+        :param ent_coef: Entropy coefficient alpha (detached)
+        :param noise: Standard normal noise of a ~ pi(o) (``None``: drawn inside, gSDE)
+        :return: The actor loss and ``log pi(a|o)``, ``(B, 1)``, detached (the temperature's gradient)
+        """
+        if not self.fused_actor:
+            return self._call("_autograd_actor", obs, ent_coef, noise)
+        actor = self.model.actor
+        with th.no_grad():
+            bind_flat_grads(actor)  # every gradient is overwritten: no zeroing needed
+            loss, log_prob = self._call("fused_actor_fn", actor, self.model.critic, obs, ent_coef, noise)
+            actor.advance_norms()
+        return loss, log_prob
+
+    def _autograd_critic(self, *batch: Any) -> th.Tensor:
+        """The critic loss of the model's ``_critic_loss`` (eager or compiled) and its backward."""
+        critic = self.model.critic
+        steps = critic.norm_steps()
+        loss = self.critic_loss_fn(*batch)
+        zero_grad(critic)
+        loss.backward()
+        if self.compiled:  # a compiled forward does not count itself (unless dynamo ran it eagerly)
+            critic.advance_norms(since=steps)
+        return loss
+
+    def _autograd_actor(self, obs: Any, ent_coef: th.Tensor, noise: th.Tensor | None
+                        ) -> tuple[th.Tensor, th.Tensor]:
+        """The actor loss of the model's ``_actor_loss`` (eager or compiled) and its backward."""
+        actor = self.model.actor
+        steps = actor.norm_steps()
+        loss, log_prob = self.actor_loss_fn(obs, ent_coef, noise)
+        if self.compiled:
+            actor.advance_norms(since=steps)
+        zero_grad(actor)
+        loss.backward()
+        return loss, log_prob.detach()
+
+    # ------------------------------------------------------------------------------------------------ compilation
+    def _call(self, name: str, *args: Any) -> Any:
+        """Call the function in attribute ``name``; if compiled and it fails (``torch.compile`` can fail at the first
+        call), fall back to eager mode and call it again.
+        """
+        try:
+            return getattr(self, name)(*args)
+        except Exception as error:  # never lose the run to the compiler
+            if not self.compiled:
+                raise
+            if _is_recompile_limit(error) and not self.own_code:
+                # Dynamo keeps its compiled graphs per code object, shared by every model of the process, and stops
+                # at ``recompile_limit`` (8) shapes: models of many sizes (a hyperparameter search) get there. This
+                # model compiles its own copies of the update functions instead, whose caches start empty.
+                self.own_code = True
+                self.configure(compile_now=True)
+                return self._call(name, *args)
+            warnings.warn(f"torch.compile failed ({type(error).__name__}: {error}); CrossQ falls back to eager mode",
+                          stacklevel=3)
+            self.broken = True
+            self.configure(compile_now=False)
+            return getattr(self, name)(*args)
+
+    def _discount_tensor(self, gamma: float) -> th.Tensor:
+        """``gamma`` as a 0-dim tensor, made once: a compiled update then takes it as an input instead of baking in
+        (and guarding on) its value, so models that differ only in gamma share the compiled code.
+        """
+        cached = self._gamma
+        if cached is None or cached[0] != gamma:
+            self._gamma = cached = (gamma, th.tensor(gamma, dtype=th.float32, device=self.model.device))
+        return cached[1]
+
+
+def fused_critic_pass(
+    actor: Actor,
+    critic: CrossQCritic,
+    obs: th.Tensor,
+    actions: th.Tensor,
+    next_obs: th.Tensor,
+    rewards: th.Tensor,
+    not_dones: th.Tensor,
+    discounts: float | th.Tensor,
+    ent_coef: th.Tensor,
+    noise: th.Tensor | None,
+) -> th.Tensor:
+    """The joint input and :func:`sb3_crossq_loco.crossq.fused.critic_loss_and_grad`: what ``use_compile`` compiles
+    (a function of the networks, not of the model, so that models of the same shapes share the compiled code). Call
+    under ``torch.no_grad()`` with the critic's flat gradients bound.
+
+    :return: The critic loss (the gradients are in the critic's parameters)
+    """
+    x, next_log_prob = joint_critic_input(actor, critic, obs, actions, next_obs, noise)
+
+    def target(next_q: th.Tensor) -> th.Tensor:
+        return td_target(next_q, next_log_prob, rewards, not_dones, discounts, ent_coef)
+
+    return critic_loss_and_grad(critic, x, actions.shape[0], target)
+
+
+def zero_grad(net: nn.Module) -> None:
+    """Zero the gradients of ``net``: one ``zero_()`` on the flat gradient buffer if there is one.
+
+    :param net: the actor or the critic
+    """
+    flat = getattr(net, "flat_params", None)
+    if flat is None:
+        net.optimizer.zero_grad(set_to_none=True)  # type: ignore[operator, union-attr]
+    else:
+        # Rebind in case someone set gradients to None (optimizer.zero_grad(), Module.zero_grad())
+        bind_flat_grads(net)
+        net.flat_grad.zero_()  # type: ignore[operator, union-attr]
+
+
+def optimizer_step(optimizer: th.optim.Optimizer) -> None:
+    """``optimizer.step()``; for a fused Adam/AdamW over ONE tensor (the flat parameter buffer) the fused kernel is
+    called directly, which skips ~0.1 ms of Python bookkeeping per step (same arithmetic as ``Adam.step``;
+    optimizer step hooks are not called on this path).
+
+    :param optimizer: The optimizer
+    """
+    groups = optimizer.param_groups
+    if len(groups) == 1 and isinstance(optimizer, th.optim.Adam):
+        group = groups[0]
+        params = group["params"]
+        if len(params) == 1 and group.get("fused") and not group["amsgrad"] and not group["maximize"]:
+            param = params[0]
+            state = optimizer.state.get(param)
+            fused = th._fused_adamw_ if group.get("decoupled_weight_decay") else th._fused_adam_
+            if state and param.grad is not None and not group.get("differentiable"):
+                state["step"].add_(1)
+                beta1, beta2 = group["betas"]
+                fused(
+                    [param],
+                    [param.grad],
+                    [state["exp_avg"]],
+                    [state["exp_avg_sq"]],
+                    [],
+                    [state["step"]],
+                    amsgrad=False,
+                    lr=group["lr"],
+                    beta1=beta1,
+                    beta2=beta2,
+                    weight_decay=group["weight_decay"],
+                    eps=group["eps"],
+                    maximize=False,
+                    grad_scale=None,
+                    found_inf=None,
+                )
+                return
+    optimizer.step()
+
+
+def _own_copy(fn: Any) -> Any:
+    """The same function (or bound method) with a code object of its own: dynamo's cache of compiled graphs, which
+    is kept per code object, starts empty for it.
+
+    :param fn: a plain function or a bound method
+    :return: the copy, bound to the same object for a method
+    """
+    if isinstance(fn, types.MethodType):
+        return types.MethodType(_own_copy(fn.__func__), fn.__self__)
+    copy = types.FunctionType(fn.__code__.replace(), fn.__globals__, fn.__name__, fn.__defaults__, fn.__closure__)
+    copy.__kwdefaults__, copy.__qualname__ = fn.__kwdefaults__, fn.__qualname__
+    copy.__dict__.update(fn.__dict__)
+    return copy
+
+
+def _is_recompile_limit(error: BaseException | None) -> bool:
+    """Whether ``error`` (or what it was raised from) is dynamo's recompile limit, hit under ``fullgraph=True``."""
+    limit_error = getattr(getattr(th, "_dynamo", None), "exc", None)
+    limit_error = getattr(limit_error, "FailOnRecompileLimitHit", None)
+    while error is not None:
+        if (limit_error is not None and isinstance(error, limit_error)) or "recompile_limit" in str(error):
+            return True
+        error = error.__cause__ or error.__context__
+    return False
