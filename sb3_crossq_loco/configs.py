@@ -28,7 +28,8 @@ if TYPE_CHECKING:
 
 __all__ = ["ZOO_CONFIGS", "StoreKeywords", "algorithm_keywords", "check_keywords", "config_entry_id", "config_path",
            "entry_callbacks", "env_keywords", "is_config_name", "json_keywords", "load_callbacks", "load_entry",
-           "load_hyperparams", "merge_env_kwargs", "parse_python_value", "read_config", "split_entry"]
+           "load_hyperparams", "merge_env_kwargs", "parse_python_value", "read_config", "replay_buffer_class",
+           "split_entry"]
 
 #: The project's rl_zoo3 hyperparameter files, shipped with the package (``zoo_configs/`` in the repo).
 ZOO_CONFIGS = Path(__file__).resolve().parent / "zoo_configs"
@@ -237,10 +238,48 @@ def split_entry(entry: dict[str, Any], default_timesteps: int = 20_000) -> tuple
     for key in ("policy_kwargs", "replay_buffer_kwargs"):
         if isinstance(kwargs.get(key), str):  # rl_zoo3 writes them as a Python expression
             kwargs[key] = parse_python_value(kwargs[key], key)
+    if isinstance(kwargs.get("replay_buffer_class"), str):
+        kwargs["replay_buffer_class"] = replay_buffer_class(kwargs["replay_buffer_class"])
     for key in _INTEGER_KEYS:
         if isinstance(kwargs.get(key), float):
             kwargs[key] = int(kwargs[key])
     return kwargs, env_kwargs, n_timesteps
+
+
+#: Replay buffer classes a config may name without a module (as rl_zoo3 knows ``HerReplayBuffer``).
+REPLAY_BUFFER_CLASSES = {
+    "TensorReplayBuffer": "sb3_crossq_loco.crossq.buffers",
+    "AugmentedReplayBuffer": "sb3_crossq_loco.crossq.buffers",
+    "MirrorReplayBuffer": "sb3_crossq_loco.crossq.buffers",
+    "CommandRelabelingReplayBuffer": "sb3_crossq_loco.crossq.buffers",
+    "ReplayBuffer": "stable_baselines3.common.buffers",
+    "HerReplayBuffer": "stable_baselines3.her.her_replay_buffer",
+}
+
+
+def replay_buffer_class(name: str) -> type:
+    """The replay buffer class a config's ``replay_buffer_class`` names.
+
+    :param name: one of :data:`REPLAY_BUFFER_CLASSES` (``MirrorReplayBuffer``), or a dotted path
+        (``my_package.buffers.MyBuffer``)
+    :return: the class
+    :raises ValueError: naming the class, if it cannot be imported or is not an SB3 replay buffer
+    """
+    import importlib
+
+    from stable_baselines3.common.buffers import ReplayBuffer
+
+    module_name, _, class_name = name.rpartition(".")
+    if not module_name:
+        module_name = REPLAY_BUFFER_CLASSES.get(name, "")
+    try:
+        found = getattr(importlib.import_module(module_name), class_name) if module_name else None
+    except (ImportError, AttributeError):
+        found = None
+    if not (isinstance(found, type) and issubclass(found, ReplayBuffer)):
+        raise ValueError(f"replay_buffer_class {name!r} is no replay buffer class: use one of "
+                         f"{sorted(REPLAY_BUFFER_CLASSES)} or a dotted path to a ReplayBuffer subclass")
+    return found
 
 
 def check_keywords(kind: str, given: dict[str, Any], valid: list[str] | tuple[str, ...]) -> None:

@@ -215,12 +215,18 @@ CONVERTERS = {"crossq": convert_crossq_params, "droq": convert_droq_params, "red
 
 
 def register() -> None:
-    """Put this package's algorithms and samplers into rl_zoo3's tables (in place, idempotent)."""
-    from rl_zoo3 import hyperparams_opt, utils
+    """Put this package's algorithms, samplers and replay buffers into rl_zoo3's tables (in place, idempotent)."""
+    from rl_zoo3 import exp_manager, hyperparams_opt, utils
+
+    from sb3_crossq_loco.crossq import buffers
 
     utils.ALGOS.update(ALGORITHMS)
     hyperparams_opt.HYPERPARAMS_SAMPLER.update(SAMPLERS)
     hyperparams_opt.HYPERPARAMS_CONVERTER.update(CONVERTERS)
+    # rl_zoo3 evaluates a config's replay_buffer_class in its exp_manager's namespace (where HerReplayBuffer is):
+    # this package's buffers are named there too, so `replay_buffer_class: MirrorReplayBuffer` works in either tool
+    for name in buffers.__all__:
+        setattr(exp_manager, name, getattr(buffers, name))
 
 
 def _find(argv: list[str], flags: tuple[str, ...]) -> tuple[int, str | None] | None:

@@ -12,7 +12,7 @@ import torch as th
 
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from honeybadger_gym import constants as C
-from sb3_crossq_loco import CrossQ
+from sb3_crossq_loco import CommandRelabelingReplayBuffer, CrossQ, MirrorReplayBuffer, TensorReplayBuffer
 from sb3_crossq_loco.callbacks import LocomotionMetricsCallback, TargetEntropySchedule
 from sb3_crossq_loco.configs import (
     ZOO_CONFIGS,
@@ -97,50 +97,70 @@ def test_counts_become_ints_and_the_policy_expression_cannot_reach_builtins(tmp_
         read_config(listed)
 
 
+def _entries(config):
+    """Each entry of a config as the algorithm gets it: ``(algorithm_kwargs, env_kwargs, n_timesteps)``."""
+    return {env_id: split_entry(entry) for env_id, entry in read_config(config).items()}
+
+
+def _with_policy_keys(kwargs, **keys):
+    return {**kwargs, "policy_kwargs": {**kwargs["policy_kwargs"], **keys}}
+
+
 def test_the_mirror_config_is_the_papers_with_mirrored_replay_and_nothing_else():
     """``crossq_mirror.yml`` repeats ``crossq.yml``'s entries (rl_zoo3 reads one file): each must stay the same entry
-    with ``mirror_augmentation: true`` added, so a change to one file that misses the other fails here."""
-    paper, mirror = read_config("crossq"), read_config("crossq_mirror")
+    with ``replay_buffer_class: MirrorReplayBuffer`` added, so a change to one file that misses the other fails
+    here."""
+    paper, mirror = _entries("crossq"), _entries("crossq_mirror")
     assert {"HoneyBadger-TrackX-CPG-v0", "HoneyBadger-MaxX-CPG-v0", "HoneyBadger-TrackXY-CPG-v0",
             "HoneyBadger-TrackXY-JTP-v0"} <= set(mirror) <= set(paper)
     assert "HoneyBadger-TrackX-JTP-v0" not in mirror  # two of four seeds stood still with it
-    for env_id, entry in mirror.items():
-        assert entry == {**paper[env_id], "mirror_augmentation": True}, env_id
+    for env_id, (kwargs, env_kwargs, steps) in mirror.items():
+        assert kwargs == {**paper[env_id][0], "replay_buffer_class": MirrorReplayBuffer}, env_id
+        assert (env_kwargs, steps) == paper[env_id][1:], env_id
     kwargs, env_kwargs, steps = load_hyperparams("HoneyBadger-TrackXY-CPG-v0", "crossq_mirror")
-    assert kwargs["mirror_augmentation"] is True and steps == 50_000 and env_kwargs["reward_scale"] == 10
+    assert kwargs["replay_buffer_class"] is MirrorReplayBuffer and steps == 50_000 and env_kwargs["reward_scale"] == 10
 
 
 def test_the_symmetric_config_is_the_papers_with_the_symmetric_actor_and_the_mirrors_replay():
-    """``crossq_symmetric.yml``: ``crossq.yml``'s entry with ``symmetric_actor: true`` added, and for the CPG envs
-    mirrored replay too (``crossq_mirror.yml``'s entry); not for MaxX-JTP, where it did not help."""
-    paper, mirror, symmetric = read_config("crossq"), read_config("crossq_mirror"), read_config("crossq_symmetric")
+    """``crossq_symmetric.yml``: ``crossq.yml``'s entry with ``symmetric_actor=True`` in its policy keywords, and for
+    the CPG envs mirrored replay too (``crossq_mirror.yml``'s entry); not for MaxX-JTP, where it did not help."""
+    paper, mirror, symmetric = _entries("crossq"), _entries("crossq_mirror"), _entries("crossq_symmetric")
     assert {"HoneyBadger-TrackX-JTP-v0", "HoneyBadger-TrackX-CPG-v0", "HoneyBadger-MaxX-CPG-v0",
             "HoneyBadger-TrackXY-CPG-v0"} <= set(symmetric) <= set(paper)
     assert "HoneyBadger-MaxX-JTP-v0" not in symmetric
-    for env_id, entry in symmetric.items():
+    for env_id, (kwargs, env_kwargs, steps) in symmetric.items():
         base = mirror[env_id] if "CPG" in env_id else paper[env_id]
-        assert entry == {**base, "symmetric_actor": True}, env_id
+        assert kwargs == _with_policy_keys(base[0], symmetric_actor=True), env_id
+        assert (env_kwargs, steps) == base[1:], env_id
     kwargs, env_kwargs, steps = load_hyperparams("HoneyBadger-TrackX-JTP-v0", "crossq_symmetric")
-    assert kwargs["symmetric_actor"] is True and "mirror_augmentation" not in kwargs and steps == 20_000
+    assert "replay_buffer_class" not in kwargs and steps == 20_000
     model = CrossQ("MlpPolicy", gym.make("HoneyBadger-TrackX-JTP-v0", **env_kwargs), **kwargs)
-    assert model.actor.mirror is not None and model._mirror is None
+    assert model.actor.mirror is not None and type(model.replay_buffer) is TensorReplayBuffer
 
 
 def test_the_relabel_config_is_the_symmetric_one_with_relabelled_commands_and_the_wider_sideways_box():
-    """``crossq_relabel.yml``: ``crossq_symmetric.yml``'s TrackXY-CPG entry with ``command_relabeling: 0.5`` and the
-    CPG's sideways box at +-0.09 m, and nothing else; the model and the env built from it have both."""
-    symmetric, relabel = read_config("crossq_symmetric"), read_config("crossq_relabel")
+    """``crossq_relabel.yml``: ``crossq_symmetric.yml``'s TrackXY-CPG entry with command relabelling (a share of 0.5,
+    mirrored too) and the CPG's sideways box at +-0.09 m, and nothing else; the model and the env built from it have
+    both."""
     env_id = "HoneyBadger-TrackXY-CPG-v0"
+    symmetric, relabel = _entries("crossq_symmetric"), _entries("crossq_relabel")
     assert set(relabel) == {env_id}
-    base = symmetric[env_id]
-    assert relabel[env_id] == {**base, "command_relabeling": 0.5,
-                               "env_kwargs": {**base["env_kwargs"], "cpg_offset_bound": [0.12, 0.09, 0.02]}}
-    kwargs, env_kwargs, steps = load_hyperparams(env_id, "crossq_relabel")
-    assert steps == 50_000 and kwargs["command_relabeling"] == 0.5
+    (base, base_env, base_steps), (kwargs, env_kwargs, steps) = symmetric[env_id], relabel[env_id]
+    assert kwargs == {**base, "replay_buffer_class": CommandRelabelingReplayBuffer,
+                      "replay_buffer_kwargs": {"command_relabeling": 0.5, "mirror": True}}
+    assert env_kwargs == {**base_env, "cpg_offset_bound": [0.12, 0.09, 0.02]} and steps == base_steps == 50_000
     env = gym.make(env_id, **env_kwargs)
     np.testing.assert_allclose(env.unwrapped.core.controller.bound, [0.12, 0.09, 0.02])
     model = CrossQ("MlpPolicy", env, **{**kwargs, "learning_starts": 10})
-    assert model.relabel_spec is env.unwrapped.command_relabeling and model.actor.mirror is not None
+    buffer = model.replay_buffer
+    assert buffer.relabel_spec is env.unwrapped.command_relabeling and buffer.mirror and model.actor.mirror is not None
+
+
+@pytest.mark.parametrize(("name", "message"), [("NoSuchBuffer", "no replay buffer class"),
+                                               ("collections.OrderedDict", "no replay buffer class")])
+def test_a_replay_buffer_class_that_is_none_is_refused_by_name(name, message):
+    with pytest.raises(ValueError, match=f"{name!r} is {message}"):
+        split_entry({"replay_buffer_class": name})
 
 
 SCHEDULE = "sb3_crossq_loco.callbacks.TargetEntropySchedule"

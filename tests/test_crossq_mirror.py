@@ -1,4 +1,5 @@
-"""CrossQ(mirror_augmentation=True): replay batches mirrored with the env's mirror maps, and what that teaches."""
+"""Mirrored replay (``replay_buffer_class=MirrorReplayBuffer``): batches mirrored with the env's mirror maps, and
+what that teaches."""
 
 from types import SimpleNamespace
 
@@ -6,13 +7,12 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 from test_crossq import FAST as SMALL  # the small CrossQ of the other CrossQ tests
 from test_crossq import one_thread  # noqa: F401  (autouse: one torch thread, as there)
 
 import honeybadger_gym  # noqa: F401  (registers the envs)
-from sb3_crossq_loco import CrossQ
+from sb3_crossq_loco import CrossQ, MirrorReplayBuffer
 
 
 def _maps(obs_perm, obs_sign, action_perm, action_sign):
@@ -44,7 +44,8 @@ def test_mirrored_replay_teaches_the_side_training_never_visits():
     left = np.stack([-np.linspace(0.2, 1.0, 5), np.full(5, 0.5)], axis=1).astype(np.float32)
     actions = {}
     for mirror in (False, True):
-        model = CrossQ("MlpPolicy", RightOnlyBandit(), seed=0, mirror_augmentation=mirror, **SMALL)
+        model = CrossQ("MlpPolicy", RightOnlyBandit(), seed=0,
+                       replay_buffer_class=MirrorReplayBuffer if mirror else None, **SMALL)
         model.learn(1000)
         actions[mirror] = model.predict(left, deterministic=True)[0][:, 0]
     assert np.all(actions[False] > 0.2), actions[False]
@@ -67,14 +68,23 @@ def _fill(model, steps=300, seed=0):
         obs = next_obs
 
 
-def _check_batch(model, maps, batch_size=400):
+def _sampled(model, batch_size, sampler):
+    """A batch as CrossQ's update draws it, or through SB3's ``ReplayBuffer.sample``."""
+    if sampler == "sample":
+        data = model.replay_buffer.sample(batch_size)
+        batch = (data.observations, data.actions, data.next_observations, data.rewards)
+    else:
+        batch = model._sample_batch(batch_size)[:4]
+    return (x.numpy().astype(np.float64) for x in batch)
+
+
+def _check_batch(model, maps, batch_size=400, sampler="update"):
     """Each sampled row is a stored transition or, for obs, action and next obs together, its mirror image."""
     buffer = model.replay_buffer
     n = buffer.pos
     stored = {name: np.asarray(getattr(buffer, name)[:n, 0], np.float64)
               for name in ("observations", "actions", "next_observations", "rewards")}
-    obs, actions, next_obs, rewards, _, _ = (x if isinstance(x, float) else x.numpy().astype(np.float64)
-                                              for x in model._sample_batch(batch_size))
+    obs, actions, next_obs, rewards = _sampled(model, batch_size, sampler)
     flipped = 0
     for o, a, o2, r in zip(obs, actions, next_obs, rewards):
         plain = np.flatnonzero(np.all(np.isclose(stored["observations"], o, atol=1e-6), axis=1))
@@ -93,30 +103,40 @@ def _check_batch(model, maps, batch_size=400):
     return flipped
 
 
-@pytest.mark.parametrize("buffer_class", [None, ReplayBuffer])  # the fast tensor buffer, and SB3's own
+@pytest.mark.parametrize("sampler", ["update", "sample"])  # CrossQ's fast path, and SB3's ReplayBuffer.sample
 @pytest.mark.parametrize("env_id", ["HoneyBadger-TrackXY-JTP-v0", "HoneyBadger-TrackX-CPG-v0"])
-def test_a_batch_mirrors_about_half_its_transitions_whole(env_id, buffer_class):
-    model = CrossQ("MlpPolicy", env_id, mirror_augmentation=True, replay_buffer_class=buffer_class, seed=0, **SMALL)
+def test_a_batch_mirrors_about_half_its_transitions_whole(env_id, sampler):
+    model = CrossQ("MlpPolicy", env_id, replay_buffer_class=MirrorReplayBuffer, seed=0, **SMALL)
     maps = model.get_env().get_attr("mirror_maps")[0]
-    np.testing.assert_array_equal(model.mirror_arrays[0], maps.observation_perm)
+    np.testing.assert_array_equal(model.replay_buffer_kwargs["mirror_maps"][0], maps.observation_perm)
     _fill(model)
     th.manual_seed(0)
-    flipped = _check_batch(model, maps)
+    flipped = _check_batch(model, maps, sampler=sampler)
     assert 160 <= flipped <= 240  # Binomial(400, 1/2): 200 +- 20 is 4 standard deviations
 
-    plain = CrossQ("MlpPolicy", env_id, replay_buffer_class=buffer_class, seed=0, **SMALL)
+    plain = CrossQ("MlpPolicy", env_id, seed=0, **SMALL)
     _fill(plain)
-    assert _check_batch(plain, maps) == 0  # off by default: the paper's CrossQ
+    assert _check_batch(plain, maps, sampler=sampler) == 0  # off by default: the paper's CrossQ
 
 
 def test_the_maps_are_saved_with_the_model(tmp_path):
-    model = CrossQ("MlpPolicy", "HoneyBadger-TrackX-JTP-v0", mirror_augmentation=True, seed=0, **SMALL)
+    model = CrossQ("MlpPolicy", "HoneyBadger-TrackX-JTP-v0", replay_buffer_class=MirrorReplayBuffer, seed=0, **SMALL)
     model.save(tmp_path / "model.zip")
     loaded = CrossQ.load(tmp_path / "model.zip")  # no env: the maps come from the file
-    assert loaded.mirror_augmentation
-    for saved, kept in zip(model.mirror_arrays, loaded.mirror_arrays):
+    assert isinstance(loaded.replay_buffer, MirrorReplayBuffer) and loaded.replay_buffer.mirror
+    for saved, kept in zip(model.replay_buffer.mirror_maps, loaded.replay_buffer.mirror_maps):
         np.testing.assert_array_equal(saved, kept)
-    assert loaded._mirror is not None and th.equal(loaded._mirror[0], th.as_tensor(model.mirror_arrays[0]))
+    assert th.equal(loaded.replay_buffer._mirror[0], th.as_tensor(model.replay_buffer.mirror_maps[0]))
+
+
+def test_the_former_keyword_still_mirrors_with_a_deprecation_warning():
+    with pytest.warns(DeprecationWarning, match="replay_buffer_class=MirrorReplayBuffer"):
+        model = CrossQ("MlpPolicy", "HoneyBadger-TrackX-CPG-v0", mirror_augmentation=True, seed=0, **SMALL)
+    assert model.replay_buffer.mirror and not hasattr(model, "mirror_augmentation")
+    maps = model.get_env().get_attr("mirror_maps")[0]
+    _fill(model)
+    th.manual_seed(0)
+    assert 160 <= _check_batch(model, maps) <= 240
 
 
 class BadPermutationEnv(RightOnlyBandit):
@@ -137,8 +157,15 @@ class OffCentreActionEnv(RightOnlyBandit):
     (BadSignEnv, {}, "observation signs"),
     (OffCentreActionEnv, {}, "centred on 0"),
     (lambda: VecNormalize(DummyVecEnv([RightOnlyBandit])), {}, "VecNormalize"),
-    (RightOnlyBandit, {"mirror_augmentation": "yes"}, "True or False"),
+    (RightOnlyBandit, {"replay_buffer_kwargs": {"mirror": "yes"}}, "True or False"),
 ])
 def test_what_cannot_be_mirrored_is_refused(env, kwargs, message):
     with pytest.raises(ValueError, match=message):
-        CrossQ("MlpPolicy", env(), **{"mirror_augmentation": True, **kwargs})
+        CrossQ("MlpPolicy", env(), **{"replay_buffer_class": MirrorReplayBuffer, **kwargs})
+
+
+def test_the_former_keyword_refuses_a_buffer_that_cannot_mirror():
+    from stable_baselines3.common.buffers import ReplayBuffer
+
+    with pytest.warns(DeprecationWarning), pytest.raises(ValueError, match="AugmentedReplayBuffer"):
+        CrossQ("MlpPolicy", RightOnlyBandit(), mirror_augmentation=True, replay_buffer_class=ReplayBuffer)

@@ -1,4 +1,5 @@
-"""CrossQ(command_relabeling=p): replay rows read under a new velocity command, and what that teaches."""
+"""Command relabelling (``replay_buffer_class=CommandRelabelingReplayBuffer``): replay rows read under a new velocity
+command, and what that teaches."""
 
 import pickle
 
@@ -6,7 +7,6 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 from test_crossq import FAST as SMALL  # the small CrossQ of the other CrossQ tests
 from test_crossq import one_thread  # noqa: F401  (autouse: one torch thread, as there)
@@ -15,7 +15,7 @@ from test_crossq_mirror import _fill  # random transitions straight into a model
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from honeybadger_gym import rewards
 from honeybadger_gym.locomotion import CommandRelabeling
-from sb3_crossq_loco import CrossQ
+from sb3_crossq_loco import CommandRelabelingReplayBuffer, CrossQ
 from sb3_crossq_loco.crossq.buffers import TensorReplayBuffer
 
 
@@ -61,7 +61,8 @@ def test_relabelled_replay_teaches_the_commands_training_never_gives():
     negative = np.stack([-np.linspace(0.2, 0.9, 5), np.full(5, 0.5)], axis=1).astype(np.float32)
     actions = {}
     for share in (0.0, 0.8):
-        model = CrossQ("MlpPolicy", PositiveCommandBandit(), seed=0, command_relabeling=share, **SMALL)
+        model = CrossQ("MlpPolicy", PositiveCommandBandit(), seed=0, replay_buffer_class=CommandRelabelingReplayBuffer,
+                       replay_buffer_kwargs=dict(command_relabeling=share), **SMALL)
         model.learn(1000)
         actions[share] = model.predict(negative, deterministic=True)[0][:, 0]
     assert np.all(actions[0.0] > 0.2), actions[0.0]
@@ -128,8 +129,9 @@ def test_a_batch_relabels_its_share_of_rows_and_their_rewards_follow(mirror):
     the reward the env would have paid under it; the others are as stored. With the mirror on top, a mirrored row
     is the mirror image of a stored (or relabelled) row, with the same reward."""
     env = gym.make("HoneyBadger-TrackXY-CPG-v0", reward_scale=10.0)
-    model = CrossQ("MlpPolicy", env, command_relabeling=0.25, mirror_augmentation=mirror, seed=0, **SMALL)
-    spec, maps = model.relabel_spec, env.unwrapped.mirror_maps
+    model = CrossQ("MlpPolicy", env, replay_buffer_class=CommandRelabelingReplayBuffer,
+                   replay_buffer_kwargs=dict(command_relabeling=0.25, mirror=mirror), seed=0, **SMALL)
+    spec, maps = model.replay_buffer.relabel_spec, env.unwrapped.mirror_maps
     _fill(model)
     buffer = model.replay_buffer
     n = buffer.pos
@@ -182,12 +184,14 @@ def test_the_buffer_stores_the_info_block_and_refuses_a_step_without_it():
 
 
 def test_the_relabelling_is_saved_with_the_model_and_its_buffer(tmp_path):
-    model = CrossQ("MlpPolicy", "HoneyBadger-TrackXY-JTP-v0", command_relabeling=0.5, seed=0, **SMALL)
+    model = CrossQ("MlpPolicy", "HoneyBadger-TrackXY-JTP-v0", replay_buffer_class=CommandRelabelingReplayBuffer, seed=0,
+                   **SMALL)
     _fill(model, steps=50)
     model.save(tmp_path / "model.zip")
     model.save_replay_buffer(tmp_path / "buffer.pkl")
     loaded = CrossQ.load(tmp_path / "model.zip")  # no env: the relabelling comes from the file
-    assert loaded.command_relabeling == 0.5 and isinstance(loaded.relabel_spec, CommandRelabeling)
+    assert loaded.replay_buffer.command_relabeling == 0.5  # the class's default share
+    assert isinstance(loaded.replay_buffer_kwargs["relabel_spec"], CommandRelabeling)
     loaded.load_replay_buffer(tmp_path / "buffer.pkl")
     np.testing.assert_array_equal(loaded.replay_buffer.extras[:50], model.replay_buffer.extras[:50])
     batch = loaded._sample_batch(16)
@@ -198,11 +202,18 @@ def test_the_relabelling_is_saved_with_the_model_and_its_buffer(tmp_path):
     (lambda: gym.make("HoneyBadger-TrackX-JTP-v0"), {}, "HoneyBadger-TrackX-JTP-v0 has none"),
     (lambda: gym.make("Pendulum-v1"), {}, "command_relabeling attribute"),
     (lambda: VecNormalize(DummyVecEnv([PositiveCommandBandit])), {}, "VecNormalize"),
-    (PositiveCommandBandit, {"replay_buffer_class": ReplayBuffer}, "default replay buffer"),
     (PositiveCommandBandit, {"command_relabeling": 1.5}, r"fraction in \[0, 1\]"),
     (PositiveCommandBandit, {"command_relabeling": True}, r"fraction in \[0, 1\]"),
     (PositiveCommandBandit, {"command_relabeling": "half"}, r"fraction in \[0, 1\]"),
 ])
 def test_what_cannot_be_relabelled_is_refused(env, kwargs, message):
     with pytest.raises(ValueError, match=message):
-        CrossQ("MlpPolicy", env(), **{"command_relabeling": 0.5, **kwargs})
+        CrossQ("MlpPolicy", env(), replay_buffer_class=CommandRelabelingReplayBuffer, replay_buffer_kwargs=kwargs)
+
+
+def test_the_former_keyword_still_relabels_with_a_deprecation_warning():
+    with pytest.warns(DeprecationWarning, match="CommandRelabelingReplayBuffer"):
+        model = CrossQ("MlpPolicy", PositiveCommandBandit(), command_relabeling=0.5, seed=0, **SMALL)
+    assert model.replay_buffer.command_relabeling == 0.5 and not hasattr(model, "command_relabeling")
+    with pytest.raises(ValueError, match=r"fraction in \[0, 1\]"):  # refused before the warning
+        CrossQ("MlpPolicy", PositiveCommandBandit(), command_relabeling=1.5)

@@ -13,7 +13,7 @@ import yaml
 from helpers import postgres_server
 
 import honeybadger_gym
-from sb3_crossq_loco import CrossQ, zoo
+from sb3_crossq_loco import CommandRelabelingReplayBuffer, CrossQ, zoo
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIGS = REPO / "zoo_configs"
@@ -65,6 +65,16 @@ def test_a_target_entropy_schedule_in_a_config_trains_through_plain_rl_zoo3(tmp_
          "honeybadger_gym", "-conf", str(config), "-f", "logs", *TINY], cwd=tmp_path)
     model = sb3_contrib.CrossQ.load(tmp_path / "logs/crossq/HoneyBadger-TrackX-JTP-v0_1/HoneyBadger-TrackX-JTP-v0.zip")
     assert model.target_entropy == -9.0  # -12 (rl_zoo3's "auto" for 12 joints) without the schedule
+
+
+def test_a_config_that_names_our_replay_buffer_trains_through_our_command_line(tmp_path):
+    """``crossq_relabel.yml`` names ``CommandRelabelingReplayBuffer`` (with mirroring) and the symmetric actor: rl_zoo3
+    evaluates the name in its own namespace, where ``register()`` put it."""
+    run(["-m", "sb3_crossq_loco.zoo", "train", "--env", "HoneyBadger-TrackXY-CPG-v0", "-conf", "crossq_relabel", *TINY,
+         "--env-kwargs", "max_episode_steps:100"], cwd=tmp_path)
+    model = CrossQ.load(tmp_path / "logs/crossq/HoneyBadger-TrackXY-CPG-v0_1/HoneyBadger-TrackXY-CPG-v0.zip")
+    assert model.replay_buffer_class is CommandRelabelingReplayBuffer and model.actor.mirror is not None
+    assert model.replay_buffer.mirror and model.replay_buffer.command_relabeling == 0.5
 
 
 def test_our_command_line_trains_evaluates_plots_and_replays_a_video(tmp_path):

@@ -1,4 +1,4 @@
-# CrossQ with mirrored replay (`mirror_augmentation: true`, sb3_crossq_loco's CrossQ only): each entry is
+# CrossQ with mirrored replay (`replay_buffer_class: MirrorReplayBuffer`, sb3_crossq_loco's only): each entry is
 # zoo_configs/crossq.yml's entry for the env with that one key added (tests/test_configs.py checks it), for the
 # envs where it helped in results/notebook.md ("Tried on 2026-12-17, last", and "after the mirror"):
 # - TrackXY-CPG: mean tracking error median 0.20 against 0.26 over 8 seeds, a third fewer falls in training;
@@ -21,7 +21,7 @@ crossq-honeybadger: &crossq
   gradient_steps: 1
   policy_delay: 1
   ent_coef: 'auto'
-  mirror_augmentation: true
+  replay_buffer_class: MirrorReplayBuffer
   policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]))"
   monitor_kwargs: "dict(info_keywords=('fell',))"
   env_kwargs: &filter

@@ -1,6 +1,7 @@
 # CrossQ for TrackXY-CPG at the paper's 50,000 steps: zoo_configs/crossq_symmetric.yml's entry (the symmetric actor
-# and mirrored replay) with two keys added (tests/test_configs.py checks it), both ours, neither the paper's:
-# - `command_relabeling: 0.5` (sb3_crossq_loco's CrossQ only): half of each replay batch read under a new command
+# and mirrored replay) with two figures added (tests/test_configs.py checks it), both ours, neither the paper's:
+# - command relabelling (`replay_buffer_class: CommandRelabelingReplayBuffer` with `command_relabeling=0.5` and
+#   `mirror=True`, sb3_crossq_loco's only): half of each replay batch read under a new command
 #   from the task's square, with the reward the env would have paid under it;
 # - the CPG's sideways box widened from +-0.06 to +-0.09 m (`cpg_offset_bound: [0.12, 0.09, 0.02]`, an env keyword of
 #   the sim and the real env), where a tanh policy reaches the fast sideways trot inside the box's edge.
@@ -23,10 +24,9 @@ HoneyBadger-TrackXY-CPG-v0:
   policy_delay: 1
   ent_coef: 'auto'
   target_entropy: -6.0
-  symmetric_actor: true
-  mirror_augmentation: true
-  command_relabeling: 0.5
-  policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]), renorm_warmup_steps=1000)"
+  replay_buffer_class: CommandRelabelingReplayBuffer
+  replay_buffer_kwargs: "dict(command_relabeling=0.5, mirror=True)"
+  policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]), renorm_warmup_steps=1000, symmetric_actor=True)"
   monitor_kwargs: "dict(info_keywords=('fell',))"
   env_kwargs:
     action_filter: one_euro

@@ -1,4 +1,5 @@
-# CrossQ with a mirror-equivariant actor (`symmetric_actor: true`, sb3_crossq_loco's CrossQ only: pi(M o) = M pi(o)
+# CrossQ with a mirror-equivariant actor (`symmetric_actor=True` in `policy_kwargs`, sb3_crossq_loco's only:
+# pi(M o) = M pi(o)
 # by construction, with the env's left-right mirror maps), and for the CPG envs mirrored replay as in
 # crossq_mirror.yml. Each entry is zoo_configs/crossq.yml's entry for the env with those keys added
 # (tests/test_configs.py checks it). From results/notebook.md ("Found on 2026-12-18"; TrackX: 8 seeds of 20,000 steps):
@@ -25,8 +26,7 @@ crossq-honeybadger: &crossq
   gradient_steps: 1
   policy_delay: 1
   ent_coef: 'auto'
-  symmetric_actor: true
-  policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]))"
+  policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]), symmetric_actor=True)"
   monitor_kwargs: "dict(info_keywords=('fell',))"
   env_kwargs: &filter
     action_filter: one_euro
@@ -35,11 +35,11 @@ crossq-honeybadger: &crossq
 HoneyBadger-TrackX-JTP-v0: *crossq
 HoneyBadger-TrackX-CPG-v0: &mirrored
   <<: *crossq
-  mirror_augmentation: true
+  replay_buffer_class: MirrorReplayBuffer
 HoneyBadger-MaxX-CPG-v0: *mirrored
 
 HoneyBadger-TrackXY-CPG-v0:
   <<: *mirrored
   n_timesteps: 50000
   target_entropy: -6.0
-  policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]), renorm_warmup_steps=1000)"
+  policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]), renorm_warmup_steps=1000, symmetric_actor=True)"

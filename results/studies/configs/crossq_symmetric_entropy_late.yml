@@ -1,7 +1,8 @@
 # results/sim_results.md, "Found on 2026-12-18, evening": TrackXY-CPG's entry of zoo_configs/crossq_symmetric.yml
 # as of 137c497 with its target entropy lowered over the second half of training (TargetEntropySchedule).
 # Only that entry (and the TrackX-CPG one it merges) is here.
-# CrossQ with a mirror-equivariant actor (`symmetric_actor: true`, sb3_crossq_loco's CrossQ only: pi(M o) = M pi(o)
+# CrossQ with a mirror-equivariant actor (`symmetric_actor=True` in `policy_kwargs`, sb3_crossq_loco's only:
+# pi(M o) = M pi(o)
 # by construction, with the env's left-right mirror maps), and for the CPG envs mirrored replay as in
 # crossq_mirror.yml. Each entry is zoo_configs/crossq.yml's entry for the env with those keys added
 # (tests/test_configs.py checks it). From results/sim_results.md ("Found on 2026-12-18"; TrackX: 8 seeds of 20,000 steps):
@@ -28,8 +29,7 @@ crossq-honeybadger: &crossq
   gradient_steps: 1
   policy_delay: 1
   ent_coef: 'auto'
-  symmetric_actor: true
-  policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]))"
+  policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]), symmetric_actor=True)"
   monitor_kwargs: "dict(info_keywords=('fell',))"
   env_kwargs: &filter
     action_filter: one_euro
@@ -37,13 +37,13 @@ crossq-honeybadger: &crossq
 
 HoneyBadger-TrackX-CPG-v0: &mirrored
   <<: *crossq
-  mirror_augmentation: true
+  replay_buffer_class: MirrorReplayBuffer
 
 HoneyBadger-TrackXY-CPG-v0:
   <<: *mirrored
   n_timesteps: 50000
   target_entropy: -6.0
-  policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]), renorm_warmup_steps=1000)"
+  policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]), renorm_warmup_steps=1000, symmetric_actor=True)"
   # The one addition: the target entropy stays at -6 up to step 25,000, then falls linearly to -24 at 50,000.
   callback:
     - sb3_crossq_loco.callbacks.TargetEntropySchedule:
