@@ -16,7 +16,7 @@ import torch as th
 from helpers import sigkill_mid_run_and_resume
 
 import honeybadger_gym  # noqa: F401
-from sb3_crossq_loco import CrossQ
+from sb3_crossq_loco import CommandRelabelingReplayBuffer, CrossQ
 from sb3_crossq_loco.onrobot import CheckpointManager, OnRobotSession, RealtimePacer, ThreadSafeReplayBuffer
 from sb3_crossq_loco.onrobot import checkpoint as checkpoint_module
 from sb3_crossq_loco.onrobot.cli import main
@@ -258,26 +258,26 @@ def test_a_session_from_the_mirror_config_mirrors_with_the_envs_maps_and_resumes
     works on the robot as in simulation, and a resumed session mirrors with the same maps."""
     first = session(tmp_path, total_steps=150, config_file="crossq_mirror")
     maps = first.env.unwrapped.mirror_maps
-    assert first.model.mirror_augmentation is True
     names = ("observation_perm", "observation_sign", "action_perm", "action_sign")
-    for stored, name in zip(first.model.mirror_arrays, names):
+    assert first.model.replay_buffer.mirror is True
+    for stored, name in zip(first.model.replay_buffer.mirror_maps, names):
         np.testing.assert_array_equal(stored, getattr(maps, name))
     assert first.run()["updates"] == 50
     resumed = OnRobotSession.resume(tmp_path / "run", total_steps=200, console="none", log_formats=("csv",))
-    assert resumed.model.mirror_augmentation is True
-    for stored, name in zip(resumed.model.mirror_arrays, names):
+    assert resumed.model.replay_buffer.mirror is True
+    for stored, name in zip(resumed.model.replay_buffer.mirror_maps, names):
         np.testing.assert_array_equal(stored, getattr(maps, name))
     assert resumed.run()["updates"] == 100
 
 
 def test_a_session_relabels_commands_with_the_envs_relabelling_and_resumes_so(tmp_path):
-    """``command_relabeling`` on the robot: the spaces-only env carries the session env's relabelling, the control
+    """Command relabelling on the robot: the spaces-only env carries the session env's relabelling, the control
     loop stores what the reward is recomputed from, and a resumed session has the same rows and goes on."""
     first = OnRobotSession("HoneyBadger-TrackXY-CPG-v0", log_dir=tmp_path / "run", total_steps=150,
-                           hyperparams={**SMALL, "command_relabeling": 0.5}, checkpoint_every=100, console="none",
-                           log_formats=("csv",), seed=0)
+                           hyperparams={**SMALL, "replay_buffer_class": CommandRelabelingReplayBuffer},
+                           checkpoint_every=100, console="none", log_formats=("csv",), seed=0)
     spec = first.env.unwrapped.command_relabeling
-    assert first.model.command_relabeling == 0.5 and first.model.relabel_spec == spec
+    assert first.model.replay_buffer.command_relabeling == 0.5 and first.model.replay_buffer.relabel_spec == spec
     assert first.run()["updates"] == 50
     buffer = first.model.replay_buffer
     stored = buffer.extras[:150, 0].astype(np.float64)
@@ -285,7 +285,7 @@ def test_a_session_relabels_commands_with_the_envs_relabelling_and_resumes_so(tm
     np.testing.assert_allclose(spec.rewards(stored, buffer.observations[:150, 0][:, [48, 49]]),
                                buffer.rewards[:150, 0], atol=1e-5)
     resumed = OnRobotSession.resume(tmp_path / "run", total_steps=200, console="none", log_formats=("csv",))
-    assert resumed.model.command_relabeling == 0.5
+    assert resumed.model.replay_buffer.command_relabeling == 0.5
     np.testing.assert_array_equal(resumed.model.replay_buffer.extras[:150], buffer.extras[:150])
     assert resumed.run()["updates"] == 100
 
@@ -293,14 +293,20 @@ def test_a_session_relabels_commands_with_the_envs_relabelling_and_resumes_so(tm
 def test_a_session_from_the_symmetric_config_acts_by_the_mirror_and_resumes_so(tmp_path):
     """``-conf crossq_symmetric`` on the robot: the actor built on the spaces-only env is mirror-equivariant with the
     session env's maps, before and after a resume."""
-    first = session(tmp_path, total_steps=150, config_file="crossq_symmetric")
+    no_net = {key: value for key, value in SMALL.items() if key != "policy_kwargs"}  # keep the config's policy keys
+    first = session(tmp_path, total_steps=150, config_file="crossq_symmetric", hyperparams=no_net)
     maps = first.env.unwrapped.mirror_maps
     obs = np.random.default_rng(0).normal(size=(8, first.env.observation_space.shape[0])).astype(np.float32)
-    assert first.model.symmetric_actor is True and first.run()["updates"] == 50
+    assert first.model.actor.mirror is not None and first.run()["updates"] == 50
     resumed = OnRobotSession.resume(tmp_path / "run", total_steps=200, console="none", log_formats=("csv",))
     for model in (first.model, resumed.model):
         actions = model.predict(obs, deterministic=True)[0]
         mirrored = model.predict(maps.observation(obs).astype(np.float32), deterministic=True)[0]
+        np.testing.assert_allclose(mirrored, maps.action(actions), atol=1e-5)
+    for acting in (first.acting.actor, resumed.acting.actor):  # and the copies the control loop acts with
+        with th.no_grad():
+            actions = acting(th.as_tensor(obs), deterministic=True).numpy()
+            mirrored = acting(th.as_tensor(maps.observation(obs).astype(np.float32)), deterministic=True).numpy()
         np.testing.assert_allclose(mirrored, maps.action(actions), atol=1e-5)
 
 

@@ -42,7 +42,7 @@ def trained(tmp_path_factory):
     models = {}
     for env_id, extra in (("HoneyBadger-TrackXY-CPG-v0", {}), ("HoneyBadger-TrackX-JTP-v0", {"symmetric_actor": True})):
         model = CrossQ("MlpPolicy", gym.make(env_id), learning_starts=100, batch_size=32, seed=0,
-                       policy_kwargs={"net_arch": [64, 64]}, **extra)
+                       policy_kwargs={"net_arch": [64, 64], **extra})
         model.learn(300)
         onnx_path = export_policy(model, out / f"{env_id}.onnx", env_id, {"reward_scale": 10.0}, source="test")
         models[env_id] = (model, onnx_path)

@@ -13,7 +13,7 @@ import numpy as np
 import torch as th
 
 from sb3_crossq_loco.callbacks import TargetEntropySchedule
-from sb3_crossq_loco.crossq import CrossQ, TensorReplayBuffer
+from sb3_crossq_loco.crossq import AugmentedReplayBuffer, CrossQ, TensorReplayBuffer
 from sb3_crossq_loco.crossq.policies import Actor
 
 __all__ = ["ActingActor", "Learner", "ThreadSafeReplayBuffer", "renice_thread"]
@@ -39,14 +39,16 @@ def renice_thread(nice: int, absolute: bool = False) -> int | None:
     return before
 
 
-class ThreadSafeReplayBuffer(TensorReplayBuffer):
-    """:class:`~sb3_crossq_loco.crossq.TensorReplayBuffer` whose :meth:`add` and :meth:`sample_tensors` hold one
-    lock, so the control loop can insert while the learner thread samples (an insert writes a row, then moves
-    ``pos``; a sample reads ``pos``, then rows: unlocked, a sample could see a half-written row). Both hold the
-    lock for microseconds. Same arguments as :class:`~sb3_crossq_loco.crossq.TensorReplayBuffer`.
+class ThreadSafeReplayBuffer(AugmentedReplayBuffer):
+    """:class:`~sb3_crossq_loco.crossq.AugmentedReplayBuffer` (a :class:`~sb3_crossq_loco.crossq.TensorReplayBuffer`
+    that mirrors and relabels only when asked) whose :meth:`add` and the gathering of a sample hold one lock, so the
+    control loop can insert while the learner thread samples (an insert writes a row, then moves ``pos``; a sample
+    reads ``pos``, then rows: unlocked, a sample could see a half-written row). Both hold the lock for microseconds;
+    a batch is augmented after the lock is let go. Same arguments as
+    :class:`~sb3_crossq_loco.crossq.AugmentedReplayBuffer`.
 
-    :param args: positional arguments of :class:`~sb3_crossq_loco.crossq.TensorReplayBuffer`
-    :param kwargs: keyword arguments of :class:`~sb3_crossq_loco.crossq.TensorReplayBuffer`
+    :param args: positional arguments of :class:`~sb3_crossq_loco.crossq.AugmentedReplayBuffer`
+    :param kwargs: keyword arguments of :class:`~sb3_crossq_loco.crossq.AugmentedReplayBuffer`
     """
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
@@ -71,15 +73,21 @@ class ThreadSafeReplayBuffer(TensorReplayBuffer):
         with self.lock:
             super().add(*args, **kwargs)
 
-    def sample_tensors(self, batch_size: int, with_extras: bool = False) -> tuple[th.Tensor, ...]:
-        """:meth:`TensorReplayBuffer.sample_tensors` under the buffer's lock.
-
-        :param batch_size: number of transitions
-        :param with_extras: also return the rows' stored info block
-        :return: see :meth:`TensorReplayBuffer.sample_tensors`
-        """
+    def _sample_rows(self, batch_size: int) -> th.Tensor:
         with self.lock:
-            return super().sample_tensors(batch_size, with_extras)
+            return super()._sample_rows(batch_size)
+
+    @classmethod
+    def adopt(cls, buffer: TensorReplayBuffer, **kwargs: Any) -> ThreadSafeReplayBuffer:
+        """:meth:`AugmentedReplayBuffer.adopt`, with the lock.
+
+        :param buffer: the buffer
+        :param kwargs: as :meth:`AugmentedReplayBuffer.adopt`
+        :return: the same buffer
+        """
+        adopted = super().adopt(buffer, **kwargs)
+        adopted.lock = threading.Lock()
+        return adopted  # type: ignore[return-value]
 
     def rows(self, start: int, stop: int) -> np.ndarray:
         """Copies of the stored rows of transitions ``start`` to ``stop`` (global transition indices, counted from
@@ -142,6 +150,8 @@ class ActingActor:
         params = actor._get_constructor_parameters()
         params["features_extractor"] = copy.deepcopy(params["features_extractor"])
         clone = Actor(**params).to(next(actor.parameters()).device)
+        if actor.mirror is not None:  # a mirror-equivariant actor acts so on the robot too (not in the state dict)
+            clone.set_mirror(tuple(t.clone() for t in actor.mirror))
         clone.load_state_dict(actor.state_dict())
         clone.set_training_mode(False)
         for param in clone.parameters():

@@ -25,7 +25,8 @@ import honeybadger_gym  # noqa: F401  (registers the envs)
 from honeybadger_gym import constants as C
 from honeybadger_gym.validation import check_number
 from sb3_crossq_loco.configs import algorithm_keywords, check_keywords, env_keywords, merge_env_kwargs
-from sb3_crossq_loco.crossq import CrossQ
+from sb3_crossq_loco.crossq import AugmentedReplayBuffer, CrossQ, TensorReplayBuffer
+from sb3_crossq_loco.crossq.buffers import keyword_default
 from sb3_crossq_loco.crossq.guard import non_finite_tensors
 from sb3_crossq_loco.onrobot.checkpoint import Checkpoint, CheckpointError, CheckpointManager, atomic_write
 from sb3_crossq_loco.onrobot.config import load_session_config
@@ -54,8 +55,8 @@ _SWITCH_INTERVAL = 0.0005
 
 class _SpacesEnv(gym.Env):
     """An env with the session env's spaces only: the model is built on it, so SB3 never steps the robot. It
-    carries the session env's ``mirror_maps`` too, if it has them (``mirror_augmentation=True`` reads them), and its
-    ``command_relabeling`` (what ``command_relabeling=p`` reads).
+    carries the session env's ``mirror_maps`` too, if it has them (``MirrorReplayBuffer`` and the symmetric actor
+    read them), and its ``command_relabeling`` (what ``CommandRelabelingReplayBuffer`` reads).
     """
 
     def __init__(self, observation_space: spaces.Space, action_space: spaces.Space,
@@ -379,7 +380,7 @@ class OnRobotSession:
         if self.resumed_from is not None:
             self.model = CrossQ.load(self.resumed_from.model_path, env=spaces_env, device="cpu")
         else:
-            crossq_kwargs = {**crossq_kwargs, "replay_buffer_class": ThreadSafeReplayBuffer, "device": "cpu"}
+            crossq_kwargs = {**crossq_kwargs, **_session_buffer(crossq_kwargs), "device": "cpu"}
             crossq_kwargs.setdefault("seed", self.seed)
             self.model = CrossQ("MlpPolicy", spaces_env, **crossq_kwargs)
             if self.init_from is not None:
@@ -451,6 +452,13 @@ class OnRobotSession:
 
     def _save_session_file(self) -> None:
         def plain(value: Any) -> Any:
+            """JSON as far as it goes: a class by its dotted path (what a config's replay_buffer_class names)."""
+            if isinstance(value, dict):
+                return {str(key): plain(item) for key, item in value.items()}
+            if isinstance(value, (list, tuple)):
+                return [plain(item) for item in value]
+            if isinstance(value, type):
+                return f"{value.__module__}.{value.__qualname__}"
             try:
                 json.dumps(value)
                 return value
@@ -978,3 +986,24 @@ def _summary_text(summary: dict[str, Any]) -> str:
     lines.append(f"last checkpoint at step {summary['last_checkpoint_step']} in {summary['log_dir']}/checkpoints"
                  + (f"; model {summary['final_model']}" if summary["final_model"] else ""))
     return "\n".join(lines)
+
+
+def _session_buffer(crossq_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The session's replay buffer, thread-safe: the augmentations of the one asked for (``MirrorReplayBuffer``,
+    ``CommandRelabelingReplayBuffer``) carried over to a :class:`ThreadSafeReplayBuffer`.
+
+    :param crossq_kwargs: the CrossQ keywords of the session
+    :return: ``replay_buffer_class`` and ``replay_buffer_kwargs``
+    :raises ValueError: for a buffer class that is not one of this package's augmenting buffers
+    """
+    given = crossq_kwargs.get("replay_buffer_class")
+    buffer_kwargs = dict(crossq_kwargs.get("replay_buffer_kwargs") or {})
+    if given is not None and given is not ThreadSafeReplayBuffer:
+        if not (isinstance(given, type) and issubclass(given, (AugmentedReplayBuffer, TensorReplayBuffer))):
+            raise ValueError(f"an on-robot session keeps its transitions in its own thread-safe buffer, which mirrors "
+                             f"and relabels as AugmentedReplayBuffer does; replay_buffer_class={given} cannot be one")
+        for name in ("mirror", "command_relabeling"):
+            value = keyword_default(given, name, buffer_kwargs)
+            if value is not None:
+                buffer_kwargs[name] = value
+    return {"replay_buffer_class": ThreadSafeReplayBuffer, "replay_buffer_kwargs": buffer_kwargs}
