@@ -33,7 +33,7 @@ import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 import sb3_crossq_loco
-from sb3_crossq_loco import CrossQ
+from sb3_crossq_loco import CommandRelabelingReplayBuffer, CrossQ, MirrorReplayBuffer
 
 NET = dict(net_arch=[256, 256])
 
@@ -64,19 +64,21 @@ def algorithms(
         (both updates through autograd, eagerly)
     :param sbx: Also benchmark SBX's JAX CrossQ (``pip install sbx-rl "jax[cpu]"``) with the same settings and
         networks (256x256 actor and critics, batch renormalisation in both, as ours)
-    :param mirror: Also benchmark ``CrossQ(mirror_augmentation=True)`` (compiled updates, the env's mirror maps
-        applied to half of each batch)
-    :param symmetric_actor: Also benchmark ``CrossQ(symmetric_actor=True)`` (compiled updates; the actor's pass over
-        each observation and its mirror image, through autograd)
-    :param relabel: Also benchmark ``CrossQ(command_relabeling=0.5)`` (compiled updates; half of each batch given a
-        new command and its reward; needs a TrackXY env, ``--env HoneyBadger-TrackXY-JTP-v0``)
+    :param mirror: Also benchmark ``CrossQ(replay_buffer_class=MirrorReplayBuffer)`` (compiled updates, the env's
+        mirror maps applied to half of each batch)
+    :param symmetric_actor: Also benchmark the symmetric actor (``symmetric_actor=True`` in ``policy_kwargs``;
+        compiled updates; the actor's pass over each observation and its mirror image, through autograd)
+    :param relabel: Also benchmark ``CrossQ(replay_buffer_class=CommandRelabelingReplayBuffer)`` (compiled updates;
+        half of each batch given a new command and its reward; needs a TrackXY env,
+        ``--env HoneyBadger-TrackXY-JTP-v0``)
     :return: Name -> constructor
     """
     crossq = dict(learning_rate=5e-3, batch_size=128, learning_starts=learning_starts, policy_delay=policy_delay)
 
     def ours(**options: Any) -> Callable[[int], BaseAlgorithm]:
         """Our CrossQ with the shared settings and ``options`` on top."""
-        return lambda seed: CrossQ("MlpPolicy", make_env(env_id), policy_kwargs=NET, seed=seed, **options, **crossq)
+        return lambda seed: CrossQ("MlpPolicy", make_env(env_id), seed=seed, **{"policy_kwargs": NET, **options},
+                                   **crossq)
 
     algos: dict[str, Callable[[int], BaseAlgorithm]] = {
         # What learn() of 10,000 updates or more runs by default (use_compile="auto"): the compiled updates
@@ -106,11 +108,13 @@ def algorithms(
             seed=seed, **crossq
         )
     if mirror:
-        algos["crossq (ours, mirrored)"] = ours(use_compile=True, mirror_augmentation=True)
+        algos["crossq (ours, mirrored)"] = ours(use_compile=True, replay_buffer_class=MirrorReplayBuffer)
     if symmetric_actor:
-        algos["crossq (ours, symmetric actor)"] = ours(use_compile=True, symmetric_actor=True)
+        algos["crossq (ours, symmetric actor)"] = ours(use_compile=True,
+                                                       policy_kwargs={**NET, "symmetric_actor": True})
     if relabel:
-        algos["crossq (ours, relabelled commands)"] = ours(use_compile=True, command_relabeling=0.5)
+        algos["crossq (ours, relabelled commands)"] = ours(use_compile=True,
+                                                           replay_buffer_class=CommandRelabelingReplayBuffer)
     if autograd:
         algos["crossq (ours, autograd)"] = ours(use_compile=False, use_fused_critic=False, use_fused_actor=False)
     return algos
@@ -178,10 +182,10 @@ def main() -> None:
     )
     parser.add_argument("--policy-delay", type=int, default=3, help="CrossQ policy_delay (3: sb3_contrib's default)")
     parser.add_argument("--no-sac", action="store_true", help="skip SAC-20 (slow)")
-    parser.add_argument("--mirror", action="store_true", help="also time CrossQ(mirror_augmentation=True)")
-    parser.add_argument("--symmetric-actor", action="store_true", help="also time CrossQ(symmetric_actor=True)")
+    parser.add_argument("--mirror", action="store_true", help="also time CrossQ with MirrorReplayBuffer")
+    parser.add_argument("--symmetric-actor", action="store_true", help="also time CrossQ with the symmetric actor")
     parser.add_argument("--relabel", action="store_true",
-                        help="also time CrossQ(command_relabeling=0.5) (a TrackXY --env)")
+                        help="also time CrossQ with CommandRelabelingReplayBuffer (a TrackXY --env)")
     parser.add_argument("--sbx", action="store_true",
                         help="also time SBX's JAX CrossQ (needs sbx-rl and jax; only with as many threads as cores)")
     parser.add_argument("--json", default=None, help="write the results to this file")

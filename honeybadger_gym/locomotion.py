@@ -220,7 +220,7 @@ class MirrorMaps:
     The sim is exactly mirror-symmetric (``tests/test_env.py``): the mirrored actions from the mirrored state give
     the mirrored observations and the same reward, so a transition ``(o, a, r, o')`` of the env implies the
     transition ``(M o, M a, r, M o')``. :class:`sb3_crossq_loco.CrossQ` uses that with
-    ``mirror_augmentation=True`` (it reads these maps from the env's ``mirror_maps`` attribute).
+    ``MirrorReplayBuffer`` and its symmetric actor (they read these maps from the env's ``mirror_maps`` attribute).
 
     :param observation_perm: the observation's permutation.
     :param observation_sign: the observation's signs (+-1).
@@ -298,7 +298,7 @@ class CommandRelabeling:
     written into their command block, and the reward recomputed for ``c'`` from what the step stored in its info
     (:data:`INFO_KEY`: the body-frame ``(v_x, v_y)`` the task term was computed on, and the sum of the other
     terms, which do not depend on the command). :class:`sb3_crossq_loco.CrossQ` uses that with
-    ``command_relabeling=p`` (it reads this from the env's ``command_relabeling`` attribute): not the paper's
+    ``CommandRelabelingReplayBuffer`` (it reads this from the env's ``command_relabeling`` attribute): not the paper's
     CrossQ, an option of ours.
 
     :param command_index: the observation indices of the command's (v_x, v_y).

@@ -693,7 +693,7 @@ def test_the_sim_is_mirror_symmetric_so_a_turn_comes_from_the_policy(control, ma
 ])
 def test_mirror_maps_map_each_transition_to_its_mirror_image(env_id, kwargs, command, make_env):
     """``env.mirror_maps``: the mirrored actions from the mirrored start give, step for step, the mirror image
-    of every observation and the same reward: what ``CrossQ(mirror_augmentation=True)`` relies on."""
+    of every observation and the same reward: what mirrored replay relies on."""
     rng = np.random.default_rng(5)
     actions = np.clip(np.cumsum(rng.normal(0.0, 0.05, (80, 12)), axis=0), -0.5, 0.5)
     maps = make_env(env_id, **kwargs).mirror_maps

@@ -446,7 +446,7 @@ def test_the_cpg_offset_box_is_the_sim_envs_for_each_task():
 @pytest.mark.parametrize("kwargs", [dict(control="jtp"), dict(control="cpg"),
                                     dict(control="cpg", cpg_offset_space="joint")])
 def test_the_real_env_mirrors_as_the_sim_env(kwargs):
-    """``mirror_maps`` (what ``CrossQ(mirror_augmentation=True)`` reads) is the shared core's, so an on-robot run
+    """``mirror_maps`` (what mirrored replay reads) is the shared core's, so an on-robot run
     mirrors its transitions as the simulation does."""
     real, robot, _ = make_env(**kwargs)
     sim_id = f"HoneyBadger-TrackX-{kwargs['control'].upper()}-v0"

@@ -248,12 +248,12 @@ class HoneyBadgerRealEnv(gym.Env):
 
     @property
     def mirror_maps(self) -> MirrorMaps:
-        """The observation's and the action's left-right mirror (what ``CrossQ(mirror_augmentation=True)`` reads)."""
+        """The observation's and the action's left-right mirror (what CrossQ's ``MirrorReplayBuffer`` reads)."""
         return self.core.mirror
 
     @property
     def command_relabeling(self) -> CommandRelabeling | None:
-        """How a step reads under another command (what ``CrossQ(command_relabeling=p)`` reads); None off TrackXY."""
+        """How a step reads under another command (``CommandRelabelingReplayBuffer`` reads it); None off TrackXY."""
         return self.core.relabeling
 
     # ------------------------------------------------------------------------------ commands
