@@ -16,10 +16,13 @@ goals: TrackX's true velocity in its band (0.45 to 1.0 m/s), |truth - estimate| 
 training episodes (true and estimated forward velocity). ``--report-only`` rewrites both from the runs.
 
 Without ``--paper`` (the timing): one session of ``--steps`` (1,000) with ``--learning-starts`` (200) against the twin
-(``--target twin``) or the simulator paced at 40 Hz (``--target sim``), its figures printed as JSON.
+(``--target twin``) or the simulator paced at 40 Hz (``--target sim``), its figures printed as JSON. With
+``--compile on`` the learner compiles its updates during the warm-up; after the session, the same model's compiled
+``train(1)`` is timed on the learner's one thread (median of 5 blocks of 50 updates) as the baseline of the session's
+``update_seconds_mean`` (the goal: at most 1.2x).
 
     python benchmarks/onrobot_session.py --paper [--seeds 0 1 2] [--sessions TrackX-CPG TrackX-JTP TrackXY-CPG]
-    python benchmarks/onrobot_session.py [--target twin|sim] [--steps 1000] [--learning-starts 200]
+    python benchmarks/onrobot_session.py [--target twin|sim] [--steps 1000] [--learning-starts 200] [--compile on]
 """
 
 from __future__ import annotations
@@ -236,25 +239,51 @@ def plot(out: Path) -> Path | None:
     return path
 
 
+def _compiled_update_seconds(model: Any, blocks: int = 5, updates: int = 50) -> float:
+    """The median seconds per update of ``model.train(1)`` on one thread, as the on-robot learner runs it."""
+    import torch as th
+
+    threads = th.get_num_threads()
+    th.set_num_threads(1)
+    try:
+        model.train(gradient_steps=updates, batch_size=model.batch_size)  # warm: any graph still to build
+        times = []
+        for _ in range(blocks):
+            start = time.perf_counter()
+            for _ in range(updates):
+                model.train(gradient_steps=1, batch_size=model.batch_size)
+            times.append((time.perf_counter() - start) / updates)
+    finally:
+        th.set_num_threads(threads)
+    return float(np.median(times))
+
+
 def timing(args: argparse.Namespace) -> None:
     """One session's timing figures, printed as JSON."""
     from sb3_crossq_loco.onrobot import OnRobotSession
 
-    options = dict(total_steps=args.steps or 1000, hyperparams={"learning_starts": args.learning_starts or 200},
+    use_compile = {"on": True, "off": False, "auto": "auto"}[args.compile]
+    options = dict(total_steps=args.steps or 1000,
+                   hyperparams={"learning_starts": args.learning_starts or 200, "use_compile": use_compile},
                    checkpoint_every=args.checkpoint_every, console="none", log_formats=("csv",), seed=0)
     with tempfile.TemporaryDirectory() as tmp:
         if args.target == "sim":
-            summary = OnRobotSession("HoneyBadger-TrackX-CPG-v0", log_dir=Path(tmp) / "run", realtime=True,
-                                     **options).run()
+            session = OnRobotSession("HoneyBadger-TrackX-CPG-v0", log_dir=Path(tmp) / "run", realtime=True,
+                                     **options)
+            summary = session.run()
         else:
             from honeybadger_gym.twin import running_twin
 
             with running_twin(args.domain_id, pose="crouch"):
-                summary = OnRobotSession(
+                session = OnRobotSession(
                     "HoneyBadger-Real-TrackX-CPG-v0", log_dir=Path(tmp) / "run",
                     env_kwargs={"transport_kwargs": {"domain_id": args.domain_id}, "operator": "auto"},
-                    **options).run()
-    figures = {key: summary.get(key) for key in KEYS}
+                    **options)
+                summary = session.run()
+    figures = {key: summary.get(key) for key in KEYS + ("compiled", "compile_seconds")}
+    if summary.get("compiled"):
+        figures["compiled_train_seconds"] = _compiled_update_seconds(session.model)
+        figures["session_over_compiled"] = summary["update_seconds_mean"] / figures["compiled_train_seconds"]
     figures["load_average"] = os.getloadavg()
     print(json.dumps(figures, indent=1))
 
@@ -273,6 +302,8 @@ def main() -> None:
                         help="uniform steps before learning (default: 200 for the timing, the config's with --paper)")
     parser.add_argument("--checkpoint-every", type=int, default=500)
     parser.add_argument("--domain-id", type=int, default=77)
+    parser.add_argument("--compile", choices=["auto", "on", "off"], default="auto",
+                        help="the session's use_compile (timing only)")
     args = parser.parse_args()
     os.environ.setdefault("CYCLONEDDS_URI", (C.ASSETS_DIR / "cyclonedds-loopback.xml").as_uri())  # before any DDS
     if args.report_only:

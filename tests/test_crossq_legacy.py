@@ -2,8 +2,8 @@
 actor became a replay buffer class and a policy keyword: they load, act as they did and keep their transitions.
 
 The files in ``tests/data`` were written by 0.1.0's CrossQ (``mirror_augmentation=True, symmetric_actor=True,
-command_relabeling=0.5`` on TrackXY-CPG, an 8 x 8 net, a 200-transition buffer, 150 steps), with its deterministic actions on five stored
-observations.
+command_relabeling=0.5`` on TrackXY-CPG, an 8 x 8 net, a 200-transition buffer, 150 steps), with its deterministic
+actions on five stored observations.
 """
 
 import pickle

@@ -141,6 +141,17 @@ def test_a_crash_mid_write_leaves_the_previous_checkpoint_complete(tmp_path, mon
 
 
 # ------------------------------------------------------------------------------------------------ sessions
+def test_a_compiled_session_compiles_during_the_warm_up(tmp_path):
+    """With ``use_compile=True`` the learner compiles the updates while the warm-up steps are collected; the
+    session then runs them compiled and reports how long compiling took."""
+    run = session(tmp_path, total_steps=160, checkpoint_every=160, hyperparams={**SMALL, "use_compile": True})
+    assert run.compiles
+    summary = run.run()
+    assert summary["steps"] == 160 and summary["updates"] == 60
+    assert summary["compiled"] is True and summary["compile_seconds"] > 0.0
+    assert run.model.engine.compiled and not run.model.engine.broken
+
+
 def test_session_checkpoints_and_resumes_with_the_same_buffer_counters_and_model(tmp_path):
     first = session(tmp_path)
     calls = []
@@ -150,6 +161,8 @@ def test_session_checkpoints_and_resumes_with_the_same_buffer_counters_and_model
     assert summary["steps"] == 300 and summary["last_checkpoint_step"] == 300
     # unpaced simulation runs in lock-step with the learner: exactly one update per step after learning_starts
     assert summary["updates"] == 200 and summary["utd"] == 1.0
+    # 200 updates owed: "auto" leaves them eager, as learn() would
+    assert summary["compiled"] is False and summary["compile_seconds"] == 0.0
     assert (tmp_path / "run" / f"{ENV_ID}.zip").is_file()
     progress = (tmp_path / "run" / "progress.csv").read_text().splitlines()
     header = progress[0].split(",")

@@ -13,6 +13,8 @@ are computed, fast on a CPU:
 Every path gives the same update to float32 round-off (tests/test_crossq_fused.py, tests/test_crossq_parity.py).
 """
 
+import copy
+import time
 import types
 import warnings
 from typing import TYPE_CHECKING, Any
@@ -20,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 import torch as th
 from torch import nn
 
+from sb3_crossq_loco.crossq.buffers import TensorReplayBuffer
 from sb3_crossq_loco.crossq.flat import bind_flat_grads
 from sb3_crossq_loco.crossq.fused import (
     actor_loss_and_grad,
@@ -27,6 +30,7 @@ from sb3_crossq_loco.crossq.fused import (
     supports_fused_actor,
     supports_fused_critic,
 )
+from sb3_crossq_loco.crossq.layers import BatchRenorm
 from sb3_crossq_loco.crossq.losses import joint_critic_input, td_target
 from sb3_crossq_loco.crossq.policies import Actor, CrossQCritic
 
@@ -90,6 +94,55 @@ class UpdateEngine:
         else:
             self.actor_loss_fn = th.compile(_own_copy(model._actor_loss), dynamic=False)
         self.compiled = True
+
+    def precompile(self, batch_size: int) -> float:
+        """Compile the updates now, before the first one, on copies of the networks and a made-up batch: the
+        model's weights, running statistics, optimisers and the global random state are untouched. The on-robot
+        learner calls this while the robot collects its random warm-up steps. Its first real update then finds the
+        compiled code, and so does the first after batch renormalisation's warm-up (the second graph): dynamo's for
+        the hand-written updates, which models of the same shapes share; the compiler's on-disk cache for the
+        autograd losses, which each model compiles for itself.
+
+        Only with this package's replay buffers (flat ``Box`` observations), without gSDE or ``VecNormalize``; a
+        compiler failure leaves the model eager, with ``torch.compile``'s warning, as at a first call.
+
+        :param batch_size: the batch size of the updates to come (the compiled code is specialised to it)
+        :return: the seconds it took (0.0 when nothing was compiled)
+        """
+        model = self.model
+        buffer = model.replay_buffer
+        if self.broken or model.use_sde or not isinstance(buffer, TensorReplayBuffer) or model._vec_normalize_env:
+            return 0.0
+        start = time.perf_counter()
+        twin = copy.copy(model)  # writes nothing of the model's: its networks are copies, its engine its own
+        twin.actor, twin.critic = copy.deepcopy(model.actor), copy.deepcopy(model.critic)
+        # the model's own sampling path (its augmentation, its tensors' layout: the compiled code is specialised to
+        # their strides) over made-up rows instead of the stored ones
+        twin.replay_buffer = copy.copy(buffer)
+        engine = UpdateEngine(twin, self.use_fused_critic, self.use_fused_actor, self.custom_critic_loss,
+                              self.custom_actor_loss)
+        engine.own_code = self.own_code
+        engine.configure(compile_now=True)
+        with th.random.fork_rng(devices=[]):
+            th.manual_seed(0)
+            rows = th.rand(batch_size, buffer._row_dim, device=model.device)
+            twin.replay_buffer._sample_rows = lambda _: rows  # type: ignore[method-assign]
+            obs, actions, next_obs, rewards, not_dones, discounts = twin._sample_batch(batch_size)
+            ent_coef = twin._ent_coef()
+            for renormalising in (False, True):  # the second graph: the code of the updates after the warm-up
+                norms = [m for m in (*twin.actor.modules(), *twin.critic.modules())
+                         if isinstance(m, BatchRenorm) and m.renorm and m._renorm_active == (not renormalising)]
+                if renormalising:
+                    if not norms:
+                        break  # no renormalisation to come, or under way already: one graph is all there is
+                    for norm in norms:
+                        norm._steps, norm._renorm_active = norm.warmup_steps + 1, True
+                engine.critic_grad(obs, actions, next_obs, rewards, not_dones, discounts, ent_coef,
+                                   th.randn_like(actions))
+                engine.actor_grad(obs, ent_coef, th.randn_like(actions))
+        self.broken, self.own_code = engine.broken, engine.own_code
+        self.configure(compile_now=True)
+        return time.perf_counter() - start
 
     # ------------------------------------------------------------------------------------------------ the two steps
     def critic_grad(

@@ -210,11 +210,14 @@ class Learner(threading.Thread):
     :param entropy_schedules: target-entropy schedules applied before each update, at the env steps collected so
         far (in an unpaced rehearsal, which runs in lock-step, that is the step the update belongs to, as in
         ``learn()``; a learner that fell behind the robot uses the robot's step)
+    :param precompile: compile the updates when the thread starts, while the robot collects its warm-up steps
+        (:meth:`~sb3_crossq_loco.crossq.engine.UpdateEngine.precompile`: on copies of the networks, so nothing
+        waits for it; the seconds it took are in :attr:`compile_seconds`)
     """
 
     def __init__(self, model: CrossQ, acting: ActingActor, utd: float, learning_starts: int, batch_size: int,
                  steps: int = 0, nice: int = 0,
-                 entropy_schedules: Sequence[TargetEntropySchedule] = ()) -> None:
+                 entropy_schedules: Sequence[TargetEntropySchedule] = (), precompile: bool = False) -> None:
         super().__init__(name="crossq-learner", daemon=True)
         if utd <= 0:
             raise ValueError(f"the update-to-data ratio must be positive, got {utd}")
@@ -231,6 +234,8 @@ class Learner(threading.Thread):
         self._stopping = False
         self.error: BaseException | None = None
         self.update_time = 0.0  # s spent in updates
+        self.precompile = bool(precompile)
+        self.compile_seconds = 0.0  # s spent compiling before the first update
         self._updates_at_start = int(model._n_updates)
 
     @property
@@ -299,6 +304,8 @@ class Learner(threading.Thread):
             renice_thread(self.nice)
         model = self.model
         try:
+            if self.precompile:
+                self.compile_seconds = model.engine.precompile(self.batch_size)
             while True:
                 with self._cond:
                     while not self._stopping and self.updates >= self.target():

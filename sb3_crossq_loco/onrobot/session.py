@@ -27,6 +27,7 @@ from honeybadger_gym.validation import check_number
 from sb3_crossq_loco.configs import algorithm_keywords, check_keywords, env_keywords, merge_env_kwargs
 from sb3_crossq_loco.crossq import AugmentedReplayBuffer, CrossQ, TensorReplayBuffer
 from sb3_crossq_loco.crossq.buffers import keyword_default
+from sb3_crossq_loco.crossq.crossq import COMPILE_AUTO_MIN_UPDATES
 from sb3_crossq_loco.crossq.guard import non_finite_tensors
 from sb3_crossq_loco.onrobot.checkpoint import Checkpoint, CheckpointError, CheckpointManager, atomic_write
 from sb3_crossq_loco.onrobot.config import load_session_config
@@ -536,7 +537,7 @@ class OnRobotSession:
         model = self.model
         self.learner = Learner(model, self.acting, self.utd, model.learning_starts, model.batch_size,
                                self.counters["steps"], nice=C.ONROBOT_LEARNER_NICE,
-                               entropy_schedules=self.entropy_schedules)
+                               entropy_schedules=self.entropy_schedules, precompile=self.compiles)
         self._writer = _CheckpointWriter(self)
         console = self._console = make_console(self.console_mode, self.status, self.status_every)
         error: BaseException | None = None
@@ -737,6 +738,18 @@ class OnRobotSession:
             "episode_returns": list(self._episode_returns), "episode_lengths": list(self._episode_lengths),
         }
 
+    @property
+    def compiles(self) -> bool:
+        """Whether the learner compiles the updates before its first one (while the robot collects the warm-up
+        steps): with ``use_compile=True``, or ``"auto"`` when the session owes at least
+        :data:`~sb3_crossq_loco.crossq.crossq.COMPILE_AUTO_MIN_UPDATES` updates (the rule of ``learn()``).
+        """
+        use_compile = self.model.use_compile
+        if use_compile == "auto":
+            owed = self.utd * (self.total_steps - max(self.counters["steps"], self.model.learning_starts))
+            return owed >= COMPILE_AUTO_MIN_UPDATES
+        return bool(use_compile)
+
     def save_model(self, path: Path, steps: int) -> dict[str, Any]:
         """Save the model (SB3 zip with optimisers) while the learner is paused between two updates.
 
@@ -852,6 +865,8 @@ class OnRobotSession:
             "utd": learner.achieved_utd() if learner is not None else None,
             "update_seconds_mean": (learner.update_time / max(learner.updates_this_segment(), 1)
                                     if learner is not None else None),
+            "compiled": bool(self.model.engine.compiled),
+            "compile_seconds": learner.compile_seconds if learner is not None else 0.0,
             "overrun_fraction": counters["overruns"] / counters["timed_ticks"] if counters["timed_ticks"] else None,
             "overrun_steps": self._overrun_steps,
             "last_checkpoint_step": self.last_checkpoint_step,
