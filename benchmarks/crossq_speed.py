@@ -142,7 +142,8 @@ def bench(args: argparse.Namespace, threads: int) -> dict[str, Any]:
         model.learn(args.warmup_steps, reset_num_timesteps=False)  # a few untimed updates (and the compilation)
         seconds = time.perf_counter() - start
         print(f"  [{threads} thread(s)] {name}: {args.warmup_steps} warm-up steps in {seconds:.1f} s"
-              + (" (compilation included)" if getattr(model, "_compiled", False) else ""), flush=True)
+              + (" (compilation included)" if getattr(model, "engine", None) and model.engine.compiled else ""),
+              flush=True)
         models[name] = model
     names = list(models)
     times: dict[str, list[float]] = {name: [] for name in names}

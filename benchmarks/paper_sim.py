@@ -238,7 +238,7 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
     summary.update(seed=seed, config=str(config), env_overrides=env_overrides or {},
                    algo_overrides=algo_overrides or {}, config_callback=entry.get("callback"),
                    train_steps=total,
-                   train_seconds=seconds, compiled_updates=bool(getattr(model, "_compiled", False)),
+                   train_seconds=seconds, compiled_updates=bool(model.engine.compiled),
                    code=code, machine=machine_description(),
                    training_episodes=len(episodes), falls_during_training=sum(bool(e.get("fell")) for e in episodes),
                    falls_during_training_by_cause=falls_by_cause(episodes),
