@@ -9,8 +9,13 @@ the env of the model's config entry (``--config``, evaluation keywords: no curri
 velocities there are the twin's truth, beside the estimate the policy saw. TrackXY runs the 8 compass directions
 per condition, the others ``--episodes`` episodes.
 
+``--label`` names how the model was trained (``"no randomisation"``, ``"default preset"``) in its JSON; ``--report``
+reads many such files and prints the docs' table, per env, training and condition, over the models: the median
+mean and steady forward velocity, tracking error and yaw drift, and the falls and safety stops per episode.
+
     python benchmarks/sim_to_sim.py MODEL.zip --env HoneyBadger-TrackX-CPG-v0
     python benchmarks/sim_to_sim.py MODEL.zip --env HoneyBadger-TrackXY-CPG-v0 --config crossq_relabel --out run.json
+    python benchmarks/sim_to_sim.py --report results/sim_to_sim/*.json
 """
 
 from __future__ import annotations
@@ -83,12 +88,58 @@ def table(env_id: str, results: dict[str, dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def _median(values: list[float | None]) -> float | None:
+    kept = sorted(v for v in values if v is not None)
+    if not kept:
+        return None
+    middle = len(kept) // 2
+    return kept[middle] if len(kept) % 2 else (kept[middle - 1] + kept[middle]) / 2
+
+
+def report(paths: list[Path]) -> str:
+    """The markdown table of many models' files (``--out``), grouped by env, training (``--label``) and condition.
+
+    :param paths: JSON files written by this script.
+    :return: one table per env; each row holds the medians over that training's models and the falls and safety
+        stops per evaluated episode.
+    """
+    groups: dict[str, dict[str, list[dict[str, Any]]]] = {}
+    for path in paths:
+        run = json.loads(Path(path).read_text())
+        groups.setdefault(run["env"], {}).setdefault(run.get("label") or "unlabelled", []).append(run)
+
+    def cell(value: float | None, digits: int = 2, unit: str = "") -> str:
+        return "-" if value is None else f"{value:.{digits}f}{unit}"
+
+    blocks = []
+    for env_id, trainings in sorted(groups.items()):
+        lines = [f"**{env_id}** (medians over the models; falls and safety stops per episode)", "",
+                 "| trained with | models | condition | mean v_x (m/s) | steady v_x | tracking error | falls | "
+                 "safety stops | yaw drift |",
+                 "|---|---|---|---|---|---|---|---|---|"]
+        for label, runs in trainings.items():
+            for condition in CONDITIONS:
+                rows = [run["results"][condition] for run in runs if condition in run["results"]]
+                if not rows:
+                    continue
+                episodes = sum(r["episodes"] for r in rows)
+                lines.append(
+                    f"| {label} | {len(rows)} | {condition} | {cell(_median([r['mean_vx'] for r in rows]))} | "
+                    f"{cell(_median([r['steady_vx'] for r in rows]))} | "
+                    f"{cell(_median([r['tracking_error'] for r in rows]), 3)} | "
+                    f"{sum(r['falls'] for r in rows) / episodes:.2f} | "
+                    f"{sum(r['safety_triggers'] for r in rows) / episodes:.2f} | "
+                    f"{cell(_median([r['yaw_drift_deg'] for r in rows]), 0, ' deg')} |")
+        blocks.append("\n".join(lines))
+    return "\n\n".join(blocks)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Evaluate a model in every condition asked for; print the table and write the JSON."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("model", type=Path, help="an SB3 zip of CrossQ (or any algorithm --algo names)")
-    parser.add_argument("--env", required=True, choices=honeybadger_gym.SIM_ENV_IDS, help="the simulated env id")
+    parser.add_argument("model", type=Path, nargs="?", help="an SB3 zip of CrossQ (or any algorithm --algo names)")
+    parser.add_argument("--env", choices=honeybadger_gym.SIM_ENV_IDS, help="the simulated env id (with a model)")
     parser.add_argument("--config", default="crossq", help="the config whose entry gives the env keywords")
     parser.add_argument("--conditions", nargs="+", choices=CONDITIONS, default=list(CONDITIONS))
     parser.add_argument("--episodes", type=int, default=5, help="episodes per condition (not TrackXY)")
@@ -96,7 +147,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--domain-id", type=int, default=78, help="the twin's DDS domain")
     parser.add_argument("--algo", default="crossq", choices=["crossq", "sac", "droq", "redq", "aqe"])
     parser.add_argument("--out", type=Path, default=None, help="write the figures to this JSON file")
+    parser.add_argument("--label", default=None, help="how the model was trained, kept in the JSON for --report")
+    parser.add_argument("--report", type=Path, nargs="+", default=None, metavar="JSON",
+                        help="print the table of these files (written by --out) instead of evaluating")
     args = parser.parse_args(argv)
+    if args.report is not None:
+        if args.model is not None:
+            parser.error("--report reads JSON files: give no model")
+        missing = [str(path) for path in args.report if not path.is_file()]
+        if missing:
+            parser.error(f"no such file: {', '.join(missing)}")
+        print(report(args.report))
+        return 0
+    if args.model is None or args.env is None:
+        parser.error("a model and --env are needed (or --report)")
     if args.episodes < 1:
         parser.error(f"--episodes must be at least 1, got {args.episodes}")
     if not args.model.is_file():
@@ -119,7 +183,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps({"model": str(args.model), "env": args.env, "config": args.config,
-                                        "results": results}, indent=1))
+                                        "label": args.label, "results": results}, indent=1))
     return 0
 
 

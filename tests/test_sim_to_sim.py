@@ -1,5 +1,7 @@
 """benchmarks/sim_to_sim.py: each condition is the env it names, and the twin's figures are its truth."""
 
+import json
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -77,3 +79,27 @@ def test_the_twin_condition_runs_the_real_env_against_a_twin_and_reads_its_truth
     assert twin["episodes"] == 1 and twin["yaw_drift_deg"] is None  # the real env reports no heading
     assert twin["estimate"] is not None  # the estimate the policy saw, beside the twin's truth
     assert abs(twin["estimate"]["bias"][0]) < 0.2  # a standing-to-shuffling robot: truth and estimate agree
+
+
+def test_the_report_takes_medians_over_the_models_and_falls_per_episode(load_benchmark, tmp_path, capsys):
+    bench = load_benchmark("sim_to_sim")
+
+    def figures(vx, falls, drift):
+        return {"episodes": 5, "mean_vx": vx, "steady_vx": vx, "tracking_error": abs(vx - 0.5), "falls": falls,
+                "safety_triggers": 0, "yaw_drift_deg": drift}
+
+    paths = []
+    for i, (vx, falls, label) in enumerate([(0.4, 0, "plain"), (0.6, 1, "plain"), (0.8, 3, "plain"),
+                                            (0.3, 0, "randomised")]):
+        path = tmp_path / f"run{i}.json"
+        path.write_text(json.dumps({"env": "HoneyBadger-TrackX-JTP-v0", "label": label,
+                                    "results": {"none": figures(vx, falls, 10.0 * i), "hard": figures(vx, 0, None)}}))
+        paths.append(str(path))
+    assert bench.main(["--report", *paths]) == 0
+    rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| plain")]
+    # the order of the conditions, the medians of three models, 4 falls in 15 episodes, no heading: "-"
+    assert rows[0] == "| plain | 3 | none | 0.60 | 0.60 | 0.100 | 0.27 | 0.00 | 10 deg |"
+    assert rows[1] == "| plain | 3 | hard | 0.60 | 0.60 | 0.100 | 0.00 | 0.00 | - |"
+    with pytest.raises(SystemExit):
+        bench.main(["--report", str(tmp_path / "missing.json")])
+    assert "no such file" in capsys.readouterr().err
