@@ -83,7 +83,10 @@ def count_positions(transport) -> list[int]:
 @pytest.mark.parametrize("transport", ["dds", "ros2"])
 def test_a_plain_rclpy_robot_on_fast_dds_is_stood_up_driven_at_40_hz_and_its_silence_seen(stand_in, dds_domain,
                                                                                            transport):
-    robot = stand_in("--silent-after", "5.0")
+    # silent 8 s after it started: the env's discovery and stand-up take 1 to 4 s on a loaded machine, which leaves
+    # more than 80 driven steps before the silence and less than the loop's 400
+    silent_after = 8.0
+    robot = stand_in("--silent-after", str(silent_after))
     env = gym.make("HoneyBadger-Real-TrackX-JTP-v0", transport=transport, transport_kwargs={"domain_id": dds_domain},
                    operator=lambda env, reason: None, stand_up_duration=0.5, settle_duration=0.0)
     inner = env.unwrapped
@@ -98,7 +101,7 @@ def test_a_plain_rclpy_robot_on_fast_dds_is_stood_up_driven_at_40_hz_and_its_sil
             break
         periods.append(info["timing"]["period"])
     assert info["safety_trigger"] in ("stale_state:joint_states", "stale_state:imu")
-    assert stale_at - (robot.started + 5.0) < 0.5  # the silence is seen within 0.5 s
+    assert stale_at - (robot.started + silent_after) < 0.5  # the silence is seen within 0.5 s
     assert len(periods) > 80 and abs(np.mean(periods) - 0.025) < 0.001
     assert info["timing"]["overruns"] <= max(2, len(periods) // 50)
     time.sleep(0.3)  # what was sent reaches the robot, which still listens
