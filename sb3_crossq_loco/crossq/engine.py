@@ -106,6 +106,11 @@ class UpdateEngine:
         Only with this package's replay buffers (flat ``Box`` observations), without gSDE or ``VecNormalize``; a
         compiler failure leaves the model eager, with ``torch.compile``'s warning, as at a first call.
 
+        torch's global generator is one for all threads, and compiling puts it back as it found it (dynamo does so
+        around each trace, and this method around its made-up batch): in another thread drawing from it meanwhile,
+        as a control loop sampling actions, those draws come again after it. A session's loop acts uniformly (numpy)
+        for its warm-up, so this touches only a compile that outlasts the warm-up: some exploration noise repeats.
+
         :param batch_size: the batch size of the updates to come (the compiled code is specialised to it)
         :return: the seconds it took (0.0 when nothing was compiled)
         """
