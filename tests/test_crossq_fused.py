@@ -288,22 +288,28 @@ def test_module_zero_grad_does_not_cut_the_gradients_loose(fused_updates):
     assert (ours.actor.mu.weight - make_model(CONFIGS["batch_norm_phase"]).actor.mu.weight).abs().max() > 0
 
 
-def test_precompiling_compiles_on_copies_and_the_first_update_finds_the_code():
+# shapes of its own each (no other test compiles them, and one case's graphs cannot stand in for another's):
+# renormalisation from the second update on, from the first (warm-up 0), and a model with code of its own (as past
+# dynamo's recompile limit)
+@pytest.mark.parametrize("width, warmup, own_code", [(40, 1, False), (36, 0, False), (44, 1, True)])
+def test_precompiling_compiles_on_copies_and_the_first_update_finds_the_code(width, warmup, own_code):
     """``engine.precompile`` (what the on-robot learner does while the robot collects its warm-up steps) compiles on
     copies of the networks and a made-up batch of the buffer's layout: the model's weights, running statistics and
     the global random state are as before, the first real updates, before and after renormalisation starts, compile
-    nothing more and equal eager ones."""
+    nothing more and equal those of a model compiled at its first update."""
     from torch._dynamo.utils import counters
 
-    # shapes of its own (no other test compiled them); renormalisation from the second update on (a second graph)
-    config = dict(net_arch=[40, 40], renorm_warmup_steps=1)
-    model, eager = make_model(config), make_model(config, use_compile=False)
-    eager.policy.load_state_dict(model.policy.state_dict())
+    config = dict(net_arch=[width, width], renorm_warmup_steps=warmup)
+    # the reference compiles at its first update: the same code, so the same updates (with renormalisation from
+    # the first update, compiled and eager ones can part by more than round-off where a clip flips)
+    model, reference = make_model(config), make_model(config, use_compile=True)
+    model.engine.own_code = own_code
+    reference.policy.load_state_dict(model.policy.state_dict())
     rng = np.random.default_rng(0)
     for _ in range(100):
         obs, next_obs = rng.normal(size=(2, 1, OBS_DIM)).astype(np.float32)
         action, reward = rng.uniform(-1, 1, (1, ACT_DIM)).astype(np.float32), rng.normal(size=1).astype(np.float32)
-        for each in (model, eager):
+        for each in (model, reference):
             each.replay_buffer.add(obs, next_obs, action, reward, np.zeros(1), [{}])
     before, random_state = {k: v.clone() for k, v in model.policy.state_dict().items()}, th.get_rng_state()
     assert not model.engine.compiled
@@ -311,12 +317,13 @@ def test_precompiling_compiles_on_copies_and_the_first_update_finds_the_code():
     assert all(th.equal(before[k], v) for k, v in model.policy.state_dict().items())
     assert th.equal(th.get_rng_state(), random_state) and model._n_updates == 0
     graphs = counters["stats"]["unique_graphs"]
-    for each in (model, eager):
-        th.manual_seed(1)
-        each.train(gradient_steps=4, batch_size=BATCH)  # the critic 4 times, the actor twice
+    th.manual_seed(1)
+    model.train(gradient_steps=4, batch_size=BATCH)  # the critic 4 times, the actor twice
     assert all(norm._renorm_active for norm in model.critic.norms)
     assert counters["stats"]["unique_graphs"] == graphs
-    assert max_state_error(eager, model) < 1e-5
+    th.manual_seed(1)
+    reference.train(gradient_steps=4, batch_size=BATCH)
+    assert max_state_error(reference, model) < 1e-6
 
 
 def test_compiled_updates_equal_the_eager_ones():

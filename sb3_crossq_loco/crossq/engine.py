@@ -97,7 +97,7 @@ class UpdateEngine:
 
     def precompile(self, batch_size: int) -> float:
         """Compile the updates now, before the first one, on copies of the networks and a made-up batch: the
-        model's weights, running statistics, optimisers and the global random state are untouched. The on-robot
+        model's weights, running statistics, optimisers and counters are untouched. The on-robot
         learner calls this while the robot collects its random warm-up steps. Its first real update then finds the
         compiled code, and so does the first after batch renormalisation's warm-up (the second graph): dynamo's for
         the hand-written updates, which models of the same shapes share; the compiler's on-disk cache for the
@@ -106,10 +106,10 @@ class UpdateEngine:
         Only with this package's replay buffers (flat ``Box`` observations), without gSDE or ``VecNormalize``; a
         compiler failure leaves the model eager, with ``torch.compile``'s warning, as at a first call.
 
-        torch's global generator is one for all threads, and compiling puts it back as it found it (dynamo does so
-        around each trace, and this method around its made-up batch): in another thread drawing from it meanwhile,
-        as a control loop sampling actions, those draws come again after it. A session's loop acts uniformly (numpy)
-        for its warm-up, so this touches only a compile that outlasts the warm-up: some exploration noise repeats.
+        The made-up batch and noise come from a generator of their own; but torch's global generator is one for
+        all threads, and dynamo puts it back as it found it around each trace: a control loop drawing exploration
+        noise from it meanwhile (after a session's uniform warm-up, or from the start when it fine-tunes or resumes)
+        sees some of those draws again.
 
         :param batch_size: the batch size of the updates to come (the compiled code is specialised to it)
         :return: the seconds it took (0.0 when nothing was compiled)
@@ -128,25 +128,31 @@ class UpdateEngine:
                               self.custom_actor_loss)
         engine.own_code = self.own_code
         engine.configure(compile_now=True)
-        with th.random.fork_rng(devices=[]):
-            th.manual_seed(0)
-            rows = th.rand(batch_size, buffer._row_dim, device=model.device)
-            twin.replay_buffer._sample_rows = lambda _: rows  # type: ignore[method-assign]
-            obs, actions, next_obs, rewards, not_dones, discounts = twin._sample_batch(batch_size)
-            ent_coef = twin._ent_coef()
-            for renormalising in (False, True):  # the second graph: the code of the updates after the warm-up
-                norms = [m for m in (*twin.actor.modules(), *twin.critic.modules())
-                         if isinstance(m, BatchRenorm) and m.renorm and m._renorm_active == (not renormalising)]
-                if renormalising:
-                    if not norms:
-                        break  # no renormalisation to come, or under way already: one graph is all there is
-                    for norm in norms:
-                        norm._steps, norm._renorm_active = norm.warmup_steps + 1, True
-                engine.critic_grad(obs, actions, next_obs, rewards, not_dones, discounts, ent_coef,
-                                   th.randn_like(actions))
-                engine.actor_grad(obs, ent_coef, th.randn_like(actions))
+        # made-up figures from a generator of its own: the global one is the control loop's too
+        generator = th.Generator(device=model.device).manual_seed(0)
+        rows = th.rand(batch_size, buffer._row_dim, device=model.device, generator=generator)
+        twin.replay_buffer._sample_rows = lambda _: rows  # type: ignore[method-assign]
+        obs, actions, next_obs, rewards, not_dones, discounts = twin._sample_batch(batch_size)
+        ent_coef = twin._ent_coef()
+        # the norms still in batch renormalisation's warm-up: their second graph is the code of the updates after it
+        warming_up = [m for m in (*twin.actor.modules(), *twin.critic.modules())
+                      if isinstance(m, BatchRenorm) and m.renorm and not m._renorm_active]
+        for renormalising in (False, True) if warming_up else (False,):
+            if renormalising:
+                for norm in warming_up:
+                    norm._steps, norm._renorm_active = norm.warmup_steps + 1, True
+            noise = th.randn(actions.shape, device=actions.device, generator=generator)
+            engine.critic_grad(obs, actions, next_obs, rewards, not_dones, discounts, ent_coef, noise)
+            engine.actor_grad(obs, ent_coef, th.randn(actions.shape, device=actions.device, generator=generator))
         self.broken, self.own_code = engine.broken, engine.own_code
         self.configure(compile_now=True)
+        if self.own_code and not self.broken:
+            # copies of the update functions start with empty caches: keep the twin's, compiled (they take the
+            # networks as arguments, so they serve the model as they do the twin)
+            if self.fused_critic:
+                self.fused_critic_fn = engine.fused_critic_fn
+            if self.fused_actor:
+                self.fused_actor_fn = engine.fused_actor_fn
         return time.perf_counter() - start
 
     # ------------------------------------------------------------------------------------------------ the two steps
