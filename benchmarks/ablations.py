@@ -9,6 +9,9 @@ training (median and range), the final deterministic policy's mean forward veloc
     python benchmarks/ablations.py one_euro=results/studies/ablation_filter_one_euro
         low_pass=results/studies/ablation_filter_low_pass none=results/studies/ablation_filter_none
         --out docs/_static/ablation_filters.png --title "Action filter"      (one command line)
+
+``--seeds`` and ``--envs`` keep only those seeds and envs of every folder: the variants compared on the same seeds
+when one folder holds more (a baseline study of seeds 100 to 104 beside ablations of 100 to 102).
 """
 
 from __future__ import annotations
@@ -71,6 +74,20 @@ def training_curves(runs: list[dict[str, Any]], total_steps: int, bin_steps: int
     with np.errstate(invalid="ignore"):
         returns = np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
     return {"bins": edges, "returns": returns, "steps": steps, "falls": falls / max(len(runs), 1)}
+
+
+def select(by_env: dict[str, list[dict[str, Any]]], seeds: list[int] | None,
+           envs: list[str] | None) -> dict[str, list[dict[str, Any]]]:
+    """The runs of the given seeds and envs (``None``: all), envs left with no run dropped.
+
+    :param by_env: runs by env, as ``paper_sim.load_runs`` gives them.
+    :param seeds: the seeds to keep.
+    :param envs: the env ids to keep.
+    :return: the kept runs, by env.
+    """
+    kept = {env_id: [run for run in runs if seeds is None or run["seed"] in seeds]
+            for env_id, runs in by_env.items() if envs is None or env_id in envs}
+    return {env_id: runs for env_id, runs in kept.items() if runs}
 
 
 def table(variants: list[tuple[str, dict[str, list[dict[str, Any]]]]]) -> str:
@@ -144,11 +161,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, required=True, help="the PNG to write")
     parser.add_argument("--title", default="Ablation")
     parser.add_argument("--bin", type=int, default=1000, help="env steps per return bin")
+    parser.add_argument("--seeds", type=int, nargs="+", default=None, help="keep only these seeds of every folder")
+    parser.add_argument("--envs", nargs="+", default=None, help="keep only these env ids of every folder")
     args = parser.parse_args(argv)
     if args.bin < 1:
         parser.error(f"--bin must be at least 1, got {args.bin}")
     load_runs = _paper_sim().load_runs
-    variants = [(label, load_runs(folder)) for label, folder in args.variants]
+    variants = [(label, select(load_runs(folder), args.seeds, args.envs)) for label, folder in args.variants]
     empty = [label for label, by_env in variants if not by_env]
     if empty:
         parser.error(f"no runs in: {', '.join(empty)}")

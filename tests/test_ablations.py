@@ -41,6 +41,12 @@ def test_the_table_gives_medians_and_the_command_line_draws_the_figure(load_benc
     assert out.stat().st_size > 0
     row = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| low pass")]
     assert row == ["| low pass | TrackX-JTP | 100, 101, 102 | 1 (0 to 2) | 0.60 | 6 deg |"]
+    assert bench.main([f"low pass={folder}", "--out", str(out), "--seeds", "100", "102"]) == 0
+    row = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| low pass")]
+    assert row == ["| low pass | TrackX-JTP | 100, 102 | 1.5 (1 to 2) | 0.65 | 6 deg |"]
+    with pytest.raises(SystemExit):
+        bench.main([f"low pass={folder}", "--out", str(out), "--envs", "HoneyBadger-TrackX-CPG-v0"])
+    assert "no runs in: low pass" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         bench.main([f"x={tmp_path / 'nowhere'}", "--out", str(out)])
     assert "no runs/ folder" in capsys.readouterr().err
