@@ -126,7 +126,9 @@ def plot(variants: list[tuple[str, dict[str, list[dict[str, Any]]]]], path: Path
     import matplotlib.pyplot as plt
 
     envs = list(dict.fromkeys(env for _, by_env in variants for env in by_env))
-    fig, axes = plt.subplots(2, len(envs), figsize=(5.2 * len(envs), 6.4), squeeze=False, sharex="col")
+    from matplotlib.ticker import FuncFormatter
+
+    fig, axes = plt.subplots(2, len(envs), figsize=(max(5.2 * len(envs), 7.5), 6.4), squeeze=False, sharex="col")
     for column, env_id in enumerate(envs):
         top, bottom = axes[0][column], axes[1][column]
         for label, by_env in variants:
@@ -141,6 +143,7 @@ def plot(variants: list[tuple[str, dict[str, list[dict[str, Any]]]]], path: Path
         top.set_ylabel(f"training episode return\n(mean per {bin_steps:,} steps)")
         bottom.set_ylabel("falls so far (mean over seeds)")
         bottom.set_xlabel("env steps")
+        bottom.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x / 1000:g}k" if x else "0"))
         for ax in (top, bottom):
             ax.grid(alpha=0.3)
         top.legend(fontsize=8)
