@@ -78,7 +78,7 @@ def algorithms(
     def ours(**options: Any) -> Callable[[int], BaseAlgorithm]:
         """Our CrossQ with the shared settings and ``options`` on top."""
         return lambda seed: CrossQ("MlpPolicy", make_env(env_id), seed=seed, **{"policy_kwargs": NET, **options},
-                                   **crossq)
+                                   defaults_from=None, **crossq)  # sb3-contrib's settings, not the env's config
 
     algos: dict[str, Callable[[int], BaseAlgorithm]] = {
         # What learn() of 10,000 updates or more runs by default (use_compile="auto"): the compiled updates

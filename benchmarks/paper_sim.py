@@ -216,6 +216,7 @@ def run(env_id: str, seed: int, steps: int | None, out: Path, learning_starts: i
     keywords = ("fell", "fall_cause", "safety_trigger")
     keywords += ("curriculum_open_bins",) if env_kwargs.get("curriculum") else ()
     env = Monitor(gym.make(env_id, **env_kwargs), str(monitor), info_keywords=keywords)
+    kwargs.setdefault("defaults_from", config)  # what the entry leaves out is the library's, not crossq.yml's
     model = CrossQ("MlpPolicy", env, seed=seed, n_threads=n_threads, **kwargs)
     code = _code_version()  # the code this process runs (read before the run, which takes minutes)
     total = steps or config_steps

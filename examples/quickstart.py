@@ -32,7 +32,7 @@ def main() -> None:
 
     # 1. an env, with a Monitor so the episodes are logged
     env = Monitor(gym.make(args.env), str(args.out / "train"))
-    # 2. CrossQ with the paper's on-robot defaults (lr 5e-3, batch 128, 256 x 256, UTD 1)
+    # 2. CrossQ: the keywords not given are the shipped zoo_configs/crossq.yml's for this env
     model = CrossQ("MlpPolicy", env, learning_starts=args.learning_starts, seed=0)
     model.learn(args.steps)
     # 3. evaluate the deterministic policy

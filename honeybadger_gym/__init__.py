@@ -20,6 +20,10 @@ and the real robot's (over ROS 2; :class:`honeybadger_gym.real.env.HoneyBadgerRe
 spaces and 20 s episodes: ``HoneyBadger-Real-{TrackX,MaxX,TrackXY}-{JTP,CPG}-v0``::
 
     env = gym.make("HoneyBadger-Real-TrackX-CPG-v0", transport_kwargs={"domain_id": 0}, operator="console")
+
+A registered env's keywords beyond its task and control (:func:`registered_kwargs`) are the recommended setting's
+(the docs' Settings page): the release's reward scale of 10 on every env, MaxX-JTP's filter starting at the
+standing pose, and TrackXY-JTP's curriculum. Any of them given to ``gym.make`` replaces it.
 """
 
 from gymnasium.envs.registration import register, registry
@@ -28,6 +32,27 @@ from honeybadger_gym import constants
 from honeybadger_gym.tasks import TASK_IDS
 
 __version__ = "0.1.0"
+
+#: What the recommended setting adds to a task and control's env keywords (``zoo_configs/crossq.yml``'s studies:
+#: the research log). Sim and robot alike.
+_TASK_CONTROL_KWARGS: dict[tuple[str, str], dict] = {
+    # a jump from standing reaches the joints over a few steps: no eval fall in 20 seeds against 2, 1.45 m/s vs 1.39
+    ("max_x", "jtp"): {"action_filter_kwargs": {"start": "zero"}},
+    ("track_xy", "jtp"): {"curriculum": True},  # the paper's JTP fails at the omnidirectional task without it
+}
+
+
+def registered_kwargs(task: str, control: str) -> dict:
+    """The keywords a registered env of a task and control is made with, besides ``task`` and ``control``.
+
+    :param task: ``"track_x"``, ``"max_x"`` or ``"track_xy"``
+    :param control: ``"jtp"`` or ``"cpg"``
+    :return: a new dict (the reward scale, and the task and control's own figures)
+    """
+    extra = _TASK_CONTROL_KWARGS.get((task, control), {})
+    return {"reward_scale": constants.REGISTERED_REWARD_SCALE,
+            **{key: dict(value) if isinstance(value, dict) else value for key, value in extra.items()}}
+
 
 #: The registered simulated env ids.
 SIM_ENV_IDS: tuple[str, ...] = tuple(
@@ -46,6 +71,6 @@ for _task, _task_id in TASK_IDS.items():
             _env_id = f"{_prefix}-{_task_id}-{_control.upper()}-v0"
             if _env_id not in registry:
                 register(id=_env_id, entry_point=_entry, max_episode_steps=_steps,
-                         kwargs={"task": _task, "control": _control})
+                         kwargs={"task": _task, "control": _control, **registered_kwargs(_task, _control)})
 
-__all__ = ["REAL_ENV_IDS", "SIM_ENV_IDS", "constants"]
+__all__ = ["REAL_ENV_IDS", "SIM_ENV_IDS", "constants", "registered_kwargs"]

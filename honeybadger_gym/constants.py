@@ -219,6 +219,10 @@ OMNI_VELOCITY_RANGE: Final = (-0.5, 0.5)
 REWARD_YAW: Final = {"track_x": 0.1, "max_x": 0.1, "track_xy": 0.5}
 REWARD_UPRIGHT: Final = 10.0
 REWARD_ENERGY: Final = 3e-4
+#: The registered envs' reward scale: the released experiments multiplied the reward by 10 before the max(., 0)
+#: clip. With the temperature starting at 1.0 it lets the task, not the entropy bonus, drive the first updates. The
+#: env classes' own default, 1, is the paper's formula as written.
+REGISTERED_REWARD_SCALE: Final = 10.0
 #: Falls: roll or pitch beyond 30 deg, trunk angular speed above 4 rad/s, trunk contact.
 FALL_TILT: Final = math.radians(30.0)
 FALL_ANGULAR_SPEED: Final = 4.0

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import copy
 import difflib
 import inspect
 import json
@@ -28,7 +29,8 @@ if TYPE_CHECKING:
 
 __all__ = ["ZOO_CONFIGS", "StoreKeywords", "algorithm_keywords", "check_keywords", "config_entry_id", "config_path",
            "entry_callbacks", "env_keywords", "is_config_name", "json_keywords", "load_callbacks", "load_entry",
-           "load_hyperparams", "merge_env_kwargs", "parse_python_value", "read_config", "replay_buffer_class",
+           "load_hyperparams", "merge_env_kwargs", "parse_python_value", "read_config", "registered_env_kwargs",
+           "replay_buffer_class",
            "split_entry"]
 
 #: The project's rl_zoo3 hyperparameter files, shipped with the package (``zoo_configs/`` in the repo).
@@ -354,10 +356,31 @@ def load_entry(
     :param config_file: the YAML file; None takes the project's ``zoo_configs/<algo>.yml``
     :param overrides: keys replacing the entry's (rl_zoo3 names, e.g. ``learning_starts``, ``batch_size``)
     :param algo: the algorithm whose project config is read when ``config_file`` is None
-    :return: a new dict (the parsed file is not changed)
+    :return: a new dict (the parsed file is not changed); its ``env_kwargs`` hold the registered env's defaults
+        (:func:`registered_env_kwargs`) under the entry's, merged key by key (:func:`merge_env_kwargs`)
     """
     config = read_config(config_file if config_file is not None else algo)
-    return {**config[config_entry_id(env_id, config)], **(overrides or {})}
+    entry = {**config[config_entry_id(env_id, config)], **(overrides or {})}
+    entry["env_kwargs"] = merge_env_kwargs(registered_env_kwargs(env_id), entry.get("env_kwargs") or {})
+    return entry
+
+
+def registered_env_kwargs(env_id: str) -> dict[str, Any]:
+    """The keywords a registered env is made with by default (``honeybadger_gym.registered_kwargs``: the reward scale,
+    MaxX-JTP's filter start, TrackXY-JTP's curriculum), its task and control aside.
+
+    :param env_id: the env id
+    :return: a new dict; empty for an id not registered
+    """
+    import gymnasium as gym
+
+    import honeybadger_gym  # noqa: F401  (registers the HoneyBadger envs)
+
+    try:
+        spec = gym.spec(env_id)
+    except gym.error.Error:
+        return {}
+    return copy.deepcopy({key: value for key, value in spec.kwargs.items() if key not in ("task", "control")})
 
 
 def load_hyperparams(

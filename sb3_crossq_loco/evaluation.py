@@ -37,19 +37,19 @@ def compass(speed: float = 0.5) -> list[tuple[float, float]]:
 
 
 def evaluation_env_kwargs(env_kwargs: dict[str, Any]) -> dict[str, Any]:
-    """The env keywords of training as an evaluation takes them: without the curriculum (the evaluation sets the
-    commands itself).
+    """The env keywords of training as an evaluation takes them: with the curriculum off (the evaluation sets the
+    commands itself; TrackXY-JTP is registered with it on).
 
     :param env_kwargs: the keywords the model was trained with (e.g. a zoo config's ``env_kwargs``).
-    :return: a new dict of them, ``curriculum`` left out.
+    :return: a new dict of them, ``curriculum=False``.
     """
-    return {k: v for k, v in env_kwargs.items() if k != "curriculum"}
+    return {**{k: v for k, v in env_kwargs.items() if k != "curriculum"}, "curriculum": False}
 
 
 def config_evaluation_env_kwargs(env_id: str, config: str | Path = "crossq",
                                  overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """The env keywords a model trained from a zoo config is evaluated with: the config entry's, the training's
-    overrides over them, the curriculum left out (:func:`evaluation_env_kwargs`).
+    overrides over them, the curriculum off (:func:`evaluation_env_kwargs`).
 
     :param env_id: the env (a real-robot id takes its simulated env's entry).
     :param config: the zoo config: a shipped one's name (``"crossq_symmetric"``) or a YAML file.

@@ -427,6 +427,23 @@ def _env_kwargs_over_config(argv: list[str]) -> list[str]:
     return argv
 
 
+def _defaults_from_config(argv: list[str]) -> list[str]:
+    """``-params defaults_from:'<the -conf file>'`` added, unless given: CrossQ then fills what the entry leaves out
+    from that same entry (nothing), not from ``crossq.yml``'s (:mod:`sb3_crossq_loco.crossq.recommended`).
+
+    :param argv: rl_zoo3 ``train`` arguments with ``-conf`` resolved to a file and ``-params`` written once.
+    :return: the arguments.
+    """
+    token = f"defaults_from:{_value(argv, '-conf', '--conf-file')!r}"
+    found = _option_values(argv, "-params")
+    if found is None:
+        return [*argv, "-params", token]
+    _, end, values = found
+    if any(value.split(":", 1)[0] == "defaults_from" for value in values):
+        return argv
+    return [*argv[:end], token, *argv[end:]]
+
+
 def with_defaults(script: str, argv: list[str]) -> list[str]:
     """rl_zoo3 arguments with this package's defaults added where the user gave none.
 
@@ -454,6 +471,8 @@ def with_defaults(script: str, argv: list[str]) -> list[str]:
                 raise SystemExit(str(error)) from None
             argv = _replaced(argv, ("-conf", "--conf-file"), str(resolved))
         argv = _env_kwargs_over_config(argv)
+        if algo == "crossq":
+            argv = _defaults_from_config(argv)
         if (
             "-optimize" not in argv
             and "--optimize-hyperparameters" not in argv

@@ -31,9 +31,9 @@ from sb3_crossq_loco.evaluation import config_evaluation_env_kwargs
 def test_each_env_entry_splits_into_algorithm_env_and_length():
     kwargs, env_kwargs, steps = load_hyperparams("HoneyBadger-TrackX-JTP-v0")
     assert steps == 20_000
-    assert env_kwargs == {"action_filter": "one_euro", "reward_scale": 10}
+    assert env_kwargs == {"reward_scale": 10}  # the registered env's: the entry adds none
     assert kwargs["learning_rate"] == 0.005 and kwargs["batch_size"] == 128
-    assert kwargs["policy_kwargs"] == {"net_arch": {"pi": [256, 256], "qf": [256, 256]}}
+    assert kwargs["policy_kwargs"] == {"net_arch": {"pi": [256, 256], "qf": [256, 256]}, "symmetric_actor": True}
     # rl_zoo3's own keys are not constructor arguments
     assert not {"n_timesteps", "policy", "env_kwargs", "monitor_kwargs"} & set(kwargs)
     assert "target_entropy" not in kwargs
@@ -106,11 +106,33 @@ def _with_policy_keys(kwargs, **keys):
     return {**kwargs, "policy_kwargs": {**kwargs["policy_kwargs"], **keys}}
 
 
+def _without_symmetry(entries):
+    """``crossq.yml``'s entries with the TrackX entries' symmetric actor and mirrored replay taken out: the entries the
+    mirror and symmetric configs were derived from."""
+    plain = {}
+    for env_id, (kwargs, env_kwargs, steps) in entries.items():
+        kwargs = {key: value for key, value in kwargs.items() if key != "replay_buffer_class"}
+        kwargs["policy_kwargs"] = {k: v for k, v in kwargs["policy_kwargs"].items() if k != "symmetric_actor"}
+        plain[env_id] = (kwargs, env_kwargs, steps)
+    return plain
+
+
+def test_the_recommended_trackx_entries_are_the_symmetric_configs_and_no_other_entry_is():
+    shipped, symmetric = _entries("crossq"), _entries("crossq_symmetric")
+    for env_id, (kwargs, _, _) in shipped.items():
+        is_trackx = env_id.startswith("HoneyBadger-TrackX-")
+        assert kwargs["policy_kwargs"].get("symmetric_actor", False) is is_trackx, env_id
+        if is_trackx:
+            assert shipped[env_id] == symmetric[env_id], env_id
+    assert shipped["HoneyBadger-TrackX-CPG-v0"][0]["replay_buffer_class"] is MirrorReplayBuffer
+    assert "replay_buffer_class" not in shipped["HoneyBadger-TrackX-JTP-v0"][0]
+
+
 def test_the_mirror_config_is_the_papers_with_mirrored_replay_and_nothing_else():
     """``crossq_mirror.yml`` repeats ``crossq.yml``'s entries (rl_zoo3 reads one file): each must stay the same entry
     with ``replay_buffer_class: MirrorReplayBuffer`` added, so a change to one file that misses the other fails
     here."""
-    paper, mirror = _entries("crossq"), _entries("crossq_mirror")
+    paper, mirror = _without_symmetry(_entries("crossq")), _entries("crossq_mirror")
     assert {"HoneyBadger-TrackX-CPG-v0", "HoneyBadger-MaxX-CPG-v0", "HoneyBadger-TrackXY-CPG-v0",
             "HoneyBadger-TrackXY-JTP-v0"} <= set(mirror) <= set(paper)
     assert "HoneyBadger-TrackX-JTP-v0" not in mirror  # two of four seeds stood still with it
@@ -124,7 +146,8 @@ def test_the_mirror_config_is_the_papers_with_mirrored_replay_and_nothing_else()
 def test_the_symmetric_config_is_the_papers_with_the_symmetric_actor_and_the_mirrors_replay():
     """``crossq_symmetric.yml``: ``crossq.yml``'s entry with ``symmetric_actor=True`` in its policy keywords, and for
     the CPG envs mirrored replay too (``crossq_mirror.yml``'s entry); not for MaxX-JTP, where it did not help."""
-    paper, mirror, symmetric = _entries("crossq"), _entries("crossq_mirror"), _entries("crossq_symmetric")
+    paper, mirror = _without_symmetry(_entries("crossq")), _entries("crossq_mirror")
+    symmetric = _entries("crossq_symmetric")
     assert {"HoneyBadger-TrackX-JTP-v0", "HoneyBadger-TrackX-CPG-v0", "HoneyBadger-MaxX-CPG-v0",
             "HoneyBadger-TrackXY-CPG-v0"} <= set(symmetric) <= set(paper)
     assert "HoneyBadger-MaxX-JTP-v0" not in symmetric
@@ -204,10 +227,12 @@ def test_only_maxx_jtp_lowers_its_target_entropy_late_in_the_shipped_config_and_
     for name, end in (("crossq_entropy_late.yml", -24.0), ("crossq_entropy_late-15.yml", -15.0)):
         (theirs,) = load_callbacks("HoneyBadger-MaxX-JTP-v0", experiments / name)
         assert (theirs.start, theirs.end, theirs.start_step, theirs.end_step) == (-6.0, end, 10_000, 20_000)
-        # the same entry but for the filter's start, which the table's runs took as an env override
+        # the same entry (the filter's start, which the table's runs took as an env override, is now the registered
+        # env's), written out in full
         kwargs, env_kwargs, steps = load_hyperparams("HoneyBadger-MaxX-JTP-v0", experiments / name)
-        assert (kwargs, {**env_kwargs, "action_filter_kwargs": {"start": "zero"}}, steps) == load_hyperparams(
-            "HoneyBadger-MaxX-JTP-v0")
+        shipped, shipped_env, shipped_steps = load_hyperparams("HoneyBadger-MaxX-JTP-v0")
+        assert (kwargs, steps) == (shipped, shipped_steps)
+        assert env_kwargs == {**shipped_env, "action_filter": "one_euro"}  # the env class's default filter
     assert load_callbacks("HoneyBadger-MaxX-JTP-v0", overrides={"callback": None}) == []
 
 

@@ -114,9 +114,9 @@ def test_a_batch_mirrors_about_half_its_transitions_whole(env_id, sampler):
     flipped = _check_batch(model, maps, sampler=sampler)
     assert 160 <= flipped <= 240  # Binomial(400, 1/2): 200 +- 20 is 4 standard deviations
 
-    plain = CrossQ("MlpPolicy", env_id, seed=0, **SMALL)
+    plain = CrossQ("MlpPolicy", env_id, seed=0, defaults_from=None, **SMALL)
     _fill(plain)
-    assert _check_batch(plain, maps, sampler=sampler) == 0  # off by default: the paper's CrossQ
+    assert _check_batch(plain, maps, sampler=sampler) == 0  # off in the library: the paper's CrossQ
 
 
 def test_the_maps_are_saved_with_the_model(tmp_path):

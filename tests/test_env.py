@@ -265,7 +265,7 @@ def test_robot_observation_noise_has_the_facts_standard_deviations(make_env):
 
 # ------------------------------------------------------------------------------------------ reward
 def test_reward_terms_at_a_known_state(make_env):
-    env = make_env(reset_noise_scale=0.0)
+    env = make_env(reset_noise_scale=0.0, reward_scale=1.0)  # the paper's formula (registered: the release's x10)
     env.reset(seed=0)
     state = env._read_state()
     state.linear_velocity = np.array([0.75, 0.0, 0.0])  # inside the full-reward band
@@ -347,7 +347,7 @@ def test_action_gain_reaches_the_box_at_one_over_the_gain_and_is_sending_the_gai
 
 def test_step_reward_is_the_clipped_sum_of_its_terms(make_env):
     for env_id in ("HoneyBadger-TrackX-JTP-v0", "HoneyBadger-MaxX-CPG-v0", "HoneyBadger-TrackXY-JTP-v0"):
-        env = make_env(env_id)
+        env = make_env(env_id, reward_scale=1.0)
         env.reset(seed=0)
         rng = np.random.default_rng(0)
         for _ in range(30):
@@ -356,10 +356,10 @@ def test_step_reward_is_the_clipped_sum_of_its_terms(make_env):
             assert reward == pytest.approx(max(sum(info["reward_terms"].values()), 0.0))
             if terminated:
                 break
-    scaled = make_env(reward_scale=10.0)
+    scaled = make_env()  # registered with the release's scale of 10
     scaled.reset(seed=0)
     _, reward, *_ = scaled.step(np.zeros(12))
-    plain = make_env()
+    plain = make_env(reward_scale=1.0)
     plain.reset(seed=0)
     _, reward_plain, *_ = plain.step(np.zeros(12))
     assert reward == pytest.approx(10 * reward_plain)
@@ -413,7 +413,7 @@ def test_step_info_reports_the_curriculum_open_bins(make_env):
     assert curriculum.update(0.5, 400)  # an episode at the full commanded speed opens that half's next bin
     expected = (2, 1) if half == "left" else (1, 2)
     assert cur.step(np.zeros(12))[4]["curriculum_open_bins"] == expected
-    plain = make_env("HoneyBadger-TrackXY-JTP-v0")
+    plain = make_env("HoneyBadger-TrackXY-JTP-v0", curriculum=False)  # registered with it on
     plain.reset(seed=0)
     assert "curriculum_open_bins" not in plain.step(np.zeros(12))[4]
 

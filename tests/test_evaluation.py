@@ -187,22 +187,26 @@ def test_trajectories_keep_each_episodes_actions_velocities_and_path_from_the_re
     assert no_heading["heading"] is None and no_heading["position"] is None and len(no_heading["actions"]) == 400
 
 
-def test_evaluation_env_kwargs_leave_out_only_the_curriculum_and_copy():
+def test_evaluation_env_kwargs_turn_off_only_the_curriculum_and_copy():
     trained = {"curriculum": True, "reward_scale": 10, "action_filter": "one_euro"}
     kept = evaluation_env_kwargs(trained)
-    assert kept == {"reward_scale": 10, "action_filter": "one_euro"}
-    assert trained["curriculum"] is True and evaluation_env_kwargs({}) == {}  # the training keywords stay as they were
+    assert kept == {"reward_scale": 10, "action_filter": "one_euro", "curriculum": False}
+    assert trained["curriculum"] is True  # the training keywords stay as they were
+    # off even where the keywords do not name it: TrackXY-JTP is registered with the curriculum on
+    assert evaluation_env_kwargs({}) == {"curriculum": False}
+    assert gym.make("HoneyBadger-TrackXY-JTP-v0").unwrapped.core.task.curriculum is not None
+    assert gym.make("HoneyBadger-TrackXY-JTP-v0", **evaluation_env_kwargs({})).unwrapped.core.task.curriculum is None
 
 
 def test_a_config_trained_model_is_evaluated_with_the_configs_keywords_its_overrides_and_no_curriculum(tmp_path):
     import yaml
 
-    from sb3_crossq_loco.configs import read_config
+    from sb3_crossq_loco.configs import load_hyperparams
 
-    entry = read_config("crossq")["HoneyBadger-TrackXY-JTP-v0"]["env_kwargs"]
-    assert entry["curriculum"] is True  # what is left out is there to leave out
+    entry = load_hyperparams("HoneyBadger-TrackXY-JTP-v0")[1]
+    assert entry["curriculum"] is True  # what is turned off is on in training
     plain = config_evaluation_env_kwargs("HoneyBadger-TrackXY-JTP-v0", "crossq")
-    assert plain == {k: v for k, v in entry.items() if k != "curriculum"} and plain["action_filter"] == "one_euro"
+    assert plain == {**entry, "curriculum": False} and plain["reward_scale"] == 10
     trained = config_evaluation_env_kwargs("HoneyBadger-TrackXY-JTP-v0", "crossq",
                                            {"action_filter": "none", "curriculum": True})
     assert trained == {**plain, "action_filter": "none"}
@@ -210,7 +214,8 @@ def test_a_config_trained_model_is_evaluated_with_the_configs_keywords_its_overr
     own = tmp_path / "mine.yml"
     own_entry = {"env_kwargs": {"reward_scale": 3, "curriculum": False}}
     own.write_text(yaml.safe_dump({"HoneyBadger-TrackX-CPG-v0": own_entry}))
-    assert config_evaluation_env_kwargs("HoneyBadger-TrackX-CPG-v0", own) == {"reward_scale": 3}
-    assert config_evaluation_env_kwargs("HoneyBadger-Real-TrackX-CPG-v0", own) == {"reward_scale": 3}
+    assert config_evaluation_env_kwargs("HoneyBadger-TrackX-CPG-v0", own) == {"reward_scale": 3, "curriculum": False}
+    assert config_evaluation_env_kwargs("HoneyBadger-Real-TrackX-CPG-v0", own) == {"reward_scale": 3,
+                                                                                   "curriculum": False}
     with pytest.raises(KeyError, match="HoneyBadger-MaxX-JTP-v0"):
         config_evaluation_env_kwargs("HoneyBadger-MaxX-JTP-v0", own)

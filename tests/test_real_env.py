@@ -114,7 +114,7 @@ def test_registered_real_ids_share_the_sim_spaces():
 def test_observation_and_reward_are_the_sim_envs_code():
     """The same reading gives the same observation and reward in both backends' cores."""
     env, robot, _ = make_env(control="cpg", cpg_frequency=C.CPG_FREQUENCY)
-    sim = gym.make("HoneyBadger-TrackX-CPG-v0").unwrapped
+    sim = gym.make("HoneyBadger-TrackX-CPG-v0", reward_scale=1.0).unwrapped  # the class's scale, as the real one here
     rng = np.random.default_rng(0)
     state = RobotState(joint_pos=C.NOMINAL_JOINT_POS + rng.normal(0, 0.05, 12), joint_vel=rng.normal(0, 1, 12),
                        joint_torque=rng.normal(0, 2, 12), quat=np.array([0.99, 0.05, -0.03, 0.1]) / 1.0065,

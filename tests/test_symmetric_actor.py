@@ -4,14 +4,15 @@ pi(M o) = M pi(o)."""
 import numpy as np
 import pytest
 import torch as th
-from test_crossq import FAST as SMALL  # the small CrossQ of the other CrossQ tests
-from test_crossq import one_thread  # noqa: F401  (autouse: one torch thread, as there)
+from test_crossq import FAST, one_thread  # noqa: F401  (the small CrossQ of the other tests; autouse: one thread)
 from test_crossq_mirror import RightOnlyBandit, _maps
 
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from sb3_crossq_loco import CrossQ, MirrorReplayBuffer
 
 #: The symmetric actor, in the small model of the other tests
+#: the library's defaults, so that the actor is symmetric only where a test asks (crossq.yml's TrackX entries ask)
+SMALL = {**FAST, "defaults_from": None}
 SYMMETRIC = {"policy_kwargs": {**SMALL.get("policy_kwargs", {}), "symmetric_actor": True}}
 
 
@@ -79,7 +80,11 @@ def test_it_uses_the_autograd_actor_update_and_keeps_the_critic_path():
     both = CrossQ("MlpPolicy", "HoneyBadger-TrackX-JTP-v0", replay_buffer_class=MirrorReplayBuffer,
                   **{**SMALL, **SYMMETRIC})
     assert both.replay_buffer.mirror and both.actor.mirror is not None
-    assert CrossQ("MlpPolicy", "HoneyBadger-TrackX-JTP-v0", **SMALL).actor.mirror is None  # off by default
+    assert CrossQ("MlpPolicy", "HoneyBadger-TrackX-JTP-v0", **SMALL).actor.mirror is None  # off in the library
+    # on in the recommended setting of TrackX (crossq.yml), off in MaxX-JTP's
+    fast = {key: value for key, value in SMALL.items() if key != "defaults_from"}
+    assert CrossQ("MlpPolicy", "HoneyBadger-TrackX-JTP-v0", **fast).actor.mirror is not None
+    assert CrossQ("MlpPolicy", "HoneyBadger-MaxX-JTP-v0", **fast).actor.mirror is None
 
 
 def test_a_saved_symmetric_model_loads_symmetric_and_acts_the_same(tmp_path):

@@ -14,6 +14,7 @@ from helpers import postgres_server
 
 import honeybadger_gym
 from sb3_crossq_loco import CommandRelabelingReplayBuffer, CrossQ, zoo
+from sb3_crossq_loco.configs import load_hyperparams
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIGS = REPO / "zoo_configs"
@@ -34,29 +35,30 @@ def test_every_config_has_the_six_envs_and_the_papers_figures():
         for env_id in honeybadger_gym.SIM_ENV_IDS:
             entry = config[env_id]
             assert entry["n_timesteps"] == (50_000 if "TrackXY" in env_id else 20_000)
-            assert entry["gamma"] == 0.99 and entry["env_kwargs"]["action_filter"] == "one_euro"
+            env_kwargs = load_hyperparams(env_id, name)[1]  # the registered env's keywords under the entry's
+            assert entry["gamma"] == 0.99 and env_kwargs.get("action_filter", "one_euro") == "one_euro"
+            # the released experiments' reward x10 before the clip, for every env (results/sim_results.md)
+            assert env_kwargs["reward_scale"] == 10
     crossq = yaml.safe_load((CONFIGS / "crossq.yml").read_text())
     assert crossq["HoneyBadger-TrackX-JTP-v0"]["learning_rate"] == 0.005
     assert crossq["HoneyBadger-TrackX-JTP-v0"]["batch_size"] == 128
-    assert crossq["HoneyBadger-TrackXY-JTP-v0"]["env_kwargs"]["curriculum"] is True
-    # the released experiments' reward x10 before the clip, for every env (results/sim_results.md)
-    assert all(crossq[env_id]["env_kwargs"]["reward_scale"] == 10 for env_id in honeybadger_gym.SIM_ENV_IDS)
-    assert "curriculum" not in crossq["HoneyBadger-TrackXY-CPG-v0"]["env_kwargs"]
+    assert load_hyperparams("HoneyBadger-TrackXY-JTP-v0")[1]["curriculum"] is True
+    assert "curriculum" not in load_hyperparams("HoneyBadger-TrackXY-CPG-v0")[1]
     sac = yaml.safe_load((CONFIGS / "sac.yml").read_text())
     assert sac["HoneyBadger-MaxX-CPG-v0"]["learning_rate"] == 0.003 and sac["HoneyBadger-MaxX-CPG-v0"][
         "batch_size"] == 256
 
 
-def test_plain_rl_zoo3_trains_with_the_config_and_sb3_contribs_crossq(tmp_path):
+def test_plain_rl_zoo3_trains_with_the_papers_config_and_sb3_contribs_crossq(tmp_path):
     run(["-m", "rl_zoo3.train", "--algo", "crossq", "--env", "HoneyBadger-TrackX-JTP-v0", "--gym-packages",
-         "honeybadger_gym", "-conf", str(CONFIGS / "crossq.yml"), "-f", "logs", *TINY], cwd=tmp_path)
+         "honeybadger_gym", "-conf", str(CONFIGS / "crossq_paper.yml"), "-f", "logs", *TINY], cwd=tmp_path)
     assert (tmp_path / "logs/crossq/HoneyBadger-TrackX-JTP-v0_1/HoneyBadger-TrackX-JTP-v0.zip").is_file()
 
 
 def test_a_target_entropy_schedule_in_a_config_trains_through_plain_rl_zoo3(tmp_path):
     """The ``callback`` key of an entry (rl_zoo3's own) with sb3_crossq_loco's TargetEntropySchedule, read by plain
     rl_zoo3 training sb3_contrib's CrossQ: the target entropy ends where the schedule ends."""
-    entry = yaml.safe_load((CONFIGS / "crossq.yml").read_text())["HoneyBadger-TrackX-JTP-v0"]
+    entry = yaml.safe_load((CONFIGS / "crossq_paper.yml").read_text())["HoneyBadger-TrackX-JTP-v0"]
     entry["callback"] = [{"sb3_crossq_loco.callbacks.TargetEntropySchedule":
                           {"start": -6.0, "end": -9.0, "start_step": 150, "end_step": 250}}]
     config = tmp_path / "scheduled.yml"
@@ -64,7 +66,7 @@ def test_a_target_entropy_schedule_in_a_config_trains_through_plain_rl_zoo3(tmp_
     run(["-m", "rl_zoo3.train", "--algo", "crossq", "--env", "HoneyBadger-TrackX-JTP-v0", "--gym-packages",
          "honeybadger_gym", "-conf", str(config), "-f", "logs", *TINY], cwd=tmp_path)
     model = sb3_contrib.CrossQ.load(tmp_path / "logs/crossq/HoneyBadger-TrackX-JTP-v0_1/HoneyBadger-TrackX-JTP-v0.zip")
-    assert model.target_entropy == -9.0  # -12 (rl_zoo3's "auto" for 12 joints) without the schedule
+    assert model.target_entropy == -9.0  # the entry's -6 without the schedule
 
 
 def test_a_config_that_names_our_replay_buffer_trains_through_our_command_line(tmp_path):
@@ -78,26 +80,33 @@ def test_a_config_that_names_our_replay_buffer_trains_through_our_command_line(t
 
 
 def test_our_command_line_trains_evaluates_plots_and_replays_a_video(tmp_path):
-    # 100-step episodes, so that the 300 training steps finish episodes (the trot no longer falls by itself)
-    result = run(["-m", "sb3_crossq_loco.zoo", "train", "--env", "HoneyBadger-TrackX-CPG-v0", *TINY,
+    # 100-step episodes, so that the 300 training steps finish episodes (the trot no longer falls by itself); MaxX-CPG,
+    # whose recommended actor is the plain one: near the zero action it trots without falling
+    result = run(["-m", "sb3_crossq_loco.zoo", "train", "--env", "HoneyBadger-MaxX-CPG-v0", *TINY,
                   "--env-kwargs", "max_episode_steps:100"], cwd=tmp_path)
-    folder = tmp_path / "logs/crossq/HoneyBadger-TrackX-CPG-v0_1"
-    model = CrossQ.load(folder / "HoneyBadger-TrackX-CPG-v0.zip")  # ours, not sb3_contrib's
+    folder = tmp_path / "logs/crossq/HoneyBadger-MaxX-CPG-v0_1"
+    model = CrossQ.load(folder / "HoneyBadger-MaxX-CPG-v0.zip")  # ours, not sb3_contrib's
     assert isinstance(model, CrossQ) and model.batch_size == 128
     summary = json.loads((folder / "evaluation.json").read_text())
-    assert summary["env"] == "HoneyBadger-TrackX-CPG-v0" and summary["episodes"] == 3
+    assert summary["env"] == "HoneyBadger-MaxX-CPG-v0" and summary["episodes"] == 3
     # --env-kwargs changed only its key: the config's reward scale and filter trained too, and the summary
     # evaluated in that env (100-step episodes)
-    saved = yaml.load((folder / "HoneyBadger-TrackX-CPG-v0" / "config.yml").read_text(), Loader=yaml.UnsafeLoader)
-    assert saved["env_kwargs"] == {"action_filter": "one_euro", "reward_scale": 10, "max_episode_steps": 100}
-    assert summary["mean_episode_steps"] == 100
-    assert summary["tracking_error"] >= 0 and summary["training_episodes"] >= 1
+    saved = yaml.load((folder / "HoneyBadger-MaxX-CPG-v0" / "args.yml").read_text(), Loader=yaml.UnsafeLoader)
+    assert dict(saved["env_kwargs"]) == {"reward_scale": 10, "max_episode_steps": 100}  # the registered env's scale
+    # every eval episode ended at its 100th step, or by a fall before (the env's own length is 400 steps)
+    ends = summary["early_ends"]
+    assert all(end["steps"] < 100 for end in ends)
+    if len(ends) < 3:
+        full = summary["mean_episode_steps"] * 3 - sum(end["steps"] for end in ends)
+        assert full == pytest.approx(100 * (3 - len(ends)))
+    assert summary["tracking_error"] is None and summary["max_vx"] >= summary["mean_vx"]  # MaxX: no command
+    assert summary["training_episodes"] >= 1
     assert (folder / "learning_curve.png").read_bytes()[:4] == b"\x89PNG"
     assert '"falls"' in result.stdout and "100%" in result.stdout  # the summary and the progress bar
     video = tmp_path / "replay.gif"
     try:
         # in the env it trained in: its 100-step episode ends the 400 steps asked for (a frame every 2 steps)
-        replay = run(["-m", "sb3_crossq_loco.zoo", "enjoy", "--algo", "crossq", "--env", "HoneyBadger-TrackX-CPG-v0",
+        replay = run(["-m", "sb3_crossq_loco.zoo", "enjoy", "--algo", "crossq", "--env", "HoneyBadger-MaxX-CPG-v0",
                       "-n", "400", "--video", str(video)], cwd=tmp_path)
     except AssertionError as error:
         if "rendering failed" in str(error):
@@ -144,17 +153,17 @@ def test_env_kwargs_on_the_command_line_change_only_their_keys_and_reach_the_eva
     env = ["--env", "HoneyBadger-TrackX-CPG-v0"]
     argv = zoo.with_defaults("train", [*env, "--env-kwargs", "max_episode_steps:100", "reward_scale:2", "-n", "5"])
     # the config's keywords the user did not give, then the user's
-    assert _tokens(argv, "--env-kwargs") == ["action_filter:'one_euro'", "max_episode_steps:100", "reward_scale:2"]
-    assert argv[argv.index("--env-kwargs") + 4 : argv.index("--env-kwargs") + 6] == ["-n", "5"]
+    assert _tokens(argv, "--env-kwargs") == ["max_episode_steps:100", "reward_scale:2"]
+    assert argv[argv.index("--env-kwargs") + 3 : argv.index("--env-kwargs") + 5] == ["-n", "5"]
     parsed = _store_dict(_tokens(argv, "--env-kwargs"))
-    assert parsed == {"action_filter": "one_euro", "reward_scale": 2, "max_episode_steps": 100}
+    assert parsed == {"reward_scale": 2, "max_episode_steps": 100}
     # the evaluation env gets the same keywords (rl_zoo3 alone would give it none of the config's)
     assert _store_dict(_tokens(argv, "--eval-env-kwargs")) == parsed
     # --flag=value, with more values after it, and argparse's abbreviations, read as the full option
     for given in (["--env-kwargs=velocity_source:'estimated'", "max_episode_steps:100"],
                   ["--env-kw", "velocity_source:'estimated'", "max_episode_steps:100"]):
         inline = zoo.with_defaults("train", [*env, *given])
-        expected = {"action_filter": "one_euro", "reward_scale": 10, "velocity_source": "estimated",
+        expected = {"reward_scale": 10, "velocity_source": "estimated",
                     "max_episode_steps": 100}
         assert _store_dict(_tokens(inline, "--env-kwargs")) == expected, inline
         assert _store_dict(_tokens(inline, "--eval-env-kwargs")) == expected
@@ -169,7 +178,7 @@ def test_env_kwargs_on_the_command_line_change_only_their_keys_and_reach_the_eva
     # TrackXY-JTP trains with the curriculum; its evaluation env draws from the task's whole command range
     omni = zoo.with_defaults("train", ["--env", "HoneyBadger-TrackXY-JTP-v0"])
     evaluated = _store_dict(_tokens(omni, "--eval-env-kwargs"))
-    assert evaluated == {"action_filter": "one_euro", "reward_scale": 10, "curriculum": False}
+    assert evaluated == {"reward_scale": 10, "curriculum": False}
     assert "--env-kwargs" not in omni  # training: the config's, as rl_zoo3 reads it
     import gymnasium as gym
 
@@ -190,7 +199,7 @@ def test_env_kwargs_on_the_command_line_change_only_their_keys_and_reach_the_eva
     # hyperparameters without env keywords, or an expression rl_zoo3 will refuse itself: the config's, as before
     for given in (["-params", "gamma:0.9"], ["-params", "env_kwargs:dict(reward_scale="]):
         assert _store_dict(_tokens(zoo.with_defaults("train", [*env, *given]), "--eval-env-kwargs")) == {
-            "action_filter": "one_euro", "reward_scale": 10}
+            "reward_scale": 10}
     # the user's own evaluation keywords are left alone, abbreviated too
     for flag in ("--eval-env-kwargs", "--eval-env"):
         own = zoo.with_defaults("train", ["--env", "HoneyBadger-TrackXY-JTP-v0", flag, "reward_scale:1"])
@@ -369,9 +378,9 @@ def test_the_summary_after_training_evaluates_without_the_curriculum(tmp_path, m
     zoo.register()
     summary = zoo.summarise_run(["--algo", "crossq", "--env", env_id, "-conf", str(CONFIGS / "crossq.yml"),
                                  "-f", str(tmp_path / "logs")])
-    config = yaml.safe_load((CONFIGS / "crossq.yml").read_text())[env_id]["env_kwargs"]
+    config = load_hyperparams(env_id)[1]
     assert config["curriculum"] is True
-    assert seen["env_kwargs"] == {k: v for k, v in config.items() if k != "curriculum"}
+    assert seen["env_kwargs"] == {**config, "curriculum": False}
     assert seen["model"] is CrossQ and seen["episodes"] == 3
     assert summary["training_episodes"] == 0 and json.loads((folder / "evaluation.json").read_text())["env"] == env_id
 
@@ -386,17 +395,17 @@ def test_a_run_is_replayed_and_evaluated_in_the_env_it_trained_in(tmp_path):
     with open(run_folder / env_id / "config.yml", "w") as f:  # as rl_zoo3 saves it
         yaml.dump(OrderedDict([("env_kwargs", trained), ("n_timesteps", 300)]), f)
     assert zoo.trained_env_kwargs(run_folder, env_id) == {"action_filter": "none", "reward_scale": 10,
-                                                          "observation_noise": "robot"}
+                                                          "observation_noise": "robot", "curriculum": False}
     # the command line's, when rl_zoo3 saved some (an entry without env_kwargs keeps them out of config.yml)
     with open(run_folder / env_id / "args.yml", "w") as f:
         yaml.dump(OrderedDict([("env", env_id), ("env_kwargs", {"reward_scale": 4, "curriculum": True})]), f)
-    assert zoo.trained_env_kwargs(run_folder, env_id) == {"reward_scale": 4}
+    assert zoo.trained_env_kwargs(run_folder, env_id) == {"reward_scale": 4, "curriculum": False}
     with open(run_folder / env_id / "args.yml", "w") as f:  # none given: config.yml's
         yaml.dump(OrderedDict([("env", env_id), ("env_kwargs", None)]), f)
     assert zoo.trained_env_kwargs(run_folder, env_id)["observation_noise"] == "robot"
     # a run that saved none: the config's, without the curriculum
-    config = yaml.safe_load((CONFIGS / "crossq.yml").read_text())[env_id]["env_kwargs"]
-    assert zoo.trained_env_kwargs(tmp_path / "none", env_id) == {k: v for k, v in config.items() if k != "curriculum"}
+    config = load_hyperparams(env_id)[1]
+    assert zoo.trained_env_kwargs(tmp_path / "none", env_id) == {**config, "curriculum": False}
     assert zoo.trained_env_kwargs(tmp_path / "none", "Pendulum-v1") == {}  # no entry, no keywords
     # enjoy --video replays there, its own --env-kwargs over them key by key, read as rl_zoo3 reads them:
     # abbreviated, or inline
@@ -405,7 +414,8 @@ def test_a_run_is_replayed_and_evaluated_in_the_env_it_trained_in(tmp_path):
                   ["--env-kw", "reward_scale:2", "max_episode_steps:50", "-n", "10"],
                   ["--env-kwargs=reward_scale:2", "max_episode_steps:50"]):
         assert zoo.replay_env_kwargs([*env, *given], run_folder, env_id, "crossq") == {
-            "action_filter": "none", "reward_scale": 2, "observation_noise": "robot", "max_episode_steps": 50}, given
+            "action_filter": "none", "reward_scale": 2, "observation_noise": "robot", "max_episode_steps": 50,
+            "curriculum": False}, given
     assert zoo.replay_env_kwargs(env, run_folder, env_id, "crossq")["reward_scale"] == 10
     with pytest.raises(SystemExit, match="give --env-kwargs once"):
         zoo.replay_env_kwargs([*env, "--env-kw", "a:1", "--env-kwargs", "b:2"], run_folder, env_id, "crossq")

@@ -3,8 +3,10 @@
 # 256 x 256 actor and critics, gamma 0.99, update-to-data ratio 1, 1,000 random steps first,
 # the actor updated at every step, batch renormalisation in the critic (the default of both
 # sb3-contrib's CrossQ and ours). Training lengths: 20,000 steps for the forward tasks, 50,000
-# for the omnidirectional one. Every key means the same to sb3_contrib.CrossQ and to
-# sb3_crossq_loco.CrossQ, so the file works with plain rl_zoo3 too.
+# for the omnidirectional one. The recommended setting: CrossQ("MlpPolicy", gym.make(env_id)) takes every keyword
+# it is not given from this file's entry for the env (defaults_from, docs/crossq.md). The TrackX entries use
+# sb3_crossq_loco's symmetric actor; the others mean the same to sb3_contrib.CrossQ. zoo_configs/crossq_paper.yml
+# is the paper's setting, for every env and for plain rl_zoo3 with sb3-contrib too.
 crossq-honeybadger: &crossq
   n_timesteps: 20000
   policy: 'MlpPolicy'
@@ -24,16 +26,22 @@ crossq-honeybadger: &crossq
   # as often in training.
   policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]))"
   monitor_kwargs: "dict(info_keywords=('fell',))"  # falls in the Monitor CSV
-  env_kwargs: &filter
-    action_filter: one_euro
-    # The released experiments multiplied the reward by 10 before the max(., 0) clip. With the
-    # temperature starting at 1.0 it makes the task, not the entropy bonus, drive the first updates:
-    # after 10,000 steps (seed 0) TrackX-CPG walked at 0.56 m/s with it, 0.40 m/s without, and
-    # MaxX-JTP ran at 1.15 m/s with it, 0.47 m/s without even after 20,000 (results/notebook.md).
-    reward_scale: 10
+  # No env_kwargs: the registered envs' defaults are the recommended setting's (honeybadger_gym.registered_kwargs:
+  # the release's reward scale of 10, MaxX-JTP's filter start, TrackXY-JTP's curriculum; docs/settings.md).
 
-HoneyBadger-TrackX-JTP-v0: *crossq
-HoneyBadger-TrackX-CPG-v0: *crossq
+# TrackX: the mirror-equivariant actor, pi(M o) = M pi(o) by construction with the env's left-right mirror maps
+# (sb3_crossq_loco's only), and for the CPG mirrored replay too: it walks straight. Chosen on seeds 0 to 7
+# (zoo_configs/crossq_symmetric.yml, results/notebook.md "Found on 2026-12-18") and confirmed on the held-out seeds
+# 100 to 109 (docs/settings.md): yaw drift per 10 s episode, median, 5 deg (JTP) and 2 deg (CPG) against 51 and 80
+# with the plain actor; in the 0.45 to 1.0 m/s band in 10 and 10 of 10 seeds against 8 and 9; no eval fall against
+# 4 (CPG); falls in training, median, 19 and 8 against 25 and 23.5.
+HoneyBadger-TrackX-JTP-v0:
+  <<: *crossq
+  policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]), symmetric_actor=True)"
+HoneyBadger-TrackX-CPG-v0:
+  <<: *crossq
+  policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]), symmetric_actor=True)"
+  replay_buffer_class: MirrorReplayBuffer
 
 # The released experiments' two CrossQ figures, which MaxX-JTP and both TrackXY entries take.
 release-figures: &release_figures
@@ -61,15 +69,6 @@ HoneyBadger-MaxX-JTP-v0:
         end: -15.0
         start_step: 10000
         end_step: 20000
-  env_kwargs:
-    <<: *filter
-    # The filter starts each episode at rest at the zero action, the standing pose, instead of at the
-    # policy's first action (2026-12-18, "Found on 2026-12-18, late"): a jump from standing then reaches
-    # the joints over a few steps, not at once. 20 seeds: median 1.45 m/s against 1.39, no eval fall
-    # against 2 seeds (at steps 3 and 4), 35.5 falls in training against 42.5, none within an episode's
-    # first 10 steps against 16.
-    action_filter_kwargs:
-      start: zero
 HoneyBadger-MaxX-CPG-v0: *crossq
 
 HoneyBadger-TrackXY-JTP-v0:
@@ -77,10 +76,7 @@ HoneyBadger-TrackXY-JTP-v0:
   # with them against 0.44, 0.51, 0.50, 0.44 without; every seed opens bins and tracks backward, three a second
   # direction; 10 to 15 falls in training against 12 to 27. It still stands for five or six of the eight.
   <<: *release_figures
-  n_timesteps: 50000
-  env_kwargs:
-    <<: *filter
-    curriculum: true  # the paper's JTP fails at the omnidirectional task without its curriculum
+  n_timesteps: 50000  # with the curriculum, a registered default of TrackXY-JTP
 
 HoneyBadger-TrackXY-CPG-v0:
   # MaxX-JTP's two figures (2026-12-17, 4 seeds): mean tracking error 0.26, 0.28, 0.23,

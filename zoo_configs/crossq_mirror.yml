@@ -24,9 +24,6 @@ crossq-honeybadger: &crossq
   replay_buffer_class: MirrorReplayBuffer
   policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]))"
   monitor_kwargs: "dict(info_keywords=('fell',))"
-  env_kwargs: &filter
-    action_filter: one_euro
-    reward_scale: 10
 
 HoneyBadger-TrackX-CPG-v0: *crossq
 HoneyBadger-MaxX-CPG-v0: *crossq
@@ -36,10 +33,6 @@ HoneyBadger-TrackXY-JTP-v0: &release_figures
   n_timesteps: 50000
   target_entropy: -6.0
   policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]), renorm_warmup_steps=1000)"
-  env_kwargs:
-    <<: *filter
-    curriculum: true
 
 HoneyBadger-TrackXY-CPG-v0:
   <<: *release_figures
-  env_kwargs: *filter

@@ -29,6 +29,4 @@ HoneyBadger-TrackXY-CPG-v0:
   policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]), renorm_warmup_steps=1000, symmetric_actor=True)"
   monitor_kwargs: "dict(info_keywords=('fell',))"
   env_kwargs:
-    action_filter: one_euro
-    reward_scale: 10
     cpg_offset_bound: [0.12, 0.09, 0.02]

@@ -28,9 +28,6 @@ crossq-honeybadger: &crossq
   ent_coef: 'auto'
   policy_kwargs: "dict(net_arch=dict(pi=[256, 256], qf=[256, 256]), symmetric_actor=True)"
   monitor_kwargs: "dict(info_keywords=('fell',))"
-  env_kwargs: &filter
-    action_filter: one_euro
-    reward_scale: 10
 
 HoneyBadger-TrackX-JTP-v0: *crossq
 HoneyBadger-TrackX-CPG-v0: &mirrored

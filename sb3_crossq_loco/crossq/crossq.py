@@ -1,5 +1,6 @@
 """CrossQ (Bhatt et al., ICLR 2024) for Stable-Baselines3, tuned for on-robot learning on a CPU."""
 
+from pathlib import Path
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -24,6 +25,7 @@ from sb3_crossq_loco.crossq.policies import (
     MlpPolicy,
     MultiInputPolicy,
 )
+from sb3_crossq_loco.crossq.recommended import DEFAULTS_FROM, takes_config_defaults, with_config_callbacks
 
 COMPILE_AUTO_MIN_UPDATES = 10_000
 """With ``use_compile="auto"``, a :meth:`CrossQ.learn` call that will do at least this many updates compiles them."""
@@ -90,6 +92,11 @@ class CrossQ(OffPolicyAlgorithm):
     :param symmetric_actor: Deprecated: ``policy_kwargs=dict(symmetric_actor=True)``
     :param command_relabeling: Deprecated: ``replay_buffer_class=CommandRelabelingReplayBuffer`` with
         ``replay_buffer_kwargs=dict(command_relabeling=p)``
+    :param defaults_from: The config (a shipped one's name, or a YAML file) whose entry for ``env`` gives every
+        keyword this call leaves out, and whose ``callback`` joins :meth:`learn`
+        (:mod:`~sb3_crossq_loco.crossq.recommended`): so ``CrossQ("MlpPolicy", gym.make(env_id))`` is the
+        shipped ``zoo_configs/crossq.yml`` on a HoneyBadger env. ``"crossq_paper"``: the paper's released setting.
+        An env without an entry, or ``None``: the defaults above
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -100,6 +107,7 @@ class CrossQ(OffPolicyAlgorithm):
     actor: Actor
     critic: CrossQCritic
 
+    @takes_config_defaults
     def __init__(
         self,
         policy: str | type[CrossQPolicy],
@@ -136,6 +144,7 @@ class CrossQ(OffPolicyAlgorithm):
         mirror_augmentation: bool | None = None,
         symmetric_actor: bool | None = None,
         command_relabeling: float | None = None,
+        defaults_from: str | Path | None = DEFAULTS_FROM,
     ) -> None:
         kwargs = policy_kwargs or {}
         norm = kwargs.get("norm", "batch_renorm")
@@ -195,6 +204,7 @@ class CrossQ(OffPolicyAlgorithm):
         self.ent_coef = ent_coef
         self.ent_coef_optimizer: th.optim.Adam | None = None
         self.policy_delay = policy_delay
+        self.defaults_from = defaults_from
         if _init_setup_model:
             self._setup_model()
 
@@ -469,7 +479,8 @@ class CrossQ(OffPolicyAlgorithm):
         """Learn for ``total_timesteps`` env steps (same as SB3's ``learn``).
 
         :param total_timesteps: Number of env steps (over all envs)
-        :param callback: Callback(s) called at every step
+        :param callback: Callback(s) called at every step; the config entry's (``config_callback``, from
+            ``defaults_from``) come first, except those of a class among these
         :param log_interval: Log every ``log_interval`` episodes
         :param tb_log_name: Name of the tensorboard run
         :param reset_num_timesteps: Whether to reset the step counter
@@ -483,6 +494,7 @@ class CrossQ(OffPolicyAlgorithm):
                     print("CrossQ: compiling the updates with torch.compile (use_compile='auto'; about 20 s the first "
                           "time on a 2-core CPU, a few seconds from torch's cache after; use_compile=False to skip)")
                 self.engine.configure(compile_now=True)
+        callback = with_config_callbacks(callback, getattr(self, "config_callback", None))
         return super().learn(
             total_timesteps=total_timesteps,
             callback=callback,

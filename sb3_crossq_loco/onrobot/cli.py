@@ -171,7 +171,7 @@ def play(args: argparse.Namespace) -> dict[str, Any]:
         from sb3_crossq_loco.configs import load_hyperparams
 
         env_kwargs = load_hyperparams(env_id, args.conf_file)[1]
-    env_kwargs.pop("curriculum", None)  # the commands come from the user (or the task, uniformly)
+    env_kwargs["curriculum"] = False  # the commands come from the user (or the task, uniformly)
     env_kwargs.update(args.env_kwargs or {})
     real = env_id in honeybadger_gym.REAL_ENV_IDS
     if real:

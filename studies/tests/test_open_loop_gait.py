@@ -120,7 +120,7 @@ def test_the_split_family_starts_k0_at_alike(gait):
 
 
 def test_search_by_reward_maximises_the_reward_per_planned_step(gait):
-    env = gym.make("HoneyBadger-TrackXY-JTP-v0", reset_noise_scale=0.0).unwrapped
+    env = gym.make("HoneyBadger-TrackXY-JTP-v0", reset_noise_scale=0.0, reward_scale=1.0).unwrapped
     try:
         standing = gait.rollout(env, "jtp", None, (0.0, 0.5), 2.5, 0)
         # standing earns r_track-xy's 0.5 less its small penalties, every one of the 100 steps
