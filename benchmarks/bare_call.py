@@ -12,8 +12,6 @@ Both at one torch thread: another thread count sums in another order, and a run 
 from __future__ import annotations
 
 import argparse
-import gzip
-import json
 import sys
 import time
 from pathlib import Path
@@ -24,7 +22,10 @@ import torch as th
 import honeybadger_gym  # noqa: F401  (registers the envs)
 from sb3_crossq_loco import CrossQ
 from sb3_crossq_loco.configs import load_hyperparams
-from sb3_crossq_loco.evaluation import compass, evaluate_locomotion, evaluation_env_kwargs
+from sb3_crossq_loco.evaluation import evaluate_locomotion, evaluation_env_kwargs
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # paper_sim.py beside this file, however this one is run
+import paper_sim  # noqa: E402  (its run files' reader and its evaluation commands)
 
 #: The figures compared with the config's run.
 FIGURES = ("mean_vx", "max_vx", "tracking_error", "yaw_drift_deg", "falls", "action_rate")
@@ -38,17 +39,7 @@ def config_run(folder: Path, env_id: str, seed: int) -> dict | None:
     :param seed: the seed
     :return: the run's summary, or None if the folder has none
     """
-    name = f"{env_id}_s{seed}.json"
-    if (folder / "runs" / name).is_file():
-        return json.loads((folder / "runs" / name).read_text())
-    packed = folder / "runs.jsonl.gz"
-    if packed.is_file():
-        with gzip.open(packed, "rt", encoding="utf-8") as f:
-            for line in f:
-                row = json.loads(line)
-                if row["file"] == name:
-                    return row["run"]
-    return None
+    return next((run for run in paper_sim.load_runs(folder).get(env_id, []) if run["seed"] == seed), None)
 
 
 def main() -> None:
@@ -67,7 +58,7 @@ def main() -> None:
     model = CrossQ("MlpPolicy", gym.make(args.env), seed=args.seed)  # the bare call
     model.learn(steps)
     seconds = time.perf_counter() - start
-    commands = compass(0.5) if "TrackXY" in args.env else None  # paper_sim.py's 8 directions at 0.5 m/s
+    commands = paper_sim.COMPASS if "TrackXY" in args.env else None
     ours = evaluate_locomotion(model, args.env, seed=10_000 + args.seed,
                                env_kwargs=evaluation_env_kwargs(load_hyperparams(args.env)[1]), commands=commands)
     print(f"{args.env}, seed {args.seed}, {steps} steps: the bare call trained in {seconds:.0f} s")

@@ -222,10 +222,12 @@ def test_the_bare_call_benchmark_finds_the_configs_run_in_a_run_file_or_the_pack
 
     bare_call = load_benchmark("bare_call")
     (tmp_path / "a" / "runs").mkdir(parents=True)
-    (tmp_path / "a" / "runs" / "HoneyBadger-TrackX-JTP-v0_s100.json").write_text(json.dumps({"mean_vx": 0.61}))
+    jtp = {"env": "HoneyBadger-TrackX-JTP-v0", "seed": 100, "mean_vx": 0.61}
+    cpg = {"env": "HoneyBadger-TrackX-CPG-v0", "seed": 101, "mean_vx": 0.52}
+    (tmp_path / "a" / "runs" / "HoneyBadger-TrackX-JTP-v0_s100.json").write_text(json.dumps(jtp))
     (tmp_path / "b").mkdir()
     with gzip.open(tmp_path / "b" / "runs.jsonl.gz", "wt") as f:
-        f.write(json.dumps({"file": "HoneyBadger-TrackX-CPG-v0_s101.json", "run": {"mean_vx": 0.52}}) + "\n")
-    assert bare_call.config_run(tmp_path / "a", "HoneyBadger-TrackX-JTP-v0", 100) == {"mean_vx": 0.61}
-    assert bare_call.config_run(tmp_path / "b", "HoneyBadger-TrackX-CPG-v0", 101) == {"mean_vx": 0.52}
+        f.write(json.dumps({"file": "HoneyBadger-TrackX-CPG-v0_s101.json", "run": cpg}) + "\n")
+    assert bare_call.config_run(tmp_path / "a", "HoneyBadger-TrackX-JTP-v0", 100) == jtp
+    assert bare_call.config_run(tmp_path / "b", "HoneyBadger-TrackX-CPG-v0", 101) == cpg
     assert bare_call.config_run(tmp_path / "b", "HoneyBadger-TrackX-CPG-v0", 100) is None
