@@ -122,9 +122,17 @@ def test_fused_gradient_matches_autograd_directly():
             assert th.allclose(value.double(), expected_state[key].double(), rtol=1e-5, atol=1e-6), key
 
 
-def _actor_case(warmup, equal_critics=False, low_clamp=False):
+#: a left-right mirror of the test spaces (permutations and signs that are involutions, as a robot's are)
+MIRROR = (th.tensor([0, 2, 1, 4, 3, 6, 5, 8, 7]), th.tensor([-1.0, 1, 1, -1, -1, 1, 1, 1, 1]),
+          th.tensor([1, 0, 3, 2]), th.tensor([1.0, 1, -1, -1]))
+
+
+def _actor_case(warmup, equal_critics=False, low_clamp=False, mirror=False):
     model = make_model(dict(net_arch=[32, 32], renorm_warmup_steps=warmup))
     actor, critic = model.actor, model.critic
+    if mirror:  # the symmetric actor (as symmetric_actor=True makes it from an env's mirror maps)
+        actor.set_mirror(MIRROR)
+        model.engine.configure(compile_now=False)
     with th.no_grad():
         actor.log_std.bias[:2] = 4.0  # above LOG_STD_MAX: clamped
         if low_clamp:
@@ -160,12 +168,15 @@ def _actor_both_ways(model, call):
                       actor.state_dict())
 
 
-@pytest.mark.parametrize("warmup,equal_critics", [(10**6, False), (1, False), (1, True)])
-def test_fused_actor_gradient_matches_autograd_directly(warmup, equal_critics):
+@pytest.mark.parametrize("warmup,equal_critics,mirror", [(10**6, False, False), (1, False, False), (1, True, False),
+                                                         (10**6, False, True), (1, False, True)],
+                         ids=["batch_norm", "renorm", "tied_critics", "symmetric", "symmetric_renorm"])
+def test_fused_actor_gradient_matches_autograd_directly(warmup, equal_critics, mirror):
     """One call of actor_loss_and_grad: loss, log-probabilities, every actor gradient and the running statistics
     as autograd's, in the batch-norm phase and with renormalisation, with log-stds above the clamp (their gradient
     is zero) and with tied critics (the first one takes the gradient, as in ``min``)."""
-    model = _actor_case(warmup, equal_critics)
+    model = _actor_case(warmup, equal_critics, mirror=mirror)
+    assert model.engine.fused_actor
     for call in range(3):  # with warm-up 1, the later calls renormalise
         (loss, log_prob, grads, state), (f_loss, f_log_prob, f_grads, f_state) = _actor_both_ways(model, call)
         assert f_loss == pytest.approx(loss, rel=1e-5, abs=1e-6)
@@ -241,9 +252,10 @@ def _subclass(cls):
         (lambda: make_model(dict(net_arch=[32, 32]), use_compile=True), True, True),
         (lambda: _subclass(OwnLossCrossQ), False, True),
         (lambda: _subclass(OwnActorLossCrossQ), True, False),
+        (lambda: _actor_case(10**6, mirror=True), True, True),
     ],
     ids=["default", "tanh", "no_norm", "no_actor_norm", "critic_disabled", "actor_disabled", "sde", "compiled",
-         "own_loss", "own_actor_loss"],
+         "own_loss", "own_actor_loss", "symmetric_actor"],
 )
 def test_fused_path_only_where_it_applies(factory, critic, actor):
     model = factory()

@@ -73,9 +73,9 @@ def test_it_learns_and_acts_by_the_mirror_where_training_never_went():
     np.testing.assert_allclose(a_left, -a_right, atol=1e-6)
 
 
-def test_it_uses_the_autograd_actor_update_and_keeps_the_critic_path():
+def test_it_uses_the_hand_written_updates():
     model = _trained("HoneyBadger-TrackX-JTP-v0", **SYMMETRIC)
-    assert model.engine.fused_actor is False  # the hand-written actor update knows no mirror
+    assert model.engine.fused_actor and model.engine.fused_critic  # the actor's pass over both images, by hand
     assert type(model.replay_buffer).__name__ == "TensorReplayBuffer"  # the symmetric actor alone mirrors no batch
     both = CrossQ("MlpPolicy", "HoneyBadger-TrackX-JTP-v0", replay_buffer_class=MirrorReplayBuffer,
                   **{**SMALL, **SYMMETRIC})

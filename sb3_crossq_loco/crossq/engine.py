@@ -45,7 +45,7 @@ class UpdateEngine:
 
     :param model: The model (its actor, critic, loss methods, ``use_sde``)
     :param use_fused_critic: Hand-written critic gradients where the critic allows
-    :param use_fused_actor: Hand-written actor gradients where the actor allows (not a mirror-equivariant one)
+    :param use_fused_actor: Hand-written actor gradients where the actor allows
     :param custom_critic_loss: The model's class overrides ``_critic_loss``: autograd of it, never hand-written
     :param custom_actor_loss: The same for ``_actor_loss``
     """
@@ -75,7 +75,7 @@ class UpdateEngine:
         self.fused_actor_fn: Any = actor_loss_and_grad
         self.compiled = False
         self.fused_critic = self.use_fused_critic and not self.custom_critic_loss and supports_fused_critic(critic)
-        self.fused_actor = (self.use_fused_actor and not self.custom_actor_loss and actor.mirror is None
+        self.fused_actor = (self.use_fused_actor and not self.custom_actor_loss
                             and supports_fused_actor(actor, critic))
         if not compile_now or self.broken or model.use_sde:
             return

@@ -181,7 +181,7 @@ def critic_loss_and_grad(
 
 def supports_fused_actor(actor: Actor, critic: CrossQCritic) -> bool:
     """Whether :func:`actor_loss_and_grad` can update ``actor`` against ``critic``: both with normalisation layers
-    and ReLU, flat observations, flat parameter buffers, no gSDE.
+    and ReLU, flat observations, flat parameter buffers, no gSDE (a mirror-equivariant actor too).
 
     :param actor: The actor
     :param critic: The critic ensemble
@@ -230,8 +230,11 @@ def actor_loss_and_grad(
 
     Same result as ``CrossQ._actor_loss`` followed by ``backward()``. The critics' evaluation-mode normalisation is
     folded into their linear layers (an affine map per feature); only the gradient with respect to the action is
-    propagated through them. The actor's normalisation step counters are not advanced: call ``actor.advance_norms()``
-    after. Call under ``torch.no_grad()``; every actor gradient is overwritten.
+    propagated through them. A mirror-equivariant actor (``actor.mirror``) passes the observations and their mirror
+    images through its body as one batch and averages its outputs for ``o`` with the mirrored ones for ``M o``; the
+    backward pass splits the heads' gradients back over both halves. The actor's normalisation step counters are not
+    advanced: call ``actor.advance_norms()`` after. Call under ``torch.no_grad()``; every actor gradient is
+    overwritten.
 
     :param actor: The actor (see :func:`supports_fused_actor`)
     :param critic: The critic ensemble
@@ -243,8 +246,12 @@ def actor_loss_and_grad(
     norms, linears = actor.norms, actor.linears
     assert norms is not None and critic.norms is not None
     b = obs.shape[0]
+    mirror = actor.mirror
     # ---- actor forward: norm, linear, ReLU per hidden layer, a last norm, the two heads
     h = obs.float()
+    if mirror is not None:  # o and M o in one batch: the batch statistics are those of a mirror-symmetric batch
+        obs_perm, obs_sign, action_perm, action_sign = mirror
+        h = th.cat([h, h[:, obs_perm] * obs_sign])
     saved = []
     for i, linear in enumerate(linears):
         y, layer, xc = _actor_normalise(norms[i], h)
@@ -253,6 +260,9 @@ def actor_loss_and_grad(
     latent, last, last_xc = _actor_normalise(norms[-1], h)
     mean_actions = th.addmm(actor.mu.bias, latent, actor.mu.weight.t())
     raw_log_std = th.addmm(actor.log_std.bias, latent, actor.log_std.weight.t())
+    if mirror is not None:  # the average of pi(o) and the mirror image of pi(M o)
+        mean_actions = 0.5 * (mean_actions[:b] + mean_actions[b:, action_perm] * action_sign)
+        raw_log_std = 0.5 * (raw_log_std[:b] + raw_log_std[b:, action_perm])
     log_std = raw_log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
     std = log_std.exp()
     gaussian = mean_actions + noise * std
@@ -295,6 +305,9 @@ def actor_loss_and_grad(
     d_actions.addcmul_(actions, 2 * scale / (one_minus_a2 + _TANH_EPS))
     d_mean = d_actions * one_minus_a2
     d_log_std = (d_mean * noise * std - scale) * ((raw_log_std >= LOG_STD_MIN) & (raw_log_std <= LOG_STD_MAX))
+    if mirror is not None:  # back over both halves (the permutation is its own inverse)
+        d_mean = th.cat([0.5 * d_mean, (0.5 * d_mean * action_sign)[:, action_perm]])
+        d_log_std = th.cat([0.5 * d_log_std, (0.5 * d_log_std)[:, action_perm]])
     for head, g in ((actor.mu, d_mean), (actor.log_std, d_log_std)):
         assert head.weight.grad is not None and head.bias.grad is not None
         th.mm(g.t(), latent, out=head.weight.grad)
