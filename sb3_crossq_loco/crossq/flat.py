@@ -36,7 +36,11 @@ def flatten(net: nn.Module, params: list[nn.Parameter],
     for param in params:
         n = param.numel()
         param.data = flat.data[offset : offset + n].view_as(param)
-        param.grad = flat.grad[offset : offset + n].view_as(param)
+        # the gradient shares the buffer's memory as the parameter does (``.data``), not as a view of it: a view's
+        # ``_base`` makes torch.compile guard every gradient against it (in Python) at each call of an update
+        grad = th.empty(0, dtype=flat.dtype, device=flat.device)
+        grad.data = flat.grad[offset : offset + n].view_as(param)
+        param.grad = grad
         views.append((param, param.grad))
         offset += n
     object.__setattr__(net, "flat_params", flat)
