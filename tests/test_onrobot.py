@@ -20,6 +20,7 @@ from sb3_crossq_loco import CommandRelabelingReplayBuffer, CrossQ
 from sb3_crossq_loco.onrobot import CheckpointManager, OnRobotSession, RealtimePacer, ThreadSafeReplayBuffer
 from sb3_crossq_loco.onrobot import checkpoint as checkpoint_module
 from sb3_crossq_loco.onrobot.cli import main
+from sb3_crossq_loco.onrobot.learner import ActingActor
 
 REPO = Path(__file__).resolve().parents[1]
 ENV_ID = "HoneyBadger-TrackX-CPG-v0"
@@ -412,6 +413,32 @@ def test_cli_names_the_problem(tmp_path, capsys):
 
 
 @pytest.mark.realtime
+def test_the_acting_copy_draws_its_noise_from_a_generator_of_its_own():
+    """The loop's exploration noise neither takes from nor depends on torch's global generator (which the learner's
+    compiler puts back around each trace, so draws from it would repeat); a seed repeats it; it is the actor's
+    sample ``tanh(mean + std * noise)``, the mirror-equivariant actor's included."""
+    model = CrossQ("MlpPolicy", gym.make(ENV_ID), learning_starts=100, batch_size=32,
+                   policy_kwargs={"net_arch": [64, 64], "symmetric_actor": True})
+    assert model.actor.mirror is not None
+    obs = model.observation_space.sample()
+    acting = ActingActor(model.actor, seed=3)
+    th.manual_seed(0)
+    first = [acting.act(obs) for _ in range(2)]
+    after = th.rand(4)
+    th.manual_seed(0)
+    assert th.equal(after, th.rand(4))  # the global generator was not drawn from
+    th.manual_seed(0)  # as the compiler puts it back: the loop's draws go on, not over again
+    assert not np.allclose(acting.act(obs), first[0])
+    assert not np.allclose(first[0], first[1])
+    again = ActingActor(model.actor, seed=3)
+    assert np.array_equal(again.act(obs), first[0])
+    noise = th.randn((1, model.action_space.shape[0]), generator=th.Generator().manual_seed(3))
+    with th.no_grad():
+        model.actor.set_training_mode(False)
+        mean, log_std, _ = model.actor.get_action_dist_params(th.as_tensor(obs).reshape(1, -1))
+    np.testing.assert_allclose(first[0], th.tanh(mean + noise * log_std.exp()).numpy()[0], rtol=1e-6, atol=1e-6)
+
+
 def test_learner_never_sees_a_half_written_row():
     """Inserts and samples from two threads into a small ring (rows are overwritten all the time): every sampled
     transition is one that was inserted whole."""

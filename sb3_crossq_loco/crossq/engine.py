@@ -106,10 +106,10 @@ class UpdateEngine:
         Only with this package's replay buffers (flat ``Box`` observations), without gSDE or ``VecNormalize``; a
         compiler failure leaves the model eager, with ``torch.compile``'s warning, as at a first call.
 
-        The made-up batch and noise come from a generator of their own; but torch's global generator is one for
-        all threads, and dynamo puts it back as it found it around each trace: a control loop drawing exploration
-        noise from it meanwhile (after a session's uniform warm-up, or from the start when it fine-tunes or resumes)
-        sees some of those draws again.
+        The made-up batch and noise come from a generator of their own. Torch's global generator is one for all
+        threads, and dynamo puts it back as it found it around each trace, so another thread drawing from it
+        meanwhile sees some of those draws again: the on-robot control loop draws its exploration noise from a
+        generator of its own (:class:`~sb3_crossq_loco.onrobot.learner.ActingActor`) for this reason.
 
         :param batch_size: the batch size of the updates to come (the compiled code is specialised to it)
         :return: the seconds it took (0.0 when nothing was compiled)

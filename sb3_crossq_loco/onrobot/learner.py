@@ -132,10 +132,17 @@ class ActingActor:
     waits for while it copies (a niced learner thread descheduled inside the copy would otherwise stall the
     loop), and the loop never waits for more than the swap.
 
+    Its exploration noise comes from a generator of its own (:attr:`generator`), not from torch's global one: the
+    learner thread's compiler puts the global generator back as it found it around each trace, so draws from it
+    while a compile runs would repeat. The sample is the actor's, ``tanh(mean + std * noise)``.
+
     :param actor: the learning actor (``model.actor``)
+    :param seed: seed of the exploration noise (``None``: a fresh random one)
     """
 
-    def __init__(self, actor: Actor) -> None:
+    def __init__(self, actor: Actor, seed: int | None = None) -> None:
+        self.generator = th.Generator(device=next(actor.parameters()).device)
+        self.reseed(seed)
         self.source = actor
         self._src = [*actor.parameters(), *actor.buffers()]
         self.copies = [self._copy(actor) for _ in range(3)]
@@ -163,6 +170,16 @@ class ActingActor:
         """The copy the loop acts with now."""
         return self.front
 
+    def reseed(self, seed: int | None) -> None:
+        """Seed the exploration noise.
+
+        :param seed: the seed (``None``: a fresh random one)
+        """
+        if seed is None:
+            self.generator.seed()
+        else:
+            self.generator.manual_seed(int(seed))
+
     def sync(self) -> None:
         """Copy the learning actor's weights and normalisation statistics into a free copy and make it the front
         (one ``_foreach_copy_``, ~50 us, outside the lock).
@@ -185,7 +202,12 @@ class ActingActor:
             actor = self._in_use = self.front
         try:
             with th.inference_mode():
-                return actor(th.as_tensor(obs, dtype=th.float32).reshape(1, -1)).numpy()[0]
+                obs_tensor = th.as_tensor(obs, dtype=th.float32).reshape(1, -1)
+                if actor.use_sde:
+                    return actor(obs_tensor).numpy()[0]
+                mean_actions, log_std, _ = actor.get_action_dist_params(obs_tensor)
+                noise = th.randn(mean_actions.shape, generator=self.generator, device=mean_actions.device)
+                return th.tanh(mean_actions + noise * log_std.exp()).numpy()[0]
         finally:
             with self.lock:
                 self._in_use = None

@@ -392,7 +392,7 @@ class OnRobotSession:
         for schedule in self.entropy_schedules:  # a fixed entropy coefficient is refused before the robot moves
             schedule.check_model(model)
         th.set_num_threads(1)
-        self.acting = ActingActor(model.actor)
+        self.acting = ActingActor(model.actor, seed=self.seed)
         self._rng = np.random.default_rng(self.seed)
 
     def _make_logger(self, log_formats: tuple[str, ...]) -> None:
@@ -450,6 +450,7 @@ class OnRobotSession:
         self._episode_lengths.extend(state.get("episode_lengths", []))
         self.checkpoints.adopt(checkpoint)
         self._rng = np.random.default_rng(None if self.seed is None else self.seed + checkpoint.step)
+        self.acting.reseed(None if self.seed is None else self.seed + checkpoint.step)
 
     def _save_session_file(self) -> None:
         def plain(value: Any) -> Any:
