@@ -16,6 +16,7 @@ Usage::
     python benchmarks/crossq_speed.py                       # HoneyBadger-TrackX-JTP-v0, threads 2 and 1
     python benchmarks/crossq_speed.py --env Pendulum-v1 --steps 300 --repeats 3
     python benchmarks/crossq_speed.py --threads 2 --no-sac --sbx  # and SBX's JAX CrossQ (pip install sbx-rl jax)
+    python benchmarks/crossq_speed.py --threads 2 --no-sac --mkl  # and ours without oneDNN (use_onednn=False)
 """
 
 import argparse
@@ -54,6 +55,7 @@ def algorithms(
     mirror: bool = False,
     symmetric_actor: bool = False,
     relabel: bool = False,
+    mkl: bool = False,
 ) -> dict[str, Callable[[int], BaseAlgorithm]]:
     """Constructors of the compared algorithms (``seed -> model``).
 
@@ -67,10 +69,12 @@ def algorithms(
     :param mirror: Also benchmark ``CrossQ(replay_buffer_class=MirrorReplayBuffer)`` (compiled updates, the env's
         mirror maps applied to half of each batch)
     :param symmetric_actor: Also benchmark the symmetric actor (``symmetric_actor=True`` in ``policy_kwargs``;
-        compiled updates; the actor's pass over each observation and its mirror image, through autograd)
+        compiled updates; the actor's pass over each observation and its mirror image)
     :param relabel: Also benchmark ``CrossQ(replay_buffer_class=CommandRelabelingReplayBuffer)`` (compiled updates;
         half of each batch given a new command and its reward; needs a TrackXY env,
         ``--env HoneyBadger-TrackXY-JTP-v0``)
+    :param mkl: Also benchmark ``CrossQ(use_onednn=False)`` (compiled updates, every matrix product by torch's
+        default, MKL): the baseline of the oneDNN route
     :return: Name -> constructor
     """
     crossq = dict(learning_rate=5e-3, batch_size=128, learning_starts=learning_starts, policy_delay=policy_delay)
@@ -115,6 +119,8 @@ def algorithms(
     if relabel:
         algos["crossq (ours, relabelled commands)"] = ours(use_compile=True,
                                                            replay_buffer_class=CommandRelabelingReplayBuffer)
+    if mkl:
+        algos["crossq (ours, MKL)"] = ours(use_compile=True, use_onednn=False)
     if autograd:
         algos["crossq (ours, autograd)"] = ours(use_compile=False, use_fused_critic=False, use_fused_actor=False)
     return algos
@@ -132,7 +138,7 @@ def bench(args: argparse.Namespace, threads: int) -> dict[str, Any]:
     # JAX takes every core whatever torch's thread count: SBX only in the turns with as many threads as cores
     sbx = args.sbx and threads == (os.cpu_count() or threads)
     makers = algorithms(args.env, args.learning_starts, args.policy_delay, args.autograd, sbx, args.mirror,
-                        args.symmetric_actor, args.relabel)
+                        args.symmetric_actor, args.relabel, args.mkl)
     if args.no_sac:
         makers.pop("SAC-20")
     for name, make in makers.items():
@@ -184,6 +190,8 @@ def main() -> None:
     parser.add_argument("--policy-delay", type=int, default=3, help="CrossQ policy_delay (3: sb3_contrib's default)")
     parser.add_argument("--no-sac", action="store_true", help="skip SAC-20 (slow)")
     parser.add_argument("--mirror", action="store_true", help="also time CrossQ with MirrorReplayBuffer")
+    parser.add_argument("--mkl", action="store_true",
+                        help="also time CrossQ with use_onednn=False (every product by MKL)")
     parser.add_argument("--symmetric-actor", action="store_true", help="also time CrossQ with the symmetric actor")
     parser.add_argument("--relabel", action="store_true",
                         help="also time CrossQ with CommandRelabelingReplayBuffer (a TrackXY --env)")

@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -105,14 +106,16 @@ def test_our_command_line_trains_evaluates_plots_and_replays_a_video(tmp_path):
     assert '"falls"' in result.stdout and "100%" in result.stdout  # the summary and the progress bar
     video = tmp_path / "replay.gif"
     try:
-        # in the env it trained in: its 100-step episode ends the 400 steps asked for (a frame every 2 steps)
+        # in the env it trained in: its first episode ends the 400 steps asked for, at the 100-step limit or by a
+        # fall before (a frame every 2 steps: at most 50 frames; the env's own 400-step limit would allow 200)
         replay = run(["-m", "sb3_crossq_loco.zoo", "enjoy", "--algo", "crossq", "--env", "HoneyBadger-MaxX-CPG-v0",
                       "-n", "400", "--video", str(video)], cwd=tmp_path)
     except AssertionError as error:
         if "rendering failed" in str(error):
             pytest.skip("no OpenGL context for offscreen rendering")
         raise
-    assert video.read_bytes()[:6] == b"GIF89a" and "wrote 50 frames" in replay.stdout
+    frames = re.search(r"wrote (\d+) frames", replay.stdout)
+    assert video.read_bytes()[:6] == b"GIF89a" and frames and 1 <= int(frames.group(1)) <= 50, replay.stdout
 
 
 def test_the_baselines_are_registered_and_train_from_their_configs(tmp_path):

@@ -16,6 +16,7 @@ from sb3_crossq_loco.crossq import losses, options
 from sb3_crossq_loco.crossq.buffers import TensorReplayBuffer
 from sb3_crossq_loco.crossq.engine import UpdateEngine, optimizer_step
 from sb3_crossq_loco.crossq.guard import UpdateGuard, non_finite_tensors
+from sb3_crossq_loco.crossq.onednn import onednn_matmuls, resolve_use_onednn
 from sb3_crossq_loco.crossq.policies import (
     NORMS,
     ActionSpaceError,
@@ -88,6 +89,10 @@ class CrossQ(OffPolicyAlgorithm):
         updates or more, ``True`` always, ``False`` never (without a C++ compiler: a warning, then eager)
     :param use_fused_critic: Update the critic by hand-written gradients where it allows (``False``: autograd)
     :param use_fused_actor: The same for the actor
+    :param use_onednn: Multiply the updates' float32 matrices with oneDNN instead of MKL (:mod:`.onednn`):
+        ``"auto"`` on AMD CPUs, where it is about twice as fast for the paper's networks (not for small ones:
+        ``onednn.AUTO_MIN_PRODUCT``), ``True`` on any CPU; either only where a check finds oneDNN's products
+        float32-exact; ``False`` never
     :param mirror_augmentation: Deprecated: ``replay_buffer_class=MirrorReplayBuffer``
     :param symmetric_actor: Deprecated: ``policy_kwargs=dict(symmetric_actor=True)``
     :param command_relabeling: Deprecated: ``replay_buffer_class=CommandRelabelingReplayBuffer`` with
@@ -141,6 +146,7 @@ class CrossQ(OffPolicyAlgorithm):
         use_compile: bool | str = "auto",
         use_fused_critic: bool = True,
         use_fused_actor: bool = True,
+        use_onednn: bool | str = "auto",
         mirror_augmentation: bool | None = None,
         symmetric_actor: bool | None = None,
         command_relabeling: float | None = None,
@@ -165,6 +171,7 @@ class CrossQ(OffPolicyAlgorithm):
         self.use_compile = use_compile
         self.use_fused_critic = use_fused_critic
         self.use_fused_actor = use_fused_actor
+        self.use_onednn = use_onednn
         self._skipped_updates = 0
         super().__init__(
             policy,
@@ -237,6 +244,11 @@ class CrossQ(OffPolicyAlgorithm):
         else:
             self.ent_coef_tensor = th.tensor(float(self.ent_coef), device=self.device)
         self._reset_stats()
+        # decided on the machine that runs the updates (a loaded model decides anew); older models had no keyword
+        joint_rows = 2 * self.batch_size  # the critic's pass over (o, a) and (o', a')
+        largest = max((joint_rows * linear.weight.shape[-2] * linear.weight.shape[-1]
+                       for linear in getattr(self.critic, "linears", ())), default=0)
+        self._onednn = resolve_use_onednn(getattr(self, "use_onednn", "auto"), self.device, largest)
         self.engine = UpdateEngine(
             self, self.use_fused_critic, self.use_fused_actor,
             custom_critic_loss=type(self)._critic_loss is not CrossQ._critic_loss,
@@ -264,6 +276,16 @@ class CrossQ(OffPolicyAlgorithm):
         if self.ent_coef_optimizer is not None:
             optimizers.append(self.ent_coef_optimizer)
         self._update_learning_rate(optimizers)
+        with onednn_matmuls(self._onednn):
+            self._updates(gradient_steps, batch_size)
+        # SB3's logging contract: after each train() the logger holds the current losses, so every dump writes them,
+        # whoever calls it. The means since the last dump cost one sync, which is free on the CPU; on an
+        # accelerator the sync waits for the queued updates, so there they are written only at CrossQ's own dump.
+        if self.device.type == "cpu":
+            self._record_train_stats(reset=False)
+
+    def _updates(self, gradient_steps: int, batch_size: int) -> None:
+        """The body of :meth:`train`: ``gradient_steps`` updates."""
         for _ in range(gradient_steps):
             self._n_updates += 1
             obs, actions, next_obs, rewards, not_dones, discounts = self._sample_batch(batch_size)
@@ -290,11 +312,6 @@ class CrossQ(OffPolicyAlgorithm):
                         optimizer_step(self.ent_coef_optimizer)
                     self._accumulate("_actor_stats", actor_loss, ent_coef_loss)
             self._guard.update_done()
-        # SB3's logging contract: after each train() the logger holds the current losses, so every dump writes them,
-        # whoever calls it. The means since the last dump cost one sync, which is free on the CPU; on an
-        # accelerator the sync waits for the queued updates, so there they are written only at CrossQ's own dump.
-        if self.device.type == "cpu":
-            self._record_train_stats(reset=False)
 
     def _critic_loss(
         self,
@@ -531,7 +548,7 @@ class CrossQ(OffPolicyAlgorithm):
     # ------------------------------------------------------------------------------------------------ saving
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "actor", "critic", "_critic_stats", "_actor_stats", "engine",
-                "_guard"]
+                "_guard", "_onednn"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts = ["policy", "actor.optimizer", "critic.optimizer"]
