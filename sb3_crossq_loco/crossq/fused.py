@@ -35,6 +35,7 @@ from collections.abc import Callable
 import torch as th
 from torch import nn
 
+from sb3_crossq_loco.crossq.mirror import average_with_mirror, with_mirror_images
 from sb3_crossq_loco.crossq.policies import (
     _LOG_SQRT_2PI,
     _TANH_EPS,
@@ -251,7 +252,7 @@ def actor_loss_and_grad(
     h = obs.float()
     if mirror is not None:  # o and M o in one batch: the batch statistics are those of a mirror-symmetric batch
         obs_perm, obs_sign, action_perm, action_sign = mirror
-        h = th.cat([h, h[:, obs_perm] * obs_sign])
+        h = with_mirror_images(h, obs_perm, obs_sign)
     saved = []
     for i, linear in enumerate(linears):
         y, layer, xc = _actor_normalise(norms[i], h)
@@ -261,8 +262,7 @@ def actor_loss_and_grad(
     mean_actions = th.addmm(actor.mu.bias, latent, actor.mu.weight.t())
     raw_log_std = th.addmm(actor.log_std.bias, latent, actor.log_std.weight.t())
     if mirror is not None:  # the average of pi(o) and the mirror image of pi(M o)
-        mean_actions = 0.5 * (mean_actions[:b] + mean_actions[b:, action_perm] * action_sign)
-        raw_log_std = 0.5 * (raw_log_std[:b] + raw_log_std[b:, action_perm])
+        mean_actions, raw_log_std = average_with_mirror(mean_actions, raw_log_std, b, action_perm, action_sign)
     log_std = raw_log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
     std = log_std.exp()
     gaussian = mean_actions + noise * std

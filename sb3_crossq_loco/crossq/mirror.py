@@ -10,7 +10,8 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 
-__all__ = ["MIRROR_MAP_NAMES", "check_mirror_arrays", "env_attribute", "mirror_arrays", "mirror_tensors"]
+__all__ = ["MIRROR_MAP_NAMES", "average_with_mirror", "check_mirror_arrays", "env_attribute", "mirror_arrays",
+           "mirror_tensors", "with_mirror_images"]
 
 #: The four arrays of a mirror, in the order they are kept.
 MIRROR_MAP_NAMES = ("observation_perm", "observation_sign", "action_perm", "action_sign")
@@ -96,3 +97,30 @@ def mirror_tensors(arrays: tuple[np.ndarray, ...], device: th.device | str = "cp
     """
     return tuple(th.as_tensor(a, dtype=th.long if i % 2 == 0 else th.float32, device=device)
                  for i, a in enumerate(arrays))
+
+
+def with_mirror_images(obs: th.Tensor, obs_perm: th.Tensor, obs_sign: th.Tensor) -> th.Tensor:
+    """The mirror-equivariant actor's input: a ``(B, d)`` batch followed by its mirror images, ``(2B, d)``.
+
+    :param obs: the observations
+    :param obs_perm: the observation's permutation
+    :param obs_sign: the observation's signs
+    :return: ``[obs; sign * obs[:, perm]]``
+    """
+    return th.cat([obs, obs[:, obs_perm] * obs_sign])
+
+
+def average_with_mirror(mean_actions: th.Tensor, raw_log_std: th.Tensor, n: int, action_perm: th.Tensor,
+                        action_sign: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+    """The mirror-equivariant actor's output: the heads' answers for ``o`` (the first ``n`` rows) averaged with the
+    mirror images of their answers for ``M o`` (the last ``n``).
+
+    :param mean_actions: the mean head's output, ``(2n, A)``
+    :param raw_log_std: the log-std head's output before the clamp, ``(2n, A)``
+    :param n: the batch size
+    :param action_perm: the action's permutation
+    :param action_sign: the action's signs (a log-std has no sign)
+    :return: the mean and the unclamped log-std, ``(n, A)`` each
+    """
+    return (0.5 * (mean_actions[:n] + mean_actions[n:, action_perm] * action_sign),
+            0.5 * (raw_log_std[:n] + raw_log_std[n:, action_perm]))

@@ -34,7 +34,13 @@ from sb3_crossq_loco.crossq.layers import (  # noqa: F401 - the layers' former h
     batch_norm_train,
     batch_scale_grad,
 )
-from sb3_crossq_loco.crossq.mirror import check_mirror_arrays, mirror_arrays, mirror_tensors
+from sb3_crossq_loco.crossq.mirror import (
+    average_with_mirror,
+    check_mirror_arrays,
+    mirror_arrays,
+    mirror_tensors,
+    with_mirror_images,
+)
 
 __all__ = [
     "ActionSpaceError",
@@ -274,10 +280,9 @@ class Actor(NormLayers, BasePolicy):
         if self.mirror is not None:
             obs_perm, obs_sign, action_perm, action_sign = self.mirror
             n = obs.shape[0]  # type: ignore[union-attr]
-            latent_pi = self.latent(th.cat([obs, obs[:, obs_perm] * obs_sign]), train)  # type: ignore[index]
-            mean_actions, raw_log_std = self.mu(latent_pi), self.log_std(latent_pi)  # type: ignore[operator]
-            mean_actions = 0.5 * (mean_actions[:n] + mean_actions[n:, action_perm] * action_sign)
-            log_std = 0.5 * (raw_log_std[:n] + raw_log_std[n:, action_perm])
+            latent_pi = self.latent(with_mirror_images(obs, obs_perm, obs_sign), train)  # type: ignore[arg-type]
+            mean_actions, log_std = average_with_mirror(self.mu(latent_pi), self.log_std(latent_pi),  # type: ignore[operator]
+                                                        n, action_perm, action_sign)
             return mean_actions, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX), {}
         latent_pi = self.latent(obs, train)
         mean_actions = self.mu(latent_pi)
@@ -286,11 +291,14 @@ class Actor(NormLayers, BasePolicy):
         log_std = self.log_std(latent_pi).clamp(LOG_STD_MIN, LOG_STD_MAX)  # type: ignore[operator]
         return mean_actions, log_std, {}
 
-    def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+    def forward(self, obs: PyTorchObs, deterministic: bool = False, generator: th.Generator | None = None
+                ) -> th.Tensor:
         """Squashed action in [-1, 1]; normalisation layers follow ``self.training``.
 
         :param obs: Observation batch
         :param deterministic: Mean action (``tanh(mean)``) instead of a sample
+        :param generator: Where the sample's noise comes from (``None``: torch's global generator; not with gSDE,
+            whose noise matrices are its own)
         :return: Actions of shape ``(batch, action_dim)``
         """
         mean_actions, log_std, kwargs = self.get_action_dist_params(obs)
@@ -298,7 +306,7 @@ class Actor(NormLayers, BasePolicy):
             return self.action_dist.actions_from_params(mean_actions, log_std, deterministic=deterministic, **kwargs)
         if deterministic:
             return th.tanh(mean_actions)
-        return th.tanh(mean_actions + th.empty_like(mean_actions).normal_() * log_std.exp())
+        return th.tanh(mean_actions + th.empty_like(mean_actions).normal_(generator=generator) * log_std.exp())
 
     def action_log_prob(
         self, obs: PyTorchObs, train: bool | None = None, noise: th.Tensor | None = None

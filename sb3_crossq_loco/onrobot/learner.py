@@ -203,11 +203,7 @@ class ActingActor:
         try:
             with th.inference_mode():
                 obs_tensor = th.as_tensor(obs, dtype=th.float32).reshape(1, -1)
-                if actor.use_sde:
-                    return actor(obs_tensor).numpy()[0]
-                mean_actions, log_std, _ = actor.get_action_dist_params(obs_tensor)
-                noise = th.randn(mean_actions.shape, generator=self.generator, device=mean_actions.device)
-                return th.tanh(mean_actions + noise * log_std.exp()).numpy()[0]
+                return actor(obs_tensor, generator=self.generator).numpy()[0]
         finally:
             with self.lock:
                 self._in_use = None
