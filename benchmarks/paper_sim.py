@@ -30,7 +30,6 @@ contact) and the wall-clock time of ``learn``.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import csv
 import gzip
 import json
@@ -50,6 +49,7 @@ import honeybadger_gym
 from honeybadger_gym.constants import MAX_EPISODE_STEPS
 from sb3_crossq_loco import CrossQ
 from sb3_crossq_loco.configs import entry_callbacks, json_keywords, load_entry, merge_env_kwargs, split_entry
+from sb3_crossq_loco.crossq.onednn import cpu_fields
 from sb3_crossq_loco.evaluation import (
     compass,
     evaluate_locomotion,
@@ -285,15 +285,7 @@ def machine_description(cpuinfo: str | Path = "/proc/cpuinfo") -> dict[str, Any]
 
     import torch
 
-    fields: dict[str, str] = {}  # stays empty without the file (not Linux)
-    with contextlib.suppress(OSError), open(cpuinfo, encoding="utf-8", errors="replace") as f:
-        for line in f:
-            key, sep, value = line.partition(":")
-            if not sep:
-                if fields:
-                    break  # the first processor's block is enough
-                continue
-            fields.setdefault(key.strip(), value.strip())
+    fields = cpu_fields(cpuinfo)  # empty without the file (not Linux)
     return {
         "cpu": fields.get("model name") or platform.processor() or None,
         "cpu_family": fields.get("cpu family"),

@@ -16,10 +16,11 @@ import functools
 import platform
 import threading
 from collections.abc import Iterator
+from pathlib import Path
 
 import torch as th
 
-__all__ = ["cpu_vendor", "onednn_is_float32", "onednn_matmuls", "relative_error", "resolve_use_onednn"]
+__all__ = ["cpu_fields", "cpu_vendor", "onednn_is_float32", "onednn_matmuls", "relative_error", "resolve_use_onednn"]
 
 #: ``"auto"`` takes the route for updates whose largest product has at least this many multiply-adds: oneDNN
 #: spends about 15 us more than MKL on each call, which pays from about a (2, 128, 128, 128) batched product on
@@ -31,16 +32,27 @@ AUTO_MIN_PRODUCT = 2**21
 FLOAT32_TOLERANCE = 1e-4
 
 
+def cpu_fields(cpuinfo: str | Path = "/proc/cpuinfo") -> dict[str, str]:
+    """The first processor's fields in Linux's ``/proc/cpuinfo`` (``vendor_id``, ``model name``, ``cpu family``...).
+
+    :param cpuinfo: the file to read
+    :return: field name to value; empty if the file is missing or unreadable (not Linux)
+    """
+    fields: dict[str, str] = {}
+    with contextlib.suppress(OSError), open(cpuinfo, encoding="utf-8", errors="replace") as f:
+        for line in f:
+            key, sep, value = line.partition(":")
+            if not sep:
+                if fields:
+                    break  # the first processor's block is enough
+                continue
+            fields.setdefault(key.strip(), value.strip())
+    return fields
+
+
 def cpu_vendor() -> str:
-    """:return: the CPU's vendor id in ``/proc/cpuinfo`` (``"AuthenticAMD"``, ``"GenuineIntel"``; ``""``: unknown)"""
-    try:
-        with open("/proc/cpuinfo") as cpuinfo:
-            for line in cpuinfo:
-                if line.startswith("vendor_id"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return ""
+    """:return: the CPU's vendor id (``"AuthenticAMD"``, ``"GenuineIntel"``; ``""``: unknown)"""
+    return cpu_fields().get("vendor_id", "")
 
 
 @functools.cache
