@@ -22,6 +22,9 @@ backward, ReLU, gradient accumulation) makes about twice as many passes as neede
 - folds the normalisation's input gradient into the matrix product that back-propagates through the linear layer
   (``baddbmm`` with the folded weight and the per-feature constant), then one ``addcmul_`` and ReLU's backward;
 - skips the input gradient of the first layer (the observations and actions need none);
+- writes the products with a single row or column (the folded offset ``c @ W``, the output layer, the outer
+  products of the backward) as broadcasts and sums, which the compiler fuses into passes that read the same tensors
+  anyway: as library calls, each costs tens of microseconds, mostly in dispatch;
 - writes every gradient straight into the flat gradient buffer (no zeroing, no accumulation).
 
 Same arithmetic as the autograd paths (``CrossQ._critic_loss``, ``CrossQ._actor_loss``) up to float round-off
@@ -52,6 +55,20 @@ from sb3_crossq_loco.crossq.policies import (
 )
 
 __all__ = ["actor_loss_and_grad", "critic_loss_and_grad", "supports_fused_actor", "supports_fused_critic"]
+
+
+
+def _row_times(v: th.Tensor, w: th.Tensor) -> th.Tensor:
+    """``v @ w`` for a row ``v`` ``(n, 1, k)`` and ``w`` ``(n, k, d)``, as a product and a sum: the compiler fuses
+    them into the pass that reads ``w`` anyway, where a matrix product with one row is a library call of its own.
+    """
+    return (v.transpose(1, 2) * w).sum(dim=1, keepdim=True)
+
+
+def _times_column(h: th.Tensor, w: th.Tensor) -> th.Tensor:
+    """``h @ w`` for ``h`` ``(n, m, k)`` and a column ``w`` ``(n, k, 1)`` (the output layer), as :func:`_row_times`.
+    """
+    return (h * w.transpose(1, 2)).sum(dim=-1, keepdim=True)
 
 
 def supports_fused_critic(critic: CrossQCritic) -> bool:
@@ -134,9 +151,12 @@ def critic_loss_and_grad(
         _normalise(norms[i], h, layer)
         weight = linear.weight
         layer.folded = weight * layer.a.transpose(1, 2)
-        offset = th.baddbmm(linear.bias, layer.c, weight)
+        offset = linear.bias + _row_times(layer.c, weight)
         inp = h if h.shape[0] == linear.n else h.expand(linear.n, -1, -1)
-        h = th.baddbmm(offset, inp, layer.folded)
+        if weight.shape[-1] == 1:
+            h = _times_column(inp, layer.folded) + offset
+        else:
+            h = th.baddbmm(offset, inp, layer.folded)
         if i < n_layers - 1:
             h.relu_()
     q = h  # (n, M, 1)
@@ -152,14 +172,17 @@ def critic_loss_and_grad(
         weight = linear.weight
         h = layer.h if layer.h.shape[0] == linear.n else layer.h.expand(linear.n, -1, -1)
         # Linear layer: dW = y^T g = a^T * (h^T g) + c^T (sum_m g), dbias = sum_m g
-        prod = th.bmm(h.transpose(1, 2), grad)  # P = h^T g, (n, d_in, d_out)
+        if grad.shape[-1] == 1:  # the output layer: P = h^T g is a column
+            prod = (h * grad).sum(dim=1, keepdim=True).transpose(1, 2)
+        else:
+            prod = th.bmm(h.transpose(1, 2), grad)  # P = h^T g, (n, d_in, d_out)
         grad_sum = grad.sum(dim=-2, keepdim=True)  # (n, 1, d_out)
         assert weight.grad is not None and linear.bias.grad is not None
-        th.mul(prod, layer.a.transpose(1, 2), out=weight.grad)
-        weight.grad.baddbmm_(layer.c.transpose(1, 2), grad_sum)
+        # the outer product c^T (sum_m g) as a broadcast, in the same pass as a^T * P
+        weight.grad.copy_(prod * layer.a.transpose(1, 2) + layer.c.transpose(1, 2) * grad_sum)
         linear.bias.grad.copy_(grad_sum)
         # Normalisation: with g_y = g W^T, sum_m g_y = (sum_m g) W^T and sum_m g_y h = rowsum(W * P)
-        dbias = th.bmm(grad_sum, weight.transpose(1, 2))  # (n, 1, d_in)
+        dbias = (grad_sum * weight).sum(dim=-1).unsqueeze(1)  # (n, 1, d_in), in the pass of rowsum(W * P)
         s_gh = (weight * prod).sum(dim=-1).unsqueeze(1)  # (n, 1, d_in)
         s_gxc = s_gh - layer.mean * dbias  # sum_m g_y (h - mean)
         dscale = batch_scale_grad(s_gxc, dbias, layer.inv, layer.renorm)
@@ -259,8 +282,7 @@ def actor_loss_and_grad(
         h = th.addmm(linear.bias, y, linear.weight.t()).relu_()
         saved.append((y, layer, xc))
     latent, last, last_xc = _actor_normalise(norms[-1], h)
-    mean_actions = th.addmm(actor.mu.bias, latent, actor.mu.weight.t())
-    raw_log_std = th.addmm(actor.log_std.bias, latent, actor.log_std.weight.t())
+    mean_actions, raw_log_std = actor.heads(latent)
     if mirror is not None:  # the average of pi(o) and the mirror image of pi(M o)
         mean_actions, raw_log_std = average_with_mirror(mean_actions, raw_log_std, b, action_perm, action_sign)
     log_std = raw_log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
@@ -280,8 +302,9 @@ def actor_loss_and_grad(
         norm = critic.norms[i]
         a = norm.scale * th.rsqrt(norm.ra_var + norm.eps)
         w = linear.weight * a.transpose(1, 2)
-        offset = th.baddbmm(linear.bias, norm.bias - norm.ra_mean * a, linear.weight)
-        q = th.baddbmm(offset, q if q.shape[0] == linear.n else q.expand(linear.n, -1, -1), w)
+        offset = linear.bias + _row_times(norm.bias - norm.ra_mean * a, linear.weight)
+        inp = q if q.shape[0] == linear.n else q.expand(linear.n, -1, -1)
+        q = _times_column(inp, w) + offset if w.shape[-1] == 1 else th.baddbmm(offset, inp, w)
         folded.append(w)
         if i < n_layers - 1:
             q.relu_()
@@ -308,11 +331,15 @@ def actor_loss_and_grad(
     if mirror is not None:  # back over both halves (the permutation is its own inverse)
         d_mean = th.cat([0.5 * d_mean, (0.5 * d_mean * action_sign)[:, action_perm]])
         d_log_std = th.cat([0.5 * d_log_std, (0.5 * d_log_std)[:, action_perm]])
-    for head, g in ((actor.mu, d_mean), (actor.log_std, d_log_std)):
+    # both heads in one product each way, as in the forward pass
+    d_heads = th.cat([d_mean, d_log_std], dim=1)
+    head_grads = d_heads.t() @ latent
+    n_actions = d_mean.shape[1]
+    for head, rows in ((actor.mu, slice(0, n_actions)), (actor.log_std, slice(n_actions, None))):
         assert head.weight.grad is not None and head.bias.grad is not None
-        th.mm(g.t(), latent, out=head.weight.grad)
-        th.sum(g, dim=0, out=head.bias.grad)
-    d_latent = th.addmm(d_mean @ actor.mu.weight, d_log_std, actor.log_std.weight)
+        head.weight.grad.copy_(head_grads[rows])
+        th.sum(d_heads[:, rows], dim=0, out=head.bias.grad)
+    d_latent = d_heads @ th.cat([actor.mu.weight, actor.log_std.weight])
 
     # ---- backward through the actor's body
     grad = _actor_norm_backward(norms[-1], last, last_xc, d_latent, True)

@@ -281,15 +281,26 @@ class Actor(NormLayers, BasePolicy):
             obs_perm, obs_sign, action_perm, action_sign = self.mirror
             n = obs.shape[0]  # type: ignore[union-attr]
             latent_pi = self.latent(with_mirror_images(obs, obs_perm, obs_sign), train)  # type: ignore[arg-type]
-            mean_actions, log_std = average_with_mirror(self.mu(latent_pi), self.log_std(latent_pi),  # type: ignore[operator]
-                                                        n, action_perm, action_sign)
+            mean_actions, log_std = average_with_mirror(*self.heads(latent_pi), n, action_perm, action_sign)
             return mean_actions, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX), {}
         latent_pi = self.latent(obs, train)
-        mean_actions = self.mu(latent_pi)
         if self.use_sde:
-            return mean_actions, self.log_std, dict(latent_sde=latent_pi)
-        log_std = self.log_std(latent_pi).clamp(LOG_STD_MIN, LOG_STD_MAX)  # type: ignore[operator]
-        return mean_actions, log_std, {}
+            return self.mu(latent_pi), self.log_std, dict(latent_sde=latent_pi)
+        mean_actions, log_std = self.heads(latent_pi)
+        return mean_actions, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX), {}
+
+    def heads(self, latent_pi: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """The mean and the log-std heads (not clamped) on the body's output, as one matrix product when both are
+        plain linear layers (not with gSDE, whose log-std is a parameter).
+
+        :param latent_pi: The body's output ``(B, d)``
+        :return: ``(mean, log_std)``, each ``(B, action_dim)``
+        """
+        mu, log_std = self.mu, self.log_std
+        if type(mu) is not nn.Linear or type(log_std) is not nn.Linear:
+            return mu(latent_pi), log_std(latent_pi)  # type: ignore[operator]
+        both = th.addmm(th.cat([mu.bias, log_std.bias]), latent_pi, th.cat([mu.weight, log_std.weight]).t())
+        return both[:, : mu.out_features], both[:, mu.out_features :]
 
     def forward(self, obs: PyTorchObs, deterministic: bool = False, generator: th.Generator | None = None
                 ) -> th.Tensor:
