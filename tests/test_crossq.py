@@ -334,11 +334,12 @@ def test_a_failing_compiled_actor_loss_falls_back_to_eager(monkeypatch):
 def test_auto_compile_only_for_long_learn_runs(monkeypatch):
     """``use_compile="auto"`` compiles at a ``learn()`` call that brings at least ``COMPILE_AUTO_MIN_UPDATES``
     updates (counted after the random phase, per ``train_freq`` and ``gradient_steps``), never for a shorter one."""
-    import sb3_crossq_loco.crossq.crossq as crossq_module
+    from sb3_crossq_loco.crossq import engine
+    from sb3_crossq_loco.crossq.engine import planned_updates
 
     compiled = []
     monkeypatch.setattr(th, "compile", lambda fn, **kwargs: compiled.append(fn) or fn)
-    monkeypatch.setattr(crossq_module, "COMPILE_AUTO_MIN_UPDATES", 150)
+    monkeypatch.setattr(engine, "COMPILE_AUTO_MIN_UPDATES", 150)
     short = CrossQ("MlpPolicy", "Pendulum-v1", **FAST)  # 100 random steps
     assert short.use_compile == "auto" and not short.engine.compiled
     short.learn(240)  # 140 updates
@@ -348,10 +349,10 @@ def test_auto_compile_only_for_long_learn_runs(monkeypatch):
     assert long.engine.compiled and len(compiled) == 2 and long._n_updates == 150
     assert long.use_compile == "auto"  # what is saved: a loaded model decides again
     sparse = CrossQ("MlpPolicy", "Pendulum-v1", train_freq=4, gradient_steps=2, **FAST)
-    assert sparse._planned_updates(300) == 150
-    assert CrossQ("MlpPolicy", "Pendulum-v1", gradient_steps=-1, **FAST)._planned_updates(300) == 300
+    assert planned_updates(sparse, 300) == 150
+    assert planned_updates(CrossQ("MlpPolicy", "Pendulum-v1", gradient_steps=-1, **FAST), 300) == 300
     per_episode = CrossQ("MlpPolicy", "Pendulum-v1", train_freq=(1, "episode"), **FAST)
-    assert per_episode._planned_updates(10**6) == 0  # unknown: never compiled by "auto"
+    assert planned_updates(per_episode, 10**6) == 0  # unknown: never compiled by "auto"
     short.learn(160, reset_num_timesteps=False)  # the random phase is over: 160 updates
     assert short.engine.compiled and short._n_updates == 300
     never = CrossQ("MlpPolicy", "Pendulum-v1", use_compile=False, **FAST)

@@ -10,15 +10,15 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule, TrainFrequencyUnit
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 
 from sb3_crossq_loco.crossq import losses, options
 from sb3_crossq_loco.crossq.buffers import TensorReplayBuffer
-from sb3_crossq_loco.crossq.engine import UpdateEngine, optimizer_step
-from sb3_crossq_loco.crossq.guard import UpdateGuard, non_finite_tensors
-from sb3_crossq_loco.crossq.onednn import onednn_matmuls, resolve_use_onednn
+from sb3_crossq_loco.crossq.engine import COMPILE_AUTO_MIN_UPDATES, UpdateEngine, optimizer_step
+from sb3_crossq_loco.crossq.guard import FiniteUpdates, UpdateGuard
+from sb3_crossq_loco.crossq.logs import TrainStats
+from sb3_crossq_loco.crossq.onednn import largest_product, onednn_matmuls, resolve_use_onednn
 from sb3_crossq_loco.crossq.policies import (
-    NORMS,
     ActionSpaceError,
     Actor,
     CrossQCritic,
@@ -28,15 +28,12 @@ from sb3_crossq_loco.crossq.policies import (
 )
 from sb3_crossq_loco.crossq.recommended import DEFAULTS_FROM, takes_config_defaults, with_config_callbacks
 
-COMPILE_AUTO_MIN_UPDATES = 10_000
-"""With ``use_compile="auto"``, a :meth:`CrossQ.learn` call that will do at least this many updates compiles them."""
-
 SelfCrossQ = TypeVar("SelfCrossQ", bound="CrossQ")
 
-__all__ = ["CrossQ"]
+__all__ = ["COMPILE_AUTO_MIN_UPDATES", "CrossQ"]
 
 
-class CrossQ(OffPolicyAlgorithm):
+class CrossQ(FiniteUpdates, OffPolicyAlgorithm):
     """CrossQ: Batch Normalization in Deep Reinforcement Learning for Greater Sample Efficiency and Simplicity
     (Bhatt et al., ICLR 2024), https://openreview.net/forum?id=PczQtTsTIX.
 
@@ -152,18 +149,7 @@ class CrossQ(OffPolicyAlgorithm):
         command_relabeling: float | None = None,
         defaults_from: str | Path | None = DEFAULTS_FROM,
     ) -> None:
-        kwargs = policy_kwargs or {}
-        norm = kwargs.get("norm", "batch_renorm")
-        if norm not in NORMS:
-            raise ValueError(f"Unknown norm {norm!r} in policy_kwargs: expected one of {NORMS}")
-        if kwargs.get("batch_norm", True) and batch_size < 2:
-            raise ValueError(f"batch_size must be >= 2 with batch normalisation (batch statistics), got {batch_size}")
-        if batch_size < 1:
-            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
-        if policy_delay < 1:
-            raise ValueError(f"policy_delay must be >= 1, got {policy_delay}")
-        if use_compile not in (True, False, "auto"):
-            raise ValueError(f"use_compile must be True, False or 'auto', got {use_compile!r}")
+        options.check_keywords(policy_kwargs, batch_size, policy_delay, use_compile)
         legacy = options.legacy_options(mirror_augmentation, symmetric_actor, command_relabeling, use_sde)
         if n_threads is not None:
             th.set_num_threads(n_threads)
@@ -174,30 +160,13 @@ class CrossQ(OffPolicyAlgorithm):
         self.use_onednn = use_onednn
         self._skipped_updates = 0
         super().__init__(
-            policy,
-            env,
-            learning_rate,
-            buffer_size,
-            learning_starts,
-            batch_size,
+            policy, env, learning_rate, buffer_size, learning_starts, batch_size,
             1.0,  # tau: there are no target networks
-            gamma,
-            train_freq,
-            gradient_steps,
-            action_noise,
-            replay_buffer_class=replay_buffer_class,
-            replay_buffer_kwargs=replay_buffer_kwargs,
-            optimize_memory_usage=optimize_memory_usage,
-            n_steps=n_steps,
-            policy_kwargs=policy_kwargs,
-            stats_window_size=stats_window_size,
-            tensorboard_log=tensorboard_log,
-            verbose=verbose,
-            device=device,
-            seed=seed,
-            use_sde=use_sde,
-            sde_sample_freq=sde_sample_freq,
-            use_sde_at_warmup=use_sde_at_warmup,
+            gamma, train_freq, gradient_steps, action_noise,
+            replay_buffer_class=replay_buffer_class, replay_buffer_kwargs=replay_buffer_kwargs,
+            optimize_memory_usage=optimize_memory_usage, n_steps=n_steps, policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size, tensorboard_log=tensorboard_log, verbose=verbose, device=device,
+            seed=seed, use_sde=use_sde, sde_sample_freq=sde_sample_freq, use_sde_at_warmup=use_sde_at_warmup,
             supported_action_spaces=None,  # checked below, with an error that names the space
             support_multi_env=True,
         )
@@ -232,22 +201,17 @@ class CrossQ(OffPolicyAlgorithm):
         else:
             self.target_entropy = float(self.target_entropy)
         if isinstance(self.ent_coef, str) and self.ent_coef.startswith("auto"):
-            init_value = 1.0
-            if "_" in self.ent_coef:
-                init_value = float(self.ent_coef.split("_")[1])
-                if init_value <= 0.0:
-                    raise ValueError(f"The initial value of ent_coef must be > 0, got {init_value}")
             # The log of the coefficient is optimised (as SB3's SAC)
+            init_value = options.initial_ent_coef(self.ent_coef)
             self.log_ent_coef = th.log(th.ones(1, device=self.device) * init_value).requires_grad_(True)
             # Adam with its default betas, as sb3_contrib (fused: same arithmetic, one kernel)
             self.ent_coef_optimizer = th.optim.Adam([self.log_ent_coef], lr=self.lr_schedule(1), fused=True)
         else:
             self.ent_coef_tensor = th.tensor(float(self.ent_coef), device=self.device)
-        self._reset_stats()
-        # decided on the machine that runs the updates (a loaded model decides anew); older models had no keyword
-        joint_rows = 2 * self.batch_size  # the critic's pass over (o, a) and (o', a')
-        largest = max((joint_rows * linear.weight.shape[-2] * linear.weight.shape[-1]
-                       for linear in getattr(self.critic, "linears", ())), default=0)
+        self._stats = TrainStats()
+        # decided on the machine that runs the updates (a loaded model decides anew); older models had no keyword.
+        # The critic's pass over (o, a) and (o', a') has 2 * batch_size rows
+        largest = largest_product(getattr(self.critic, "linears", ()), 2 * self.batch_size)
         self._onednn = resolve_use_onednn(getattr(self, "use_onednn", "auto"), self.device, largest)
         self.engine = UpdateEngine(
             self, self.use_fused_critic, self.use_fused_actor,
@@ -270,8 +234,8 @@ class CrossQ(OffPolicyAlgorithm):
         :param gradient_steps: Number of updates
         :param batch_size: Minibatch size
         """
-        if self._critic_stats is not None and "train/critic_loss" not in self.logger.name_to_value:
-            self._reset_stats()  # someone else dumped the logger (an EvalCallback, a user): new means from here
+        if self._stats.critic is not None and "train/critic_loss" not in self.logger.name_to_value:
+            self._stats.reset()  # someone else dumped the logger (an EvalCallback, a user): new means from here
         optimizers = [self.actor.optimizer, self.critic.optimizer]
         if self.ent_coef_optimizer is not None:
             optimizers.append(self.ent_coef_optimizer)
@@ -298,7 +262,7 @@ class CrossQ(OffPolicyAlgorithm):
             critic_loss = self.engine.critic_grad(obs, actions, next_obs, rewards, not_dones, discounts, ent_coef,
                                                   noise)
             if self._step_if_finite("critic", self.critic.optimizer, (critic_loss,), self.critic):
-                self._accumulate("_critic_stats", critic_loss, ent_coef.reshape(()))
+                self._stats.add_critic(critic_loss, ent_coef)
             # The actor and the temperature, every policy_delay critic updates: the critics with their running
             # statistics, their own weights frozen
             if self._n_updates % self.policy_delay == 0:
@@ -310,7 +274,7 @@ class CrossQ(OffPolicyAlgorithm):
                                         self.actor):
                     if self.ent_coef_optimizer is not None:
                         optimizer_step(self.ent_coef_optimizer)
-                    self._accumulate("_actor_stats", actor_loss, ent_coef_loss)
+                    self._stats.add_actor(actor_loss, ent_coef_loss)
             self._guard.update_done()
 
     def _critic_loss(
@@ -370,87 +334,17 @@ class CrossQ(OffPolicyAlgorithm):
         discounts = data.discounts if data.discounts is not None else self.gamma
         return data.observations, data.actions, data.next_observations, data.rewards, 1.0 - data.dones, discounts
 
-    # ------------------------------------------------------------------------------------------------ faults
-    @property
-    def skipped_updates(self) -> int:
-        """Optimiser steps refused so far because their loss or gradient was not finite (each of the critic's and
-        the actor's steps counts; the weights kept their last finite values). Logged as ``train/skipped_updates``.
-        """
-        return self._skipped_updates
-
-    def _step_if_finite(self, name: str, optimizer: th.optim.Optimizer, losses: tuple[Any, ...],
-                        net: th.nn.Module) -> bool:
-        """Take an optimiser step only if its losses and ``net``'s gradients are finite; else count it refused (and
-        the guard puts the network's running statistics back).
-
-        :return: whether the step was taken
-        """
-        if not self._guard.accept(name, losses, net):
-            self._skipped_updates += 1
-            return False
-        optimizer_step(optimizer)
-        return True
-
-    def non_finite_parameters(self) -> list[str]:
-        """The model's tensors that hold a NaN or an infinity: the policy's parameters and running statistics, and
-        the entropy coefficient. A model with any must not be saved over a good one (an on-robot session refuses to
-        checkpoint it).
-
-        :return: their names (empty for a sound model)
-        """
-        found = non_finite_tensors(self.policy.state_dict())
-        if self.log_ent_coef is not None and not bool(th.isfinite(self.log_ent_coef).all()):
-            found.append("log_ent_coef")
-        return found
-
-    def set_parameters(
-        self, load_path_or_dict: Any, exact_match: bool = True, device: th.device | str = "auto"
-    ) -> None:
-        """SB3's ``set_parameters`` (what ``load`` and fine-tuning call), then the update guard's snapshot of the
-        running statistics is taken anew: a refused update must put back the loaded ones, not the initial ones.
-
-        :param load_path_or_dict: a saved model's path, or the parameters (``get_parameters()``)
-        :param exact_match: every parameter of the model must be given
-        :param device: where to load them
-        """
-        super().set_parameters(load_path_or_dict, exact_match=exact_match, device=device)
-        guard = self.__dict__.get("_guard")
-        if guard is not None:
-            guard.snapshot()
-
     # ------------------------------------------------------------------------------------------------ logging
-    def _reset_stats(self) -> None:
-        # Sums of (critic_loss, ent_coef) and of (actor_loss, ent_coef_loss) since the last dump, as tensors
-        self._critic_stats: th.Tensor | None = None
-        self._actor_stats: th.Tensor | None = None
-        self._n_critic_stats = 0
-        self._n_actor_stats = 0
-
-    def _accumulate(self, name: str, first: th.Tensor, second: th.Tensor) -> None:
-        stats = th.stack([first.detach().reshape(()), second.detach().reshape(())])
-        total = getattr(self, name)
-        setattr(self, name, stats if total is None else total + stats)
-        count = "_n_critic_stats" if name == "_critic_stats" else "_n_actor_stats"
-        setattr(self, count, getattr(self, count) + 1)
-
     def _record_train_stats(self, reset: bool = True) -> None:
-        """Write the means of the losses accumulated since the last dump to the logger (one device sync).
+        """Write the means of the losses since the last dump to the logger (one device sync), and the counters.
 
         :param reset: Start new sums afterwards (at a dump); ``False`` after a ``train()`` call
         """
-        if self._critic_stats is not None:
-            critic_loss, ent_coef = (self._critic_stats / self._n_critic_stats).tolist()
-            self.logger.record("train/ent_coef", ent_coef)
-            self.logger.record("train/critic_loss", critic_loss)
-        if self._actor_stats is not None:
-            actor_loss, ent_coef_loss = (self._actor_stats / self._n_actor_stats).tolist()
-            self.logger.record("train/actor_loss", actor_loss)
-            if self.ent_coef_optimizer is not None:
-                self.logger.record("train/ent_coef_loss", ent_coef_loss)
+        self._stats.record(self.logger, tuned=self.ent_coef_optimizer is not None)
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/skipped_updates", self.skipped_updates)
         if reset:
-            self._reset_stats()
+            self._stats.reset()
 
     def dump_logs(self) -> None:
         """Write the training statistics (means since the last dump), then SB3's rollout statistics."""
@@ -504,36 +398,12 @@ class CrossQ(OffPolicyAlgorithm):
         :param progress_bar: Display a progress bar (needs tqdm and rich)
         :return: The trained model
         """
-        if self.use_compile == "auto" and not self.engine.compiled and not self.engine.broken and not self.use_sde:
-            random_steps = max(self.learning_starts - (0 if reset_num_timesteps else self.num_timesteps), 0)
-            if self._planned_updates(total_timesteps - random_steps) >= COMPILE_AUTO_MIN_UPDATES:
-                if self.verbose >= 1:
-                    print("CrossQ: compiling the updates with torch.compile (use_compile='auto'; about 20 s the first "
-                          "time on a 2-core CPU, a few seconds from torch's cache after; use_compile=False to skip)")
-                self.engine.configure(compile_now=True)
+        if self.use_compile == "auto":
+            self.engine.compile_if_worth(total_timesteps, reset_num_timesteps)
         callback = with_config_callbacks(callback, getattr(self, "config_callback", None))
-        return super().learn(
-            total_timesteps=total_timesteps,
-            callback=callback,
-            log_interval=log_interval,
-            tb_log_name=tb_log_name,
-            reset_num_timesteps=reset_num_timesteps,
-            progress_bar=progress_bar,
-        )
-
-    def _planned_updates(self, learning_steps: int) -> float:
-        """About how many updates ``learning_steps`` env steps (over all envs) after the random phase will bring
-        (with ``train_freq`` in episodes, unknown unless ``gradient_steps=-1``: counted as none).
-
-        :param learning_steps: Env steps of the learning phase
-        :return: The number of updates
-        """
-        if self.gradient_steps < 0:
-            return float(max(learning_steps, 0))
-        if self.train_freq.unit != TrainFrequencyUnit.STEP:
-            return 0.0
-        collected = (self.n_envs or 1) * self.train_freq.frequency  # env steps per collection
-        return max(learning_steps, 0) / collected * self.gradient_steps
+        return super().learn(total_timesteps=total_timesteps, callback=callback, log_interval=log_interval,
+                             tb_log_name=tb_log_name, reset_num_timesteps=reset_num_timesteps,
+                             progress_bar=progress_bar)
 
     def load_replay_buffer(self, path: Any, truncate_last_traj: bool = True) -> None:
         """SB3's ``load_replay_buffer``; a buffer saved as another of this package's buffer classes (an older
@@ -547,7 +417,7 @@ class CrossQ(OffPolicyAlgorithm):
 
     # ------------------------------------------------------------------------------------------------ saving
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "actor", "critic", "_critic_stats", "_actor_stats", "engine",
+        return [*super()._excluded_save_params(), "actor", "critic", "_stats", "engine",
                 "_guard", "_onednn"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:

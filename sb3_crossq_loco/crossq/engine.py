@@ -20,6 +20,7 @@ import warnings
 from typing import TYPE_CHECKING, Any
 
 import torch as th
+from stable_baselines3.common.type_aliases import TrainFrequencyUnit
 from torch import nn
 
 from sb3_crossq_loco.crossq.buffers import TensorReplayBuffer
@@ -37,7 +38,11 @@ from sb3_crossq_loco.crossq.policies import Actor, CrossQCritic
 if TYPE_CHECKING:
     from sb3_crossq_loco.crossq.crossq import CrossQ
 
-__all__ = ["UpdateEngine", "fused_critic_pass", "optimizer_step", "zero_grad"]
+__all__ = ["COMPILE_AUTO_MIN_UPDATES", "UpdateEngine", "fused_critic_pass", "optimizer_step", "planned_updates",
+           "zero_grad"]
+
+COMPILE_AUTO_MIN_UPDATES = 10_000
+"""With ``use_compile="auto"``, a :meth:`CrossQ.learn` call that will do at least this many updates compiles them."""
 
 
 class UpdateEngine:
@@ -94,6 +99,23 @@ class UpdateEngine:
         else:
             self.actor_loss_fn = th.compile(_own_copy(model._actor_loss), dynamic=False)
         self.compiled = True
+
+    def compile_if_worth(self, total_timesteps: int, reset_num_timesteps: bool) -> None:
+        """``use_compile="auto"`` at a :meth:`CrossQ.learn` call: compile if the call will bring at least
+        :data:`COMPILE_AUTO_MIN_UPDATES` updates after the random phase (a 4 to 20 s compile pays from there).
+
+        :param total_timesteps: the call's env steps
+        :param reset_num_timesteps: the call counts from 0 (its random phase is ``learning_starts`` steps again)
+        """
+        model = self.model
+        if self.compiled or self.broken or model.use_sde:
+            return
+        random_steps = max(model.learning_starts - (0 if reset_num_timesteps else model.num_timesteps), 0)
+        if planned_updates(model, total_timesteps - random_steps) >= COMPILE_AUTO_MIN_UPDATES:
+            if model.verbose >= 1:
+                print("CrossQ: compiling the updates with torch.compile (use_compile='auto'; about 20 s the first "
+                      "time on a 2-core CPU, a few seconds from torch's cache after; use_compile=False to skip)")
+            self.configure(compile_now=True)
 
     def precompile(self, batch_size: int) -> float:
         """Compile the updates now, before the first one, on copies of the networks and a made-up batch: the
@@ -281,6 +303,22 @@ def fused_critic_pass(
         return td_target(next_q, next_log_prob, rewards, not_dones, discounts, ent_coef)
 
     return critic_loss_and_grad(critic, x, actions.shape[0], target)
+
+
+def planned_updates(model: "CrossQ", learning_steps: int) -> float:
+    """About how many updates ``learning_steps`` env steps (over all envs) after the random phase bring (with
+    ``train_freq`` in episodes, unknown unless ``gradient_steps=-1``: counted as none).
+
+    :param model: the model (its ``train_freq``, ``gradient_steps`` and number of envs)
+    :param learning_steps: env steps of the learning phase
+    :return: the number of updates
+    """
+    if model.gradient_steps < 0:
+        return float(max(learning_steps, 0))
+    if model.train_freq.unit != TrainFrequencyUnit.STEP:  # type: ignore[union-attr]
+        return 0.0
+    collected = (model.n_envs or 1) * model.train_freq.frequency  # type: ignore[union-attr]
+    return max(learning_steps, 0) / collected * model.gradient_steps
 
 
 def zero_grad(net: nn.Module) -> None:

@@ -18,11 +18,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping
+from typing import Any
 
 import torch as th
 from torch import nn
 
-__all__ = ["SNAPSHOT_EVERY", "UpdateGuard", "non_finite_tensors"]
+from sb3_crossq_loco.crossq.engine import optimizer_step
+
+__all__ = ["SNAPSHOT_EVERY", "FiniteUpdates", "UpdateGuard", "non_finite_tensors"]
 
 #: Updates between two checked snapshots of the running statistics.
 SNAPSHOT_EVERY = 64
@@ -121,3 +124,63 @@ def non_finite_tensors(tensors: Mapping[str, object]) -> list[str]:
         elif isinstance(value, th.Tensor) and value.is_floating_point() and not bool(th.isfinite(value).all()):
             found.append(name)
     return found
+
+
+class FiniteUpdates:
+    """What an SB3 model with an :class:`UpdateGuard` (``self._guard``) gets: each optimiser step taken only when it
+    is finite, the refused ones counted (``_skipped_updates``, saved with the model), a check of the model's tensors
+    before it is saved over a good one, and the guard's snapshot renewed when parameters are loaded. A mixin, before
+    the SB3 base class.
+    """
+
+    _guard: UpdateGuard
+    _skipped_updates: int
+    policy: nn.Module
+    log_ent_coef: th.Tensor | None
+
+    @property
+    def skipped_updates(self) -> int:
+        """Optimiser steps refused so far because their loss or gradient was not finite (each of the critic's and
+        the actor's steps counts; the weights kept their last finite values). Logged as ``train/skipped_updates``.
+        """
+        return self._skipped_updates
+
+    def _step_if_finite(self, name: str, optimizer: th.optim.Optimizer, losses: tuple[Any, ...],
+                        net: nn.Module) -> bool:
+        """Take an optimiser step only if its losses and ``net``'s gradients are finite; else count it refused (and
+        the guard puts the network's running statistics back).
+
+        :return: whether the step was taken
+        """
+        if not self._guard.accept(name, losses, net):
+            self._skipped_updates += 1
+            return False
+        optimizer_step(optimizer)
+        return True
+
+    def non_finite_parameters(self) -> list[str]:
+        """The model's tensors that hold a NaN or an infinity: the policy's parameters and running statistics, and
+        the entropy coefficient. A model with any must not be saved over a good one (an on-robot session refuses to
+        checkpoint it).
+
+        :return: their names (empty for a sound model)
+        """
+        found = non_finite_tensors(self.policy.state_dict())
+        log_ent_coef = getattr(self, "log_ent_coef", None)
+        if log_ent_coef is not None and not bool(th.isfinite(log_ent_coef).all()):
+            found.append("log_ent_coef")
+        return found
+
+    def set_parameters(self, load_path_or_dict: Any, exact_match: bool = True, device: th.device | str = "auto"
+                       ) -> None:
+        """SB3's ``set_parameters`` (what ``load`` and fine-tuning call), then the update guard's snapshot of the
+        running statistics is taken anew: a refused update must put back the loaded ones, not the initial ones.
+
+        :param load_path_or_dict: a saved model's path, or the parameters (``get_parameters()``)
+        :param exact_match: every parameter of the model must be given
+        :param device: where to load them
+        """
+        super().set_parameters(load_path_or_dict, exact_match=exact_match, device=device)  # type: ignore[misc]
+        guard = self.__dict__.get("_guard")
+        if guard is not None:
+            guard.snapshot()

@@ -15,12 +15,13 @@ import contextlib
 import functools
 import platform
 import threading
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import torch as th
 
-__all__ = ["cpu_fields", "cpu_vendor", "onednn_is_float32", "onednn_matmuls", "relative_error", "resolve_use_onednn"]
+__all__ = ["cpu_fields", "cpu_vendor", "largest_product", "onednn_is_float32", "onednn_matmuls", "relative_error",
+           "resolve_use_onednn"]
 
 #: ``"auto"`` takes the route for updates whose largest product has at least this many multiply-adds: oneDNN
 #: spends about 15 us more than MKL on each call, which pays from about a (2, 128, 128, 128) batched product on
@@ -87,6 +88,16 @@ def onednn_is_float32() -> bool:
 def relative_error(got: th.Tensor, want: th.Tensor) -> float:
     """:return: the largest error of ``got`` relative to the largest entry of ``want`` (its exact value)."""
     return float((got.double() - want.double()).abs().max() / want.double().abs().max())
+
+
+def largest_product(linears: Iterable[th.nn.Module], rows: int) -> int:
+    """Multiply-adds of the largest matrix product of one network over ``rows`` rows.
+
+    :param linears: the network's linear layers (their last two weight dimensions are the product's)
+    :param rows: the rows of the pass (the critic's: ``2 * batch_size``, the current and the next pairs)
+    :return: the largest product's multiply-adds (0 without layers)
+    """
+    return max((rows * linear.weight.shape[-2] * linear.weight.shape[-1] for linear in linears), default=0)
 
 
 def resolve_use_onednn(setting: bool | str, device: th.device, largest_product: int) -> bool:

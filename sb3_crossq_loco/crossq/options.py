@@ -10,12 +10,14 @@ import warnings
 from typing import TYPE_CHECKING, Any
 
 from sb3_crossq_loco.crossq.buffers import AugmentedReplayBuffer, TensorReplayBuffer, keyword_default
+from sb3_crossq_loco.crossq.layers import NORMS
 from sb3_crossq_loco.crossq.mirror import env_attribute, mirror_arrays
 
 if TYPE_CHECKING:
     from sb3_crossq_loco.crossq.crossq import CrossQ
 
-__all__ = ["adopt_legacy_options", "adopt_replay_buffer", "legacy_options", "read_env_figures"]
+__all__ = ["adopt_legacy_options", "adopt_replay_buffer", "check_keywords", "initial_ent_coef", "legacy_options",
+           "read_env_figures"]
 
 REPLACEMENTS = {
     "mirror_augmentation": "replay_buffer_class=MirrorReplayBuffer",
@@ -24,6 +26,43 @@ REPLACEMENTS = {
                           "replay_buffer_kwargs=dict(command_relabeling=p)",
 }
 """Each deprecated CrossQ keyword and what replaces it."""
+
+
+def check_keywords(policy_kwargs: dict[str, Any] | None, batch_size: int, policy_delay: int,
+                   use_compile: bool | str) -> None:
+    """Refuse CrossQ keywords that cannot work, with an error that names them (before anything is built).
+
+    :param policy_kwargs: the policy's keywords (its ``norm`` and ``batch_norm``)
+    :param batch_size: the batch size (at least 2 with normalisation layers: they take batch statistics)
+    :param policy_delay: critic updates per actor update (at least 1)
+    :param use_compile: ``True``, ``False`` or ``"auto"``
+    """
+    kwargs = policy_kwargs or {}
+    norm = kwargs.get("norm", "batch_renorm")
+    if norm not in NORMS:
+        raise ValueError(f"Unknown norm {norm!r} in policy_kwargs: expected one of {NORMS}")
+    if kwargs.get("batch_norm", True) and batch_size < 2:
+        raise ValueError(f"batch_size must be >= 2 with batch normalisation (batch statistics), got {batch_size}")
+    if batch_size < 1:
+        raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+    if policy_delay < 1:
+        raise ValueError(f"policy_delay must be >= 1, got {policy_delay}")
+    if use_compile not in (True, False, "auto"):
+        raise ValueError(f"use_compile must be True, False or 'auto', got {use_compile!r}")
+
+
+def initial_ent_coef(ent_coef: str) -> float:
+    """The starting value of a learnt entropy coefficient: ``"auto"`` is 1.0, ``"auto_0.1"`` 0.1.
+
+    :param ent_coef: the keyword's value (starting with ``"auto"``)
+    :return: the initial coefficient
+    """
+    if "_" not in ent_coef:
+        return 1.0
+    value = float(ent_coef.split("_")[1])
+    if value <= 0.0:
+        raise ValueError(f"The initial value of ent_coef must be > 0, got {value}")
+    return value
 
 
 def legacy_options(mirror_augmentation: bool | None, symmetric_actor: bool | None,
