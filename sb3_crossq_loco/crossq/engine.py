@@ -38,11 +38,16 @@ from sb3_crossq_loco.crossq.policies import Actor, CrossQCritic
 if TYPE_CHECKING:
     from sb3_crossq_loco.crossq.crossq import CrossQ
 
-__all__ = ["COMPILE_AUTO_MIN_UPDATES", "UpdateEngine", "fused_critic_pass", "optimizer_step", "planned_updates",
-           "zero_grad"]
+__all__ = ["COMPILE_AUTO_MIN_UPDATES", "FUSED_COMPILE_OPTIONS", "UpdateEngine", "fused_critic_pass", "optimizer_step",
+           "planned_updates", "zero_grad"]
 
 COMPILE_AUTO_MIN_UPDATES = 10_000
 """With ``use_compile="auto"``, a :meth:`CrossQ.learn` call that will do at least this many updates compiles them."""
+
+FUSED_COMPILE_OPTIONS = {"cpp_wrapper": True}
+"""Inductor's options for the hand-written updates on a CPU. The compiled code's wrapper (which checks the inputs,
+allocates the buffers and calls the kernels and the matrix products) is C++ instead of Python: at the paper's sizes
+each update's two calls take about 0.25 ms less, for about 2 s more to load the compiled code from torch's cache."""
 
 
 class UpdateEngine:
@@ -85,17 +90,18 @@ class UpdateEngine:
         if not compile_now or self.broken or model.use_sde:
             return
         own = _own_copy if self.own_code else (lambda fn: fn)
+        options = FUSED_COMPILE_OPTIONS if th.device(model.device).type == "cpu" else None
         if self.fused_critic:
             # fullgraph: a graph break or dynamo's recompile limit raises (and falls back to eager with a warning)
             # instead of running parts eagerly without a word
-            self.fused_critic_fn = th.compile(own(fused_critic_pass), dynamic=False, fullgraph=True)
+            self.fused_critic_fn = th.compile(own(fused_critic_pass), dynamic=False, fullgraph=True, options=options)
         else:
             # The autograd losses are methods: dynamo guards on the model, so each model compiles them anew, and
             # without fullgraph the recompile limit would run later models eagerly without a word. Each model
             # compiles copies of its own, whose caches start empty (a subclass's graph breaks stay allowed).
             self.critic_loss_fn = th.compile(_own_copy(model._critic_loss), dynamic=False)
         if self.fused_actor:
-            self.fused_actor_fn = th.compile(own(actor_loss_and_grad), dynamic=False, fullgraph=True)
+            self.fused_actor_fn = th.compile(own(actor_loss_and_grad), dynamic=False, fullgraph=True, options=options)
         else:
             self.actor_loss_fn = th.compile(_own_copy(model._actor_loss), dynamic=False)
         self.compiled = True
