@@ -59,16 +59,21 @@ __all__ = ["actor_loss_and_grad", "critic_loss_and_grad", "supports_fused_actor"
 
 
 def _row_times(v: th.Tensor, w: th.Tensor) -> th.Tensor:
-    """``v @ w`` for a row ``v`` ``(n, 1, k)`` and ``w`` ``(n, k, d)``, as a product and a sum: the compiler fuses
-    them into the pass that reads ``w`` anyway, where a matrix product with one row is a library call of its own.
+    """``v @ w`` for a row ``v`` ``(n, 1, k)`` and ``w`` ``(n, k, d)``. Compiled, as a product and a sum, which the
+    compiler fuses into the pass that reads ``w`` anyway (a matrix product with one row is a library call of its own);
+    eager, as the matrix product (the product and the sum would each be a pass of their own).
     """
-    return (v.transpose(1, 2) * w).sum(dim=1, keepdim=True)
+    if th.compiler.is_compiling():
+        return (v.transpose(1, 2) * w).sum(dim=1, keepdim=True)
+    return th.bmm(v, w)
 
 
 def _times_column(h: th.Tensor, w: th.Tensor) -> th.Tensor:
     """``h @ w`` for ``h`` ``(n, m, k)`` and a column ``w`` ``(n, k, 1)`` (the output layer), as :func:`_row_times`.
     """
-    return (h * w.transpose(1, 2)).sum(dim=-1, keepdim=True)
+    if th.compiler.is_compiling():
+        return (h * w.transpose(1, 2)).sum(dim=-1, keepdim=True)
+    return th.bmm(h, w)
 
 
 def supports_fused_critic(critic: CrossQCritic) -> bool:
@@ -172,17 +177,21 @@ def critic_loss_and_grad(
         weight = linear.weight
         h = layer.h if layer.h.shape[0] == linear.n else layer.h.expand(linear.n, -1, -1)
         # Linear layer: dW = y^T g = a^T * (h^T g) + c^T (sum_m g), dbias = sum_m g
-        if grad.shape[-1] == 1:  # the output layer: P = h^T g is a column
+        compiling = th.compiler.is_compiling()  # one-row products as broadcasts (see _row_times)
+        if grad.shape[-1] == 1 and compiling:  # the output layer: P = h^T g is a column
             prod = (h * grad).sum(dim=1, keepdim=True).transpose(1, 2)
         else:
             prod = th.bmm(h.transpose(1, 2), grad)  # P = h^T g, (n, d_in, d_out)
         grad_sum = grad.sum(dim=-2, keepdim=True)  # (n, 1, d_out)
         assert weight.grad is not None and linear.bias.grad is not None
-        # the outer product c^T (sum_m g) as a broadcast, in the same pass as a^T * P
-        weight.grad.copy_(prod * layer.a.transpose(1, 2) + layer.c.transpose(1, 2) * grad_sum)
+        if compiling:  # the outer product c^T (sum_m g) as a broadcast, in the same pass as a^T * P
+            weight.grad.copy_(prod * layer.a.transpose(1, 2) + layer.c.transpose(1, 2) * grad_sum)
+        else:
+            th.mul(prod, layer.a.transpose(1, 2), out=weight.grad)
+            weight.grad.baddbmm_(layer.c.transpose(1, 2), grad_sum)
         linear.bias.grad.copy_(grad_sum)
         # Normalisation: with g_y = g W^T, sum_m g_y = (sum_m g) W^T and sum_m g_y h = rowsum(W * P)
-        dbias = (grad_sum * weight).sum(dim=-1).unsqueeze(1)  # (n, 1, d_in), in the pass of rowsum(W * P)
+        dbias = _row_times(grad_sum, weight.transpose(1, 2))  # (n, 1, d_in); compiled, in the pass of rowsum(W * P)
         s_gh = (weight * prod).sum(dim=-1).unsqueeze(1)  # (n, 1, d_in)
         s_gxc = s_gh - layer.mean * dbias  # sum_m g_y (h - mean)
         dscale = batch_scale_grad(s_gxc, dbias, layer.inv, layer.renorm)
