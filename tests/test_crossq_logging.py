@@ -75,3 +75,26 @@ def test_an_eval_callbacks_dumps_carry_the_losses(tmp_path):
     for row in eval_rows:
         for key in TRAIN_KEYS:
             assert row.get(key) and np.isfinite(float(row[key])), (key, row)
+
+
+def test_train_stats_are_the_means_since_the_last_reset():
+    """``TrainStats``: each mean is over the steps added since the last reset; a pair with no step is not written,
+    and the temperature's loss only when the coefficient is tuned."""
+    from sb3_crossq_loco.crossq.logs import TrainStats
+
+    stats, logger = TrainStats(), Logger(folder=None, output_formats=[])
+    stats.add_critic(th.tensor(1.0), th.tensor([0.5]))
+    stats.add_critic(th.tensor(3.0), th.tensor([0.25]))
+    stats.record(logger, tuned=True)
+    assert logger.name_to_value["train/critic_loss"] == pytest.approx(2.0)
+    assert logger.name_to_value["train/ent_coef"] == pytest.approx(0.375)
+    assert "train/actor_loss" not in logger.name_to_value and "train/ent_coef_loss" not in logger.name_to_value
+    stats.reset()
+    stats.add_critic(th.tensor(5.0), th.tensor([0.1]))
+    stats.add_actor(th.tensor(-2.0), th.tensor(0.4))
+    stats.record(logger, tuned=False)
+    assert logger.name_to_value["train/critic_loss"] == pytest.approx(5.0)
+    assert logger.name_to_value["train/actor_loss"] == pytest.approx(-2.0)
+    assert "train/ent_coef_loss" not in logger.name_to_value
+    stats.record(logger, tuned=True)
+    assert logger.name_to_value["train/ent_coef_loss"] == pytest.approx(0.4)

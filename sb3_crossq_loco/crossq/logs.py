@@ -18,7 +18,8 @@ class TrainStats:
 
     def reset(self) -> None:
         """Start new sums (after a dump)."""
-        self.__init__()  # type: ignore[misc]
+        self.critic = self.actor = None
+        self.n_critic = self.n_actor = 0
 
     def add_critic(self, critic_loss: th.Tensor, ent_coef: th.Tensor) -> None:
         """Add a critic step's loss and the entropy coefficient it used."""
