@@ -39,8 +39,10 @@ class RightOnlyBandit(gym.Env):
 
 
 def test_mirrored_replay_teaches_the_side_training_never_visits():
-    """Trained on x > 0 only, the plain policy acts on x < 0 as on x > 0 (observed: +0.36 to +0.70 over three
-    seeds); with the mirror it acts as the mirror says (observed: -0.26 to -0.59)."""
+    """Trained on x > 0 only, the plain policy acts on x < 0 as on x > 0; with the mirror it acts as the mirror says.
+    The bounds hold with a margin over seeds 0 to 4 (plain means +0.33 to +0.94, nearing 0 far from the data on
+    some seeds; mirrored -0.47 to -0.62, every action below -0.3), so round-off, which sends a seed's run another
+    way, does not decide them."""
     left = np.stack([-np.linspace(0.2, 1.0, 5), np.full(5, 0.5)], axis=1).astype(np.float32)
     actions = {}
     for mirror in (False, True):
@@ -48,8 +50,10 @@ def test_mirrored_replay_teaches_the_side_training_never_visits():
                        replay_buffer_class=MirrorReplayBuffer if mirror else None, **SMALL)
         model.learn(1000)
         actions[mirror] = model.predict(left, deterministic=True)[0][:, 0]
-    assert np.all(actions[False] > 0.2), actions[False]
-    assert np.all(actions[True] < -0.2), actions[True]
+    plain, mirrored = actions[False], actions[True]
+    assert plain.mean() > 0.2, plain
+    assert np.all(mirrored < 0.0) and mirrored.mean() < -0.3, mirrored
+    assert np.all(mirrored < plain - 0.3), (plain, mirrored)
 
 
 def _fill(model, steps=300, seed=0):

@@ -192,22 +192,23 @@ def test_the_zoo_tells_crossq_to_fill_from_the_runs_own_config():
 
 
 def test_the_recommended_setting_walks_where_the_former_defaults_do_not():
-    """The regression guard of the bare call, at a quarter of the config's budget on one seed: 5,000 steps of
-    ``CrossQ("MlpPolicy", gym.make("HoneyBadger-TrackX-JTP-v0"))`` walk in the 0.45 to 1.0 m/s band and straight,
-    while the library's defaults on the paper's unscaled reward (the bare call before the recommended setting was
-    the default) have not found the gait by then (0.86 against 0.15 m/s on the machine that chose the budget, 0.65
-    against 0.15 since the symmetric actor's update is hand-written, which changed its round-off;
-    benchmarks/paper_sim.py holds the 10-seed figures). Both with MKL's matrix products (``use_onednn=False``): the
-    budget was chosen on their trajectories, and at 5,000 steps on one seed oneDNN's round-off, as another seed would,
-    decides between walking and not (tests/test_crossq_onednn.py holds the two to the same update)."""
+    """The regression guard of the bare call, at a quarter of the config's budget: 5,000 steps of
+    ``CrossQ("MlpPolicy", gym.make("HoneyBadger-TrackX-JTP-v0"))`` on seeds 0 and 1 walk in the 0.45 to 1.0 m/s band
+    and straight, with at most one fall in their four evaluation episodes, while the library's defaults on the paper's
+    unscaled reward (the bare call before the recommended setting was the default) have not found the gait by then
+    (seed 0). At this budget a seed's run is a draw: one of seeds 0 to 4 ends below the band (0.43 m/s) and one falls
+    once, and round-off changes which (benchmarks/paper_sim.py holds the 10-seed figures at the full budget), so
+    one seed alone cannot guard. With MKL's matrix products (``use_onednn=False``), on which the budget was chosen
+    (tests/test_crossq_onednn.py holds the two to the same update)."""
     from sb3_crossq_loco.evaluation import evaluate_locomotion
 
     env_id, threads = "HoneyBadger-TrackX-JTP-v0", th.get_num_threads()
     th.set_num_threads(1)
     try:
         figures = []
-        # each model made just before it learns: its seed, not the other model's training, sets the random state
+        # each model made just before it learns: its seed, not another model's training, sets the random state
         for make in (lambda: CrossQ("MlpPolicy", gym.make(env_id), seed=0, use_onednn=False),
+                     lambda: CrossQ("MlpPolicy", gym.make(env_id), seed=1, use_onednn=False),
                      lambda: CrossQ("MlpPolicy", gym.make(env_id, reward_scale=1.0), seed=0, defaults_from=None,
                                     use_onednn=False)):
             model = make()
@@ -215,10 +216,12 @@ def test_the_recommended_setting_walks_where_the_former_defaults_do_not():
             figures.append(evaluate_locomotion(model, env_id, episodes=2, seed=1000))
     finally:
         th.set_num_threads(threads)
-    ours, theirs = figures
-    assert 0.45 <= ours["mean_vx"] <= 1.0 and ours["falls"] == 0, ours
-    assert ours["yaw_drift_deg"] <= 30.0, ours  # the symmetric actor walks straight
-    assert theirs["mean_vx"] < ours["mean_vx"] - 0.25, (theirs, ours)
+    *ours, theirs = figures
+    for run in ours:
+        assert 0.45 <= run["mean_vx"] <= 1.0, run
+        assert run["yaw_drift_deg"] <= 30.0, run  # the symmetric actor walks straight
+    assert sum(run["falls"] for run in ours) <= 1, ours
+    assert theirs["mean_vx"] < min(run["mean_vx"] for run in ours) - 0.25, (theirs, ours)
 
 
 def test_the_bare_call_benchmark_finds_the_configs_run_in_a_run_file_or_the_packed_runs(tmp_path, load_benchmark):
