@@ -483,3 +483,21 @@ def test_the_live_console_shows_what_the_operator_needs():
                      "2 (0.16%)", "25.0 ms", "UTD 0.980", "step 1,000", "Ctrl-C"):
         assert expected in text, expected
     assert "step=1234/20000" in status_line(figures) and "falls=5" in status_line(figures)
+
+
+def test_the_learner_compiles_with_the_wrapper_that_hands_the_gil_over(monkeypatch):
+    """The compiled updates' C++ wrapper holds the GIL through a whole update, which would keep the control loop
+    (in the same process) waiting for it past the session's switch interval. A model compiles its hand-written
+    updates with it; the on-robot learner rebuilds them with Python's wrapper, and its precompile's twin too."""
+    from sb3_crossq_loco.crossq.engine import FUSED_COMPILE_OPTIONS
+    from sb3_crossq_loco.onrobot.learner import Learner
+
+    options = []
+    monkeypatch.setattr(th, "compile", lambda fn, **kwargs: options.append(kwargs.get("options")) or fn)
+    model = CrossQ("MlpPolicy", gym.make(ENV_ID), use_compile=True, **SMALL)
+    assert model.engine.compiled and model.engine.cpp_wrapper
+    assert options == [FUSED_COMPILE_OPTIONS, FUSED_COMPILE_OPTIONS]  # the critic's update and the actor's
+    options.clear()
+    Learner(model, ActingActor(model.actor, seed=0), utd=1.0, learning_starts=100, batch_size=32)
+    assert model.engine.compiled and not model.engine.cpp_wrapper
+    assert options == [None, None]

@@ -45,9 +45,11 @@ COMPILE_AUTO_MIN_UPDATES = 10_000
 """With ``use_compile="auto"``, a :meth:`CrossQ.learn` call that will do at least this many updates compiles them."""
 
 FUSED_COMPILE_OPTIONS = {"cpp_wrapper": True}
-"""Inductor's options for the hand-written updates on a CPU. The compiled code's wrapper (which checks the inputs,
-allocates the buffers and calls the kernels and the matrix products) is C++ instead of Python: at the paper's sizes
-each update's two calls take about 0.25 ms less, for about 2 s more to load the compiled code from torch's cache."""
+"""Inductor's options for the hand-written updates on a CPU (``UpdateEngine.cpp_wrapper``). The compiled code's
+wrapper (which checks the inputs, allocates the buffers and calls the kernels and the matrix products) is C++
+instead of Python: at the paper's sizes each update's two calls take about 0.25 ms less, for about 2 s more to load
+the compiled code from torch's cache. It holds the GIL for the whole call, where Python's releases it in each matrix
+product."""
 
 
 class UpdateEngine:
@@ -69,6 +71,9 @@ class UpdateEngine:
         self.broken = False
         #: compile copies of the update functions that no other model shares (after dynamo's recompile limit)
         self.own_code = False
+        #: compile the hand-written updates with a C++ wrapper (:data:`FUSED_COMPILE_OPTIONS`); it holds the GIL
+        #: through a whole update, so a learner beside a control loop in the same process turns it off
+        self.cpp_wrapper = True
         self._gamma: tuple[float, th.Tensor] | None = None
         self.configure(compile_now=False)
 
@@ -90,7 +95,7 @@ class UpdateEngine:
         if not compile_now or self.broken or model.use_sde:
             return
         own = _own_copy if self.own_code else (lambda fn: fn)
-        options = FUSED_COMPILE_OPTIONS if th.device(model.device).type == "cpu" else None
+        options = FUSED_COMPILE_OPTIONS if self.cpp_wrapper and th.device(model.device).type == "cpu" else None
         if self.fused_critic:
             # fullgraph: a graph break or dynamo's recompile limit raises (and falls back to eager with a warning)
             # instead of running parts eagerly without a word
@@ -154,7 +159,7 @@ class UpdateEngine:
         twin.replay_buffer = copy.copy(buffer)
         engine = UpdateEngine(twin, self.use_fused_critic, self.use_fused_actor, self.custom_critic_loss,
                               self.custom_actor_loss)
-        engine.own_code = self.own_code
+        engine.own_code, engine.cpp_wrapper = self.own_code, self.cpp_wrapper
         engine.configure(compile_now=True)
         # made-up figures from a generator of its own: the global one is the control loop's too
         generator = th.Generator(device=model.device).manual_seed(0)

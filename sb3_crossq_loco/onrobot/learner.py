@@ -253,6 +253,14 @@ class Learner(threading.Thread):
         self.error: BaseException | None = None
         self.update_time = 0.0  # s spent in updates
         self.precompile = bool(precompile)
+        # The compiled updates' C++ wrapper holds the GIL through a whole update (milliseconds); the control loop runs
+        # in this process and must get the GIL within the session's switch interval, so this learner keeps Python's
+        # wrapper, which releases it in every matrix product
+        engine = model.engine
+        if engine.cpp_wrapper:
+            engine.cpp_wrapper = False
+            if engine.compiled:
+                engine.configure(compile_now=True)
         self.compile_seconds = 0.0  # s spent compiling before the first update
         self._updates_at_start = int(model._n_updates)
 
