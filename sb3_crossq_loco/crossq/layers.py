@@ -111,9 +111,12 @@ class BatchRenorm(nn.Module):
 
     def advance(self) -> None:
         """Count one training-mode call (done by :meth:`forward` itself except inside ``torch.compile``)."""
-        self._steps += 1
-        # A plain bool attribute: torch.compile guards on it (one recompilation when renormalisation starts)
-        self._renorm_active = self.renorm and self._steps > self.warmup_steps
+        # Plain int and bool attributes, written to the instance's dict: nn.Module.__setattr__ would look for a
+        # parameter, buffer or submodule of the name first, at every update. torch.compile guards on the bool (one
+        # recompilation when renormalisation starts).
+        state = self.__dict__
+        state["_steps"] = steps = state["_steps"] + 1
+        state["_renorm_active"] = self.renorm and steps > self.warmup_steps
 
     def _forward_autograd(self, x: th.Tensor, scale: th.Tensor, bias: th.Tensor, renorm_active: bool) -> th.Tensor:
         m = x.shape[-2]
