@@ -19,7 +19,9 @@ Without ``--paper`` (the timing): one session of ``--steps`` (1,000) with ``--le
 (``--target twin``) or the simulator paced at 40 Hz (``--target sim``), its figures printed as JSON. With
 ``--compile on`` the learner compiles its updates during the warm-up; after the session, the same model's compiled
 ``train(1)`` is timed on the learner's one thread (median of 5 blocks of 50 updates) as the baseline of the session's
-``update_seconds_mean`` (the goal: at most 1.2x).
+``update_seconds_mean`` (the goal: at most 1.2x, ``session_over_compiled``), back to back and then at the session's
+pace, one update per control tick with the thread asleep in between (``session_over_paced``: what the control loop
+beside the learner costs it, apart from what the duty cycle itself costs an update).
 
     python benchmarks/onrobot_session.py --paper [--seeds 0 1 2] [--sessions TrackX-CPG TrackX-JTP TrackXY-CPG]
     python benchmarks/onrobot_session.py [--target twin|sim] [--steps 1000] [--learning-starts 200] [--compile on]
@@ -239,8 +241,17 @@ def plot(out: Path) -> Path | None:
     return path
 
 
-def _compiled_update_seconds(model: Any, blocks: int = 5, updates: int = 50) -> float:
-    """The median seconds per update of ``model.train(1)`` on one thread, as the on-robot learner runs it."""
+def _compiled_update_seconds(model: Any, blocks: int = 5, updates: int = 50, period: float | None = None) -> float:
+    """The median seconds per update of ``model.train(1)`` on one thread, as the on-robot learner runs it.
+
+    :param model: the session's model (compiled)
+    :param blocks: blocks of ``updates`` updates; the median block counts
+    :param updates: updates per block
+    :param period: ``None``: the updates back to back; else one update per ``period`` seconds, the thread asleep
+        in between, as the learner keeps pace with the control loop (nothing else runs in the process). An update
+        that starts after a sleep finds its weights and code evicted from the caches by whatever ran meanwhile.
+    :return: seconds per update
+    """
     import torch as th
 
     threads = th.get_num_threads()
@@ -249,10 +260,15 @@ def _compiled_update_seconds(model: Any, blocks: int = 5, updates: int = 50) -> 
         model.train(gradient_steps=updates, batch_size=model.batch_size)  # warm: any graph still to build
         times = []
         for _ in range(blocks):
-            start = time.perf_counter()
+            spent = 0.0
             for _ in range(updates):
+                start = time.perf_counter()
                 model.train(gradient_steps=1, batch_size=model.batch_size)
-            times.append((time.perf_counter() - start) / updates)
+                took = time.perf_counter() - start
+                spent += took
+                if period is not None:
+                    time.sleep(max(period - took, 0.0))
+            times.append(spent / updates)
     finally:
         th.set_num_threads(threads)
     return float(np.median(times))
@@ -284,6 +300,11 @@ def timing(args: argparse.Namespace) -> None:
     if summary.get("compiled"):
         figures["compiled_train_seconds"] = _compiled_update_seconds(session.model)
         figures["session_over_compiled"] = summary["update_seconds_mean"] / figures["compiled_train_seconds"]
+        # the same updates at the session's pace (one per control tick), alone in the process: what a 40 Hz duty
+        # cycle costs an update on this machine, without the control loop beside it
+        period = summary["tick_period"]["p50"] if summary.get("tick_period") else 1 / 40
+        figures["compiled_train_paced_seconds"] = _compiled_update_seconds(session.model, period=period)
+        figures["session_over_paced"] = summary["update_seconds_mean"] / figures["compiled_train_paced_seconds"]
     figures["load_average"] = os.getloadavg()
     print(json.dumps(figures, indent=1))
 
