@@ -76,6 +76,15 @@ def _times_column(h: th.Tensor, w: th.Tensor) -> th.Tensor:
     return th.bmm(h, w)
 
 
+def _plus_times(offset: th.Tensor, h: th.Tensor, w: th.Tensor) -> th.Tensor:
+    """``offset + h @ w`` for ``h`` ``(n, m, k)`` and ``w`` ``(n, k, d)``: one ``baddbmm``, or for the output layer's
+    column (``d == 1``) :func:`_times_column` and the sum.
+    """
+    if w.shape[-1] == 1:
+        return _times_column(h, w) + offset
+    return th.baddbmm(offset, h, w)
+
+
 def supports_fused_critic(critic: CrossQCritic) -> bool:
     """Whether :func:`critic_loss_and_grad` can update ``critic``: normalisation layers, ReLU, flat observations
     (a ``FlattenExtractor``, which has no parameters), flat parameter and gradient buffers.
@@ -158,10 +167,7 @@ def critic_loss_and_grad(
         layer.folded = weight * layer.a.transpose(1, 2)
         offset = linear.bias + _row_times(layer.c, weight)
         inp = h if h.shape[0] == linear.n else h.expand(linear.n, -1, -1)
-        if weight.shape[-1] == 1:
-            h = _times_column(inp, layer.folded) + offset
-        else:
-            h = th.baddbmm(offset, inp, layer.folded)
+        h = _plus_times(offset, inp, layer.folded)
         if i < n_layers - 1:
             h.relu_()
     q = h  # (n, M, 1)
@@ -313,7 +319,7 @@ def actor_loss_and_grad(
         w = linear.weight * a.transpose(1, 2)
         offset = linear.bias + _row_times(norm.bias - norm.ra_mean * a, linear.weight)
         inp = q if q.shape[0] == linear.n else q.expand(linear.n, -1, -1)
-        q = _times_column(inp, w) + offset if w.shape[-1] == 1 else th.baddbmm(offset, inp, w)
+        q = _plus_times(offset, inp, w)
         folded.append(w)
         if i < n_layers - 1:
             q.relu_()
