@@ -38,6 +38,17 @@ pytest_plugins = ["pytester", "realtime_plugin"]
 BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
 
 
+@pytest.fixture(autouse=True)
+def _warm_cache_markers_of_the_test(monkeypatch, tmp_path_factory):
+    """Each test's own folder for the markers of a warm compile cache (``engine.warm_marker_folder``): tests that
+    replace ``torch.compile`` by a stand-in must not tell later runs on this machine that torch's cache holds what it
+    never compiled, and no test's rule of ``use_compile="auto"`` may depend on the tests before it."""
+    from sb3_crossq_loco.crossq import engine
+
+    folder = tmp_path_factory.mktemp("warm-markers")
+    monkeypatch.setattr(engine, "warm_marker_folder", lambda: folder)
+
+
 @pytest.fixture(scope="session")
 def load_benchmark():
     """A loader of the scripts in ``benchmarks/``: ``load_benchmark("paper_sim")`` executes

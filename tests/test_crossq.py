@@ -305,6 +305,7 @@ def test_compile_failure_falls_back_to_eager(monkeypatch):
     assert any("falls back to eager" in str(w.message) for w in caught)
     assert not model.engine.compiled and model._n_updates == 20
     assert model.use_compile is True and model.engine.broken  # what is saved: a loaded model tries again
+    assert not model.engine.cache_is_warm()  # nothing compiled: no marker of a warm cache
 
 
 def test_a_failing_compiled_actor_loss_falls_back_to_eager(monkeypatch):
@@ -328,6 +329,7 @@ def test_a_failing_compiled_actor_loss_falls_back_to_eager(monkeypatch):
     assert any("falls back to eager" in str(w.message) for w in caught)
     assert not model.engine.compiled and model._n_updates == 20
     assert model.actor.norm_steps() == [20] * len(model.actor.norms)
+    assert not model.engine.cache_is_warm()  # only the critic's update compiled: the cache is not warm for both
     assert model.critic.norm_steps() == [20] * len(model.critic.norms)
 
 
@@ -340,6 +342,7 @@ def test_auto_compile_only_for_long_learn_runs(monkeypatch):
     compiled = []
     monkeypatch.setattr(th, "compile", lambda fn, **kwargs: compiled.append(fn) or fn)
     monkeypatch.setattr(engine, "COMPILE_AUTO_MIN_UPDATES", 150)
+    monkeypatch.setattr(engine, "COMPILE_AUTO_MIN_UPDATES_WARM", 150)  # the counting here, warm or not
     short = CrossQ("MlpPolicy", "Pendulum-v1", **FAST)  # 100 random steps
     assert short.use_compile == "auto" and not short.engine.compiled
     short.learn(240)  # 140 updates
@@ -360,6 +363,38 @@ def test_auto_compile_only_for_long_learn_runs(monkeypatch):
     assert not never.engine.compiled and len(compiled) == 4
     with pytest.raises(ValueError, match="use_compile"):
         CrossQ("MlpPolicy", "Pendulum-v1", use_compile="yes")
+
+
+def test_auto_compile_sooner_once_the_cache_is_warm(monkeypatch):
+    """Once this machine has compiled (and run) both updates of a model layout, ``use_compile="auto"`` compiles
+    that layout from ``COMPILE_AUTO_MIN_UPDATES_WARM`` updates on, since loading from torch's cache costs a few
+    seconds where a first compile costs tens; another layout still counts as cold."""
+    from sb3_crossq_loco.crossq import engine
+
+    compiled = []
+    monkeypatch.setattr(th, "compile", lambda fn, **kwargs: compiled.append(fn) or fn)
+    monkeypatch.setattr(engine, "COMPILE_AUTO_MIN_UPDATES", 150)
+    monkeypatch.setattr(engine, "COMPILE_AUTO_MIN_UPDATES_WARM", 60)
+    cold = CrossQ("MlpPolicy", "Pendulum-v1", **FAST)  # 100 random steps
+    assert not cold.engine.cache_is_warm()
+    cold.learn(180)  # 80 updates: under the cold threshold
+    assert not cold.engine.compiled and not compiled
+    first = CrossQ("MlpPolicy", "Pendulum-v1", use_compile=True, policy_delay=1, **FAST)
+    first.learn(101)  # one update: the critic's and the actor's compiled functions have both run
+    assert first.engine.compiled and first.engine.cache_is_warm()
+    assert cold.engine.cache_is_warm()  # the same layout
+    again = CrossQ("MlpPolicy", "Pendulum-v1", **FAST)
+    again.learn(180)  # 80 updates: over the warm threshold
+    assert again.engine.compiled and again._n_updates == 80
+    wider = CrossQ("MlpPolicy", "Pendulum-v1", **{**FAST, "policy_kwargs": dict(net_arch=[48, 48])})
+    other_batch = CrossQ("MlpPolicy", "Pendulum-v1", **{**FAST, "batch_size": 16})
+    assert not wider.engine.cache_is_warm() and not other_batch.engine.cache_is_warm()
+    wider.learn(180)
+    assert not wider.engine.compiled
+    # the on-robot learner compiles with Python's wrapper: a warm cache of the C++ wrapper's code is not its own
+    assert first.engine.cache_is_warm(cpp_wrapper=True) and not first.engine.cache_is_warm(cpp_wrapper=False)
+    assert engine.auto_compile_threshold(first.engine) == 60
+    assert engine.auto_compile_threshold(first.engine, cpp_wrapper=False) == 150
 
 
 def test_gsde_runs():

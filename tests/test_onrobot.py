@@ -153,6 +153,25 @@ def test_a_compiled_session_compiles_during_the_warm_up(tmp_path):
     assert run.model.engine.compiled and not run.model.engine.broken
 
 
+def test_an_auto_session_compiles_sooner_once_the_learners_cache_is_warm(tmp_path, monkeypatch):
+    """``use_compile="auto"``: a session owing fewer than ``COMPILE_AUTO_MIN_UPDATES`` updates compiles when
+    torch's cache holds its updates compiled with the learner's wrapper (Python's), as ``learn()`` would; the
+    C++ wrapper's code in the cache is not the learner's."""
+    from sb3_crossq_loco.crossq import engine
+
+    monkeypatch.setattr(engine, "COMPILE_AUTO_MIN_UPDATES", 1000)
+    monkeypatch.setattr(engine, "COMPILE_AUTO_MIN_UPDATES_WARM", 150)
+    run = session(tmp_path)  # 200 updates owed
+    assert not run.compiles
+    model_engine = run.model.engine
+    marker = model_engine._warm_marker(cpp_wrapper=True)
+    marker.parent.mkdir(parents=True, exist_ok=True)
+    marker.touch()
+    assert not run.compiles
+    model_engine._warm_marker(cpp_wrapper=False).touch()
+    assert run.compiles
+
+
 def test_session_checkpoints_and_resumes_with_the_same_buffer_counters_and_model(tmp_path):
     first = session(tmp_path)
     calls = []

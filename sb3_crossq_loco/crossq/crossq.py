@@ -83,7 +83,8 @@ class CrossQ(FiniteUpdates, OffPolicyAlgorithm):
     :param _init_setup_model: Whether or not to build the network at the creation of the instance
     :param n_threads: If given, ``torch.set_num_threads(n_threads)`` at construction (process-wide)
     :param use_compile: Compile the updates: ``"auto"`` from a :meth:`learn` call of ``COMPILE_AUTO_MIN_UPDATES``
-        updates or more, ``True`` always, ``False`` never (without a C++ compiler: a warning, then eager)
+        updates or more (``COMPILE_AUTO_MIN_UPDATES_WARM`` once this machine has compiled a model of the same layout),
+        ``True`` always, ``False`` never (without a C++ compiler: a warning, then eager)
     :param use_fused_critic: Update the critic by hand-written gradients where it allows (``False``: autograd)
     :param use_fused_actor: The same for the actor
     :param use_onednn: Multiply the updates' float32 matrices with oneDNN instead of MKL (:mod:`.onednn`):

@@ -14,9 +14,12 @@ Every path gives the same update to float32 round-off (tests/test_crossq_fused.p
 """
 
 import copy
+import hashlib
+import os
 import time
 import types
 import warnings
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import torch as th
@@ -38,11 +41,18 @@ from sb3_crossq_loco.crossq.policies import Actor, CrossQCritic
 if TYPE_CHECKING:
     from sb3_crossq_loco.crossq.crossq import CrossQ
 
-__all__ = ["COMPILE_AUTO_MIN_UPDATES", "FUSED_COMPILE_OPTIONS", "UpdateEngine", "fused_critic_pass", "optimizer_step",
-           "planned_updates", "zero_grad"]
+__all__ = ["COMPILE_AUTO_MIN_UPDATES", "COMPILE_AUTO_MIN_UPDATES_WARM", "FUSED_COMPILE_OPTIONS", "UpdateEngine",
+           "auto_compile_threshold", "fused_critic_pass", "optimizer_step", "planned_updates", "warm_marker_folder",
+           "zero_grad"]
 
 COMPILE_AUTO_MIN_UPDATES = 10_000
-"""With ``use_compile="auto"``, a :meth:`CrossQ.learn` call that will do at least this many updates compiles them."""
+"""With ``use_compile="auto"``, a :meth:`CrossQ.learn` call that will do at least this many updates compiles them
+(a first compile takes 20 to 50 s on a 2-core CPU)."""
+
+COMPILE_AUTO_MIN_UPDATES_WARM = 5_000
+"""The same, when torch's on-disk cache already holds the compiled updates of a model like this one (this machine
+compiled them before, :meth:`UpdateEngine.cache_is_warm`): loading them takes 4 to 6 s on a 2-core CPU, which 1,800
+to 3,900 compiled updates of the paper's size win back (each 1.0 to 2.6 ms faster than eager)."""
 
 FUSED_COMPILE_OPTIONS = {"cpp_wrapper": True}
 """Inductor's options for the hand-written updates on a CPU (``UpdateEngine.cpp_wrapper``). The compiled code's
@@ -75,6 +85,7 @@ class UpdateEngine:
         #: through a whole update, so a learner beside a control loop in the same process turns it off
         self.cpp_wrapper = True
         self._gamma: tuple[float, th.Tensor] | None = None
+        self._compiled_ok: set[str] = set()  # the compiled functions that have run (the cache holds them now)
         self.configure(compile_now=False)
 
     def configure(self, compile_now: bool) -> None:
@@ -122,11 +133,59 @@ class UpdateEngine:
         if self.compiled or self.broken or model.use_sde:
             return
         random_steps = max(model.learning_starts - (0 if reset_num_timesteps else model.num_timesteps), 0)
-        if planned_updates(model, total_timesteps - random_steps) >= COMPILE_AUTO_MIN_UPDATES:
+        if planned_updates(model, total_timesteps - random_steps) >= auto_compile_threshold(self):
             if model.verbose >= 1:
-                print("CrossQ: compiling the updates with torch.compile (use_compile='auto'; about 20 s the first "
-                      "time on a 2-core CPU, a few seconds from torch's cache after; use_compile=False to skip)")
+                cost = ("torch's cache holds them: a few seconds" if self.cache_is_warm() else
+                        "about 20 s the first time on a 2-core CPU, a few seconds from torch's cache after")
+                print(f"CrossQ: compiling the updates with torch.compile (use_compile='auto'; {cost}; "
+                      "use_compile=False to skip)")
             self.configure(compile_now=True)
+
+    def cache_key(self, cpp_wrapper: bool | None = None) -> str:
+        """What the compiled updates of this model are specialised to, as a short hash: torch's version, the paths
+        (hand-written or autograd, the wrapper), the networks' layout and settings, the batch size and the replay
+        rows' layout. Two models with the same key compile the same code.
+
+        :param cpp_wrapper: the wrapper to compile with (``None``: :attr:`cpp_wrapper`)
+        :return: the key (hex)
+        """
+        model = self.model
+        buffer = model.replay_buffer
+        wrapper = self.cpp_wrapper if cpp_wrapper is None else cpp_wrapper
+        parts = (th.__version__, self.fused_critic, self.fused_actor, self.custom_critic_loss, self.custom_actor_loss,
+                 wrapper, th.device(model.device).type, repr(model.actor), repr(model.critic),
+                 getattr(model.actor, "mirror", None) is not None, model.batch_size, type(buffer).__name__,
+                 getattr(buffer, "_row_dim", None))
+        return hashlib.sha256(repr(parts).encode()).hexdigest()[:32]
+
+    def _warm_marker(self, cpp_wrapper: bool | None = None) -> Path | None:
+        """The file that says torch's cache holds this model's compiled updates (:func:`warm_marker_folder`);
+        ``None`` if torch's cache folder cannot be found.
+        """
+        folder = warm_marker_folder()
+        return None if folder is None else folder / self.cache_key(cpp_wrapper)
+
+    def cache_is_warm(self, cpp_wrapper: bool | None = None) -> bool:
+        """Whether this machine compiled the updates of a model like this one before (a hint: torch's cache may
+        have lost them since, and the compile is then a first one, slower, never wrong).
+
+        :param cpp_wrapper: the wrapper to compile with (``None``: :attr:`cpp_wrapper`)
+        :return: whether the marker of :meth:`cache_key` is in torch's cache folder
+        """
+        marker = self._warm_marker(cpp_wrapper)
+        return marker is not None and marker.exists()
+
+    def _note_compiled(self, name: str) -> None:
+        """Count a compiled function that ran; once both updates have, leave the warm-cache marker."""
+        self._compiled_ok.add(name)
+        if len(self._compiled_ok) == 2:
+            marker = self._warm_marker()
+            if marker is not None:
+                try:
+                    marker.parent.mkdir(parents=True, exist_ok=True)
+                    marker.touch()
+                except OSError:  # a read-only cache folder: no hint, the rule stays the cold one
+                    pass
 
     def precompile(self, batch_size: int) -> float:
         """Compile the updates now, before the first one, on copies of the networks and a made-up batch: the
@@ -263,7 +322,10 @@ class UpdateEngine:
         call), fall back to eager mode and call it again.
         """
         try:
-            return getattr(self, name)(*args)
+            result = getattr(self, name)(*args)
+            if self.compiled and name not in self._compiled_ok:
+                self._note_compiled(name)
+            return result
         except Exception as error:  # never lose the run to the compiler
             if not self.compiled:
                 raise
@@ -314,6 +376,32 @@ def fused_critic_pass(
         return td_target(next_q, next_log_prob, rewards, not_dones, discounts, ent_coef)
 
     return critic_loss_and_grad(critic, x, actions.shape[0], target)
+
+
+def warm_marker_folder() -> Path | None:
+    """Where :class:`UpdateEngine` leaves a file per model layout whose updates torch has compiled: a folder in
+    torch's own cache folder (``TORCHINDUCTOR_CACHE_DIR``, else torch's default), so that clearing the cache clears
+    the markers too.
+
+    :return: the folder (not created), or ``None`` if this torch does not say where its cache is
+    """
+    try:
+        from torch._inductor.runtime.cache_dir_utils import default_cache_dir
+    except ImportError:  # a torch without it: every cache counts as cold
+        return None
+    return Path(os.environ.get("TORCHINDUCTOR_CACHE_DIR") or default_cache_dir()) / "sb3_crossq_loco"
+
+
+def auto_compile_threshold(engine: UpdateEngine, cpp_wrapper: bool | None = None) -> int:
+    """The fewest updates from which ``use_compile="auto"`` compiles: :data:`COMPILE_AUTO_MIN_UPDATES_WARM` if
+    torch's cache holds the model's compiled updates (:meth:`UpdateEngine.cache_is_warm`), else
+    :data:`COMPILE_AUTO_MIN_UPDATES`.
+
+    :param engine: the model's update engine
+    :param cpp_wrapper: the wrapper the updates will be compiled with (``None``: the engine's)
+    :return: the number of updates
+    """
+    return COMPILE_AUTO_MIN_UPDATES_WARM if engine.cache_is_warm(cpp_wrapper) else COMPILE_AUTO_MIN_UPDATES
 
 
 def planned_updates(model: "CrossQ", learning_steps: int) -> float:

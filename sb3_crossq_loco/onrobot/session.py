@@ -27,7 +27,7 @@ from honeybadger_gym.validation import check_number
 from sb3_crossq_loco.configs import algorithm_keywords, check_keywords, env_keywords, merge_env_kwargs
 from sb3_crossq_loco.crossq import AugmentedReplayBuffer, CrossQ, TensorReplayBuffer
 from sb3_crossq_loco.crossq.buffers import keyword_default
-from sb3_crossq_loco.crossq.engine import COMPILE_AUTO_MIN_UPDATES
+from sb3_crossq_loco.crossq.engine import auto_compile_threshold
 from sb3_crossq_loco.crossq.guard import non_finite_tensors
 from sb3_crossq_loco.onrobot.checkpoint import Checkpoint, CheckpointError, CheckpointManager, atomic_write
 from sb3_crossq_loco.onrobot.config import load_session_config
@@ -743,12 +743,14 @@ class OnRobotSession:
     def compiles(self) -> bool:
         """Whether the learner compiles the updates before its first one (while the robot collects the warm-up
         steps): with ``use_compile=True``, or ``"auto"`` when the session owes at least
-        :data:`~sb3_crossq_loco.crossq.engine.COMPILE_AUTO_MIN_UPDATES` updates (the rule of ``learn()``).
+        :data:`~sb3_crossq_loco.crossq.engine.COMPILE_AUTO_MIN_UPDATES` updates, or
+        :data:`~sb3_crossq_loco.crossq.engine.COMPILE_AUTO_MIN_UPDATES_WARM` when torch's cache holds them (the
+        rule of ``learn()``, for the learner's Python wrapper).
         """
         use_compile = self.model.use_compile
         if use_compile == "auto":
             owed = self.utd * (self.total_steps - max(self.counters["steps"], self.model.learning_starts))
-            return owed >= COMPILE_AUTO_MIN_UPDATES
+            return owed >= auto_compile_threshold(self.model.engine, cpp_wrapper=False)
         return bool(use_compile)
 
     def save_model(self, path: Path, steps: int) -> dict[str, Any]:
