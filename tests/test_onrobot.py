@@ -520,3 +520,32 @@ def test_the_learner_compiles_with_the_wrapper_that_hands_the_gil_over(monkeypat
     Learner(model, ActingActor(model.actor, seed=0), utd=1.0, learning_starts=100, batch_size=32)
     assert model.engine.compiled and not model.engine.cpp_wrapper
     assert options == [None, None]
+
+
+def test_a_learner_stopped_while_it_compiles_starts_no_further_compile(monkeypatch):
+    """A stop asked while the learner compiles before its first update (a session ended during the warm-up) waits
+    for the compile under way only: the next ones are not started, and the model stays eager."""
+    from sb3_crossq_loco.onrobot.learner import Learner
+
+    compiling, compiled = threading.Event(), []
+
+    def slow_compile(fn, **kwargs):
+        def run(*args, **kw):  # the first call of a compiled function compiles it: here it takes a second
+            if not compiled or compiled[-1] is not fn:
+                compiled.append(fn)
+                compiling.set()
+                time.sleep(1.0)
+            return fn(*args, **kw)
+
+        return run
+
+    monkeypatch.setattr(th, "compile", slow_compile)
+    model = CrossQ("MlpPolicy", gym.make(ENV_ID), **SMALL)
+    learner = Learner(model, ActingActor(model.actor, seed=0), utd=1.0, learning_starts=100, batch_size=32,
+                      precompile=True)
+    learner.start()
+    assert compiling.wait(60)
+    learner.stop(timeout=60)
+    assert not learner.is_alive() and learner.error is None
+    assert len(compiled) == 1  # the critic's update; the actor's was never started
+    assert not model.engine.compiled and model._n_updates == 0

@@ -19,6 +19,7 @@ import os
 import time
 import types
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -187,7 +188,7 @@ class UpdateEngine:
                 except OSError:  # a read-only cache folder: no hint, the rule stays the cold one
                     pass
 
-    def precompile(self, batch_size: int) -> float:
+    def precompile(self, batch_size: int, should_stop: Callable[[], bool] | None = None) -> float:
         """Compile the updates now, before the first one, on copies of the networks and a made-up batch: the
         model's weights, running statistics, optimisers and counters are untouched. The on-robot
         learner calls this while the robot collects its random warm-up steps. Its first real update then finds the
@@ -204,6 +205,8 @@ class UpdateEngine:
         generator of its own (:class:`~sb3_crossq_loco.onrobot.learner.ActingActor`) for this reason.
 
         :param batch_size: the batch size of the updates to come (the compiled code is specialised to it)
+        :param should_stop: asked before each of the (up to four) compiles; once it answers True, the rest are not
+            started and the model stays as it was (a compile under way cannot be interrupted)
         :return: the seconds it took (0.0 when nothing was compiled)
         """
         model = self.model
@@ -233,8 +236,12 @@ class UpdateEngine:
             if renormalising:
                 for norm in warming_up:
                     norm._steps, norm._renorm_active = norm.warmup_steps + 1, True
+            if should_stop is not None and should_stop():
+                return time.perf_counter() - start
             noise = th.randn(actions.shape, device=actions.device, generator=generator)
             engine.critic_grad(obs, actions, next_obs, rewards, not_dones, discounts, ent_coef, noise)
+            if should_stop is not None and should_stop():
+                return time.perf_counter() - start
             engine.actor_grad(obs, ent_coef, th.randn(actions.shape, device=actions.device, generator=generator))
         self.broken, self.own_code = engine.broken, engine.own_code
         self.configure(compile_now=True)

@@ -331,7 +331,8 @@ class Learner(threading.Thread):
         model = self.model
         try:
             if self.precompile:
-                self.compile_seconds = model.engine.precompile(self.batch_size)
+                # a stop asked meanwhile starts no further compile (each takes seconds, the first tens)
+                self.compile_seconds = model.engine.precompile(self.batch_size, should_stop=lambda: self._stopping)
             while True:
                 with self._cond:
                     while not self._stopping and self.updates >= self.target():
