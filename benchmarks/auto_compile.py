@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
 import subprocess
 import sys
@@ -57,7 +56,7 @@ def run_child(args: argparse.Namespace, setting: str, steps: int | None = None) 
     """
     command = [sys.executable, __file__, "--child", setting, "--env", args.env, "--steps", str(steps or args.steps),
                "--learning-starts", str(args.learning_starts), "--threads", str(args.threads)]
-    done = subprocess.run(command, capture_output=True, text=True, check=True, env=os.environ.copy())
+    done = subprocess.run(command, capture_output=True, text=True, check=True)
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 

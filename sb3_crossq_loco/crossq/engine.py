@@ -13,6 +13,7 @@ are computed, fast on a CPU:
 Every path gives the same update to float32 round-off (tests/test_crossq_fused.py, tests/test_crossq_parity.py).
 """
 
+import contextlib
 import copy
 import hashlib
 import os
@@ -134,7 +135,9 @@ class UpdateEngine:
         if self.compiled or self.broken or model.use_sde:
             return
         random_steps = max(model.learning_starts - (0 if reset_num_timesteps else model.num_timesteps), 0)
-        if planned_updates(model, total_timesteps - random_steps) >= auto_compile_threshold(self):
+        updates = planned_updates(model, total_timesteps - random_steps)
+        # a call too short even for the warm rule does not look at the cache (hashing the networks' layout)
+        if updates >= COMPILE_AUTO_MIN_UPDATES_WARM and updates >= auto_compile_threshold(self):
             if model.verbose >= 1:
                 cost = ("torch's cache holds them: a few seconds" if self.cache_is_warm() else
                         "about 20 s the first time on a 2-core CPU, a few seconds from torch's cache after")
@@ -182,11 +185,9 @@ class UpdateEngine:
         if len(self._compiled_ok) == 2:
             marker = self._warm_marker()
             if marker is not None:
-                try:
+                with contextlib.suppress(OSError):  # a read-only cache folder: no hint, the rule stays the cold one
                     marker.parent.mkdir(parents=True, exist_ok=True)
                     marker.touch()
-                except OSError:  # a read-only cache folder: no hint, the rule stays the cold one
-                    pass
 
     def precompile(self, batch_size: int, should_stop: Callable[[], bool] | None = None) -> float:
         """Compile the updates now, before the first one, on copies of the networks and a made-up batch: the
@@ -213,6 +214,10 @@ class UpdateEngine:
         buffer = model.replay_buffer
         if self.broken or model.use_sde or not isinstance(buffer, TensorReplayBuffer) or model._vec_normalize_env:
             return 0.0
+
+        def stopped() -> bool:
+            return should_stop is not None and should_stop()
+
         start = time.perf_counter()
         twin = copy.copy(model)  # writes nothing of the model's: its networks are copies, its engine its own
         twin.actor, twin.critic = copy.deepcopy(model.actor), copy.deepcopy(model.critic)
@@ -236,11 +241,11 @@ class UpdateEngine:
             if renormalising:
                 for norm in warming_up:
                     norm._steps, norm._renorm_active = norm.warmup_steps + 1, True
-            if should_stop is not None and should_stop():
+            if stopped():
                 return time.perf_counter() - start
             noise = th.randn(actions.shape, device=actions.device, generator=generator)
             engine.critic_grad(obs, actions, next_obs, rewards, not_dones, discounts, ent_coef, noise)
-            if should_stop is not None and should_stop():
+            if stopped():
                 return time.perf_counter() - start
             engine.actor_grad(obs, ent_coef, th.randn(actions.shape, device=actions.device, generator=generator))
         self.broken, self.own_code = engine.broken, engine.own_code

@@ -233,6 +233,11 @@ class Learner(threading.Thread):
         waits for it; the seconds it took are in :attr:`compile_seconds`)
     """
 
+    #: The wrapper the learner compiles its updates with (``UpdateEngine.cpp_wrapper``): Python's. The C++ one holds
+    #: the GIL through a whole update (milliseconds); the control loop runs in this process and must get the GIL
+    #: within the session's switch interval, and Python's wrapper releases it in every matrix product.
+    cpp_wrapper = False
+
     def __init__(self, model: CrossQ, acting: ActingActor, utd: float, learning_starts: int, batch_size: int,
                  steps: int = 0, nice: int = 0,
                  entropy_schedules: Sequence[TargetEntropySchedule] = (), precompile: bool = False) -> None:
@@ -253,12 +258,9 @@ class Learner(threading.Thread):
         self.error: BaseException | None = None
         self.update_time = 0.0  # s spent in updates
         self.precompile = bool(precompile)
-        # The compiled updates' C++ wrapper holds the GIL through a whole update (milliseconds); the control loop runs
-        # in this process and must get the GIL within the session's switch interval, so this learner keeps Python's
-        # wrapper, which releases it in every matrix product
         engine = model.engine
-        if engine.cpp_wrapper:
-            engine.cpp_wrapper = False
+        if engine.cpp_wrapper != self.cpp_wrapper:
+            engine.cpp_wrapper = self.cpp_wrapper
             if engine.compiled:
                 engine.configure(compile_now=True)
         self.compile_seconds = 0.0  # s spent compiling before the first update

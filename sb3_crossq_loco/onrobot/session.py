@@ -750,7 +750,7 @@ class OnRobotSession:
         use_compile = self.model.use_compile
         if use_compile == "auto":
             owed = self.utd * (self.total_steps - max(self.counters["steps"], self.model.learning_starts))
-            return owed >= auto_compile_threshold(self.model.engine, cpp_wrapper=False)
+            return owed >= auto_compile_threshold(self.model.engine, cpp_wrapper=Learner.cpp_wrapper)
         return bool(use_compile)
 
     def save_model(self, path: Path, steps: int) -> dict[str, Any]:
