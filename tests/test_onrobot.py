@@ -516,10 +516,14 @@ def test_the_learner_compiles_with_the_wrapper_that_hands_the_gil_over(monkeypat
     model = CrossQ("MlpPolicy", gym.make(ENV_ID), use_compile=True, **SMALL)
     assert model.engine.compiled and model.engine.cpp_wrapper
     assert options == [FUSED_COMPILE_OPTIONS, FUSED_COMPILE_OPTIONS]  # the critic's update and the actor's
+    model.learn(110)  # both compiled updates run: the C++ wrapper's code is in the cache
+    assert model.engine.cache_is_warm(cpp_wrapper=True) and not model.engine.cache_is_warm(cpp_wrapper=False)
     options.clear()
     Learner(model, ActingActor(model.actor, seed=0), utd=1.0, learning_starts=100, batch_size=32)
     assert model.engine.compiled and not model.engine.cpp_wrapper
     assert options == [None, None]
+    model.learn(10, reset_num_timesteps=False)  # the rebuilt updates run: now Python's wrapper's code is too
+    assert model.engine.cache_is_warm(cpp_wrapper=False)
 
 
 def test_a_learner_stopped_while_it_compiles_starts_no_further_compile(monkeypatch):

@@ -107,6 +107,7 @@ class UpdateEngine:
                             and supports_fused_actor(actor, critic))
         if not compile_now or self.broken or model.use_sde:
             return
+        self._compiled_ok = set()  # a new compile (another wrapper, own copies): its functions have not run yet
         own = _own_copy if self.own_code else (lambda fn: fn)
         options = FUSED_COMPILE_OPTIONS if self.cpp_wrapper and th.device(model.device).type == "cpu" else None
         if self.fused_critic:
