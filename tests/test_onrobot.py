@@ -1,5 +1,6 @@
 """On-robot sessions on the simulator: pacing, checkpoints, resume, SIGINT / SIGKILL, fine-tuning, the CLI."""
 
+import bisect
 import json
 import os
 import signal
@@ -155,20 +156,21 @@ def test_a_compiled_session_compiles_during_the_warm_up(tmp_path):
 
 def test_an_auto_session_compiles_sooner_once_the_learners_cache_is_warm(tmp_path, monkeypatch):
     """``use_compile="auto"``: a session owing fewer than ``COMPILE_AUTO_MIN_UPDATES`` updates compiles when
-    torch's cache holds its updates compiled with the learner's wrapper (Python's), as ``learn()`` would; the
-    C++ wrapper's code in the cache is not the learner's."""
+    torch's cache holds its updates compiled with the learner's wrapper, as ``learn()`` would; the other wrapper's
+    code in the cache is not the learner's."""
     from sb3_crossq_loco.crossq import engine
+    from sb3_crossq_loco.onrobot.learner import Learner
 
     monkeypatch.setattr(engine, "COMPILE_AUTO_MIN_UPDATES", 1000)
     monkeypatch.setattr(engine, "COMPILE_AUTO_MIN_UPDATES_WARM", 150)
     run = session(tmp_path)  # 200 updates owed
     assert not run.compiles
     model_engine = run.model.engine
-    marker = model_engine._warm_marker(cpp_wrapper=True)
+    marker = model_engine._warm_marker(cpp_wrapper=not Learner.cpp_wrapper)
     marker.parent.mkdir(parents=True, exist_ok=True)
     marker.touch()
     assert not run.compiles
-    model_engine._warm_marker(cpp_wrapper=False).touch()
+    model_engine._warm_marker(cpp_wrapper=Learner.cpp_wrapper).touch()
     assert run.compiles
 
 
@@ -504,18 +506,36 @@ def test_the_live_console_shows_what_the_operator_needs():
     assert "step=1234/20000" in status_line(figures) and "falls=5" in status_line(figures)
 
 
-def test_the_learner_compiles_with_the_wrapper_that_hands_the_gil_over(monkeypatch):
-    """The compiled updates' C++ wrapper holds the GIL through a whole update, which would keep the control loop
-    (in the same process) waiting for it past the session's switch interval. A model compiles its hand-written
-    updates with it; the on-robot learner rebuilds them with Python's wrapper, and its precompile's twin too."""
+def test_the_learner_keeps_a_compiled_models_cpp_wrapper(monkeypatch):
+    """From torch 2.4 on, the compiled updates' C++ wrapper releases the GIL for the call, so the on-robot learner
+    runs the model's compiled updates as they are: no second compile."""
     from sb3_crossq_loco.crossq.engine import FUSED_COMPILE_OPTIONS
     from sb3_crossq_loco.onrobot.learner import Learner
 
+    assert Learner.cpp_wrapper  # torch >= 2.4 is what the tests run on
     options = []
     monkeypatch.setattr(th, "compile", lambda fn, **kwargs: options.append(kwargs.get("options")) or fn)
     model = CrossQ("MlpPolicy", gym.make(ENV_ID), use_compile=True, **SMALL)
     assert model.engine.compiled and model.engine.cpp_wrapper
     assert options == [FUSED_COMPILE_OPTIONS, FUSED_COMPILE_OPTIONS]  # the critic's update and the actor's
+    model.learn(110)
+    options.clear()
+    Learner(model, ActingActor(model.actor, seed=0), utd=1.0, learning_starts=100, batch_size=32)
+    assert model.engine.compiled and model.engine.cpp_wrapper
+    assert options == []
+
+
+def test_a_learner_of_python_s_wrapper_recompiles_a_model_and_marks_that_wrapper(monkeypatch):
+    """Where the learner takes Python's wrapper (torch 2.3, whose C++ wrapper held the GIL through a whole
+    update), it rebuilds a compiled model's updates with it, and the cache's marker then names that wrapper."""
+    from sb3_crossq_loco.crossq.engine import FUSED_COMPILE_OPTIONS
+    from sb3_crossq_loco.onrobot.learner import Learner
+
+    monkeypatch.setattr(Learner, "cpp_wrapper", False)
+    options = []
+    monkeypatch.setattr(th, "compile", lambda fn, **kwargs: options.append(kwargs.get("options")) or fn)
+    model = CrossQ("MlpPolicy", gym.make(ENV_ID), use_compile=True, **SMALL)
+    assert options == [FUSED_COMPILE_OPTIONS, FUSED_COMPILE_OPTIONS]
     model.learn(110)  # both compiled updates run: the C++ wrapper's code is in the cache
     assert model.engine.cache_is_warm(cpp_wrapper=True) and not model.engine.cache_is_warm(cpp_wrapper=False)
     options.clear()
@@ -524,6 +544,54 @@ def test_the_learner_compiles_with_the_wrapper_that_hands_the_gil_over(monkeypat
     assert options == [None, None]
     model.learn(10, reset_num_timesteps=False)  # the rebuilt updates run: now Python's wrapper's code is too
     assert model.engine.cache_is_warm(cpp_wrapper=False)
+
+
+def _share_of_call_time_another_thread_ran(call, calls: int) -> float:
+    """Run ``call`` ``calls`` times in a thread (one torch thread, as the learner) while this thread spins, and
+    return the share of the calls' wall time in which this thread ran: the sum of its loop's gaps shorter than
+    0.2 ms (a gap this long is the GIL or the CPU taken away) inside the calls, over the calls' time."""
+    spans, stamps, done = [], [], threading.Event()
+
+    def worker():
+        th.set_num_threads(1)
+        for _ in range(calls):
+            start = time.perf_counter()
+            call()
+            spans.append((start, time.perf_counter()))
+        done.set()
+
+    thread = threading.Thread(target=worker)
+    thread.start()
+    while not done.is_set():
+        stamps.append(time.perf_counter())
+    thread.join()
+    ran = 0.0
+    for start, end in spans:
+        inside = stamps[bisect.bisect_left(stamps, start) : bisect.bisect_right(stamps, end)]
+        ran += sum(b - a for a, b in zip(inside, inside[1:]) if b - a < 2e-4)
+    return ran / sum(end - start for start, end in spans)
+
+
+@pytest.mark.realtime
+def test_the_learners_compiled_update_hands_the_gil_to_the_control_loop():
+    """The learner's compiled update, with the learner's wrapper, lets the control loop's thread run for most of
+    its duration (a C call that keeps the GIL, ``sorted`` here, lets it run for almost none)."""
+    from sb3_crossq_loco.onrobot.learner import Learner
+
+    previous = sys.getswitchinterval()
+    sys.setswitchinterval(0.0005)  # the session's
+    try:
+        long_list = list(range(2_000_000))[::-1]
+        assert _share_of_call_time_another_thread_ran(lambda: sorted(long_list), 5) < 0.3
+        model = CrossQ("MlpPolicy", gym.make(ENV_ID), use_compile=True, **SMALL)
+        model.learn(105)
+        Learner(model, ActingActor(model.actor, seed=0), utd=1.0, learning_starts=100, batch_size=32)
+        assert model.engine.compiled and model.engine.cpp_wrapper == Learner.cpp_wrapper
+        model.train(3, 32)
+        assert _share_of_call_time_another_thread_ran(lambda: model.train(1, 32), 20) > 0.7
+        assert model.engine.compiled
+    finally:
+        sys.setswitchinterval(previous)
 
 
 def test_a_learner_stopped_while_it_compiles_starts_no_further_compile(monkeypatch):

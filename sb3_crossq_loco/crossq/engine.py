@@ -60,8 +60,8 @@ FUSED_COMPILE_OPTIONS = {"cpp_wrapper": True}
 """Inductor's options for the hand-written updates on a CPU (``UpdateEngine.cpp_wrapper``). The compiled code's
 wrapper (which checks the inputs, allocates the buffers and calls the kernels and the matrix products) is C++
 instead of Python: at the paper's sizes each update's two calls take about 0.25 ms less, for about 2 s more to load
-the compiled code from torch's cache. It holds the GIL for the whole call, where Python's releases it in each matrix
-product."""
+the compiled code from torch's cache. From torch 2.4 on the compiled call releases the GIL on entry, so a thread
+beside it (the on-robot control loop) runs meanwhile."""
 
 
 class UpdateEngine:
@@ -83,8 +83,8 @@ class UpdateEngine:
         self.broken = False
         #: compile copies of the update functions that no other model shares (after dynamo's recompile limit)
         self.own_code = False
-        #: compile the hand-written updates with a C++ wrapper (:data:`FUSED_COMPILE_OPTIONS`); it holds the GIL
-        #: through a whole update, so a learner beside a control loop in the same process turns it off
+        #: compile the hand-written updates with a C++ wrapper (:data:`FUSED_COMPILE_OPTIONS`); the on-robot learner
+        #: sets it to its own choice (``Learner.cpp_wrapper``: Python's on torch 2.3, whose C++ wrapper held the GIL)
         self.cpp_wrapper = True
         self._gamma: tuple[float, th.Tensor] | None = None
         self._compiled_ok: set[str] = set()  # the compiled functions that have run (the cache holds them now)

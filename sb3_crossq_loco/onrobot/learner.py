@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 import torch as th
+from torch.torch_version import TorchVersion
 
 from sb3_crossq_loco.callbacks import TargetEntropySchedule
 from sb3_crossq_loco.crossq import AugmentedReplayBuffer, CrossQ, TensorReplayBuffer
@@ -233,10 +234,12 @@ class Learner(threading.Thread):
         waits for it; the seconds it took are in :attr:`compile_seconds`)
     """
 
-    #: The wrapper the learner compiles its updates with (``UpdateEngine.cpp_wrapper``): Python's. The C++ one holds
-    #: the GIL through a whole update (milliseconds); the control loop runs in this process and must get the GIL
-    #: within the session's switch interval, and Python's wrapper releases it in every matrix product.
-    cpp_wrapper = False
+    #: The wrapper the learner compiles its updates with (``UpdateEngine.cpp_wrapper``). The control loop runs in
+    #: this process and must get the GIL within the session's switch interval. From torch 2.4 on, the C++ wrapper,
+    #: as ``learn()``'s: its compiled call releases the GIL on entry (pytorch/pytorch#123897), and runs less Python
+    #: per update than Python's wrapper, which releases it in every matrix product. Torch 2.3's C++ wrapper held it
+    #: through the whole update; there the learner takes Python's.
+    cpp_wrapper = TorchVersion(th.__version__) >= "2.4"
 
     def __init__(self, model: CrossQ, acting: ActingActor, utd: float, learning_starts: int, batch_size: int,
                  steps: int = 0, nice: int = 0,
