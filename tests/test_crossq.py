@@ -391,7 +391,7 @@ def test_auto_compile_sooner_once_the_cache_is_warm(monkeypatch):
     assert not wider.engine.cache_is_warm() and not other_batch.engine.cache_is_warm()
     wider.learn(180)
     assert not wider.engine.compiled
-    # the on-robot learner compiles with Python's wrapper: a warm cache of the C++ wrapper's code is not its own
+    # a warm cache of one wrapper's code is not the other's (the on-robot learner takes Python's on torch 2.3)
     assert first.engine.cache_is_warm(cpp_wrapper=True) and not first.engine.cache_is_warm(cpp_wrapper=False)
     assert engine.auto_compile_threshold(first.engine) == 60
     assert engine.auto_compile_threshold(first.engine, cpp_wrapper=False) == 150

@@ -745,7 +745,7 @@ class OnRobotSession:
         steps): with ``use_compile=True``, or ``"auto"`` when the session owes at least
         :data:`~sb3_crossq_loco.crossq.engine.COMPILE_AUTO_MIN_UPDATES` updates, or
         :data:`~sb3_crossq_loco.crossq.engine.COMPILE_AUTO_MIN_UPDATES_WARM` when torch's cache holds them (the
-        rule of ``learn()``, for the learner's Python wrapper).
+        rule of ``learn()``, for the learner's wrapper, ``Learner.cpp_wrapper``).
         """
         use_compile = self.model.use_compile
         if use_compile == "auto":
